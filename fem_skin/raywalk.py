@@ -1,0 +1,392 @@
+"""Re-projected 2D ray walk over a triangle mesh, with the crease rule (I2 skin-sliding anchor update).
+
+Source: the Incredibles 2 talk's "2D Ray-Tracing for Sliding" (Kautzman, Cameron, Kim 2018; seed text) and
+its specification in the skin-sliding reference, §4 (QR face frame), §5.2 (algorithm, steps 0-13 quoted
+below as "step k"), §7 (robustness rules). The algorithm is a reconstruction; tolerances and stop rules are
+design choices named here once.
+
+Each anchor (face f, barycentrics beta) is moved by a 3D displacement d (mode D). In every face the
+remaining motion is *re-projected* into that face's plane (Q_f^T d), stepped in barycentric coordinates,
+and carried across an exit edge by copying the barycentrics of the two shared vertices (no 3D
+re-projection, so no drift). Stops:
+
+- INSIDE      the step ended inside a face (normal end);
+- BOUNDARY    the exit edge has no neighbour; the anchor is on that edge at the exact crossing point;
+- CREASE      the re-projected direction points back through the entry edge (ping-pong across a sharp
+              fold, step 6), or the next face was already visited (step 11); the anchor is on the edge;
+              also when the drive is normal to a face reached mid-walk (a quarter turn, reference §5.3);
+- DEGENERATE  the current face is (numerically) zero-area: the anchor is returned unchanged, never NaN;
+- MAX_ITERS   the face budget was used up.
+
+Two variants of mode D:
+
+- ``preserve_length=False``: the remaining 3D displacement is scaled by (1 - t) at each exit (§5.2 step 9).
+  Where the walk crosses a bent edge the re-projection foreshortens the step, so it falls short of the
+  unfolded straight line.
+- ``preserve_length=True`` (DEFAULT): keep the unit 3D direction d/|d| and the remaining 2D length L
+  (initially |Q_f0^T d|, the tangential length in the start face); in each face step L along
+  normalize(Q_f^T d_hat) and subtract the 2D length travelled (§5.3). When the drive is perpendicular to a
+  fold line (or to the generators of a cylinder) the re-projected direction stays perpendicular to it, so
+  the walk reproduces the unfolded straight line / exact geodesic. The tests (test_raywalk.py) show it
+  exact to 1e-12 across folds and cylinders where the scaled variant misses by O(1 - cos(angle)) of the
+  step; on flat regions both variants are identical. The crease rule is unchanged (it depends on the
+  direction only), so it is the default.
+
+Vertex starts (step 0) choose the incident face whose wedge contains the re-projected direction; edge
+starts and mid-walk vertex hits are handled by exiting at t = 0 (clamp-and-nudge, reference §5.3/§7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+# --- tolerances (all relative, dimensionless) ----------------------------------------------------------------
+EPS_LEN = 1e-13       # a 2D step shorter than EPS_LEN * |e1| of the face is negligible -> INSIDE
+EPS_BARY = 1e-14      # barycentric slack of the inside test (beta + delta >= -EPS_BARY), then clamp
+EPS_DELTA = 1e-13     # barycentric step components below EPS_DELTA * max|delta| are rounding noise -> 0
+EPS_GRAZE = 1e-9      # delta on the entry edge in [-EPS_GRAZE*max|delta|, 0): grazing, slide along the edge
+EPS_NORMAL = 1e-12    # |Q_f^T d_hat| below this: the drive is normal to the face (no tangential direction)
+DEGEN_TAU = 1e-12     # face is degenerate when |R[1,1]| <= DEGEN_TAU * max(R[0,0], |e2|) (reference §4.6)
+T_MAX = 1.0           # the exact exit fraction is kept (no 1 - 1e-9 shortening) so that straight-line
+                      # endpoints stay exact; progress past vertices is guaranteed by steps 11 and 13.
+DEFAULT_FACE_BUDGET_PER_FACE = 10  # max_faces default: 10 * nFaces (reference §7)
+
+# --- stop codes ---------------------------------------------------------------------------------------------
+INSIDE = 0
+BOUNDARY = 1
+CREASE = 2
+DEGENERATE = 3
+MAX_ITERS = 4
+STOP_NAMES = {INSIDE: "INSIDE", BOUNDARY: "BOUNDARY", CREASE: "CREASE", DEGENERATE: "DEGENERATE",
+              MAX_ITERS: "MAX_ITERS"}
+
+
+@dataclass
+class WalkResult:
+    """End anchors and why each walk stopped (one entry per anchor)."""
+    face: np.ndarray           # (n,) int64 end face
+    bary: np.ndarray           # (n, 3) end barycentrics (>= 0, sum 1)
+    stop: np.ndarray           # (n,) int8 stop code (INSIDE, BOUNDARY, CREASE, DEGENERATE, MAX_ITERS)
+    faces_crossed: np.ndarray  # (n,) int64 number of edges crossed
+    length: np.ndarray         # (n,) 2D length travelled over the surface
+
+    def counts(self) -> dict:
+        """Walk-health summary (reference §11): stops by kind, NaN count, faces crossed."""
+        out = {f"{name.lower()}_stops": int(np.count_nonzero(self.stop == code))
+               for code, name in STOP_NAMES.items()}
+        out["nan"] = int(np.count_nonzero(~np.isfinite(self.bary).all(axis=1)))
+        out["faces_crossed_total"] = int(self.faces_crossed.sum())
+        out["faces_crossed_max"] = int(self.faces_crossed.max()) if len(self.faces_crossed) else 0
+        return out
+
+    def stop_names(self) -> list[str]:
+        return [STOP_NAMES[int(s)] for s in self.stop]
+
+
+# --- geometry helpers (numba) ----------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def canonical_face_frame(X, faces, f, frame):
+    """Thin QR of the edge matrix [e1, e2] of face f (reference §4).
+
+    Writes frame = [q1(3), q2(3), R00, R01, R11] and returns False when the face is degenerate.
+    Warning: bakes in the layout v0 -> (0,0), v1 -> (R00, 0), v2 -> (R01, R11).
+    """
+    a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+    e1x = X[b, 0] - X[a, 0]
+    e1y = X[b, 1] - X[a, 1]
+    e1z = X[b, 2] - X[a, 2]
+    e2x = X[c, 0] - X[a, 0]
+    e2y = X[c, 1] - X[a, 1]
+    e2z = X[c, 2] - X[a, 2]
+    r00 = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+    le2 = np.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)
+    if not (r00 > 0.0) or not (le2 > 0.0):
+        return False
+    q1x, q1y, q1z = e1x / r00, e1y / r00, e1z / r00
+    r01 = q1x * e2x + q1y * e2y + q1z * e2z
+    wx, wy, wz = e2x - r01 * q1x, e2y - r01 * q1y, e2z - r01 * q1z
+    r11 = np.sqrt(wx * wx + wy * wy + wz * wz)
+    if not (r11 > DEGEN_TAU * max(r00, le2)):
+        return False
+    frame[0], frame[1], frame[2] = q1x, q1y, q1z
+    frame[3], frame[4], frame[5] = wx / r11, wy / r11, wz / r11
+    frame[6], frame[7], frame[8] = r00, r01, r11
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def vector_into_face_plane(frame, v):
+    """2D coordinates Q^T v of a 3D vector (its normal component is dropped)."""
+    s0 = frame[0] * v[0] + frame[1] * v[1] + frame[2] * v[2]
+    s1 = frame[3] * v[0] + frame[4] * v[1] + frame[5] * v[2]
+    return s0, s1
+
+
+@numba.njit(cache=True, inline="always")
+def cartesian_step_to_barycentric(frame, s0, s1, delta):
+    """Barycentric displacement of a 2D step: back-substitute R (d1, d2) = s, d0 = -d1 - d2 (§4 item 4)."""
+    d2 = s1 / frame[8]
+    d1 = (s0 - frame[7] * d2) / frame[6]
+    delta[0] = -d1 - d2
+    delta[1] = d1
+    delta[2] = d2
+
+
+@numba.njit(cache=True, inline="always")
+def clamp_renormalise(beta):
+    s = 0.0
+    for i in range(3):
+        if beta[i] < 0.0:
+            beta[i] = 0.0
+        s += beta[i]
+    if s > 0.0:
+        for i in range(3):
+            beta[i] /= s
+    else:
+        beta[0] = beta[1] = beta[2] = 1.0 / 3.0
+
+
+@numba.njit(cache=True)
+def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
+    """Step 0: among faces incident to vertex v, the one whose wedge best contains the re-projected drive.
+
+    Score = min over the two other corners of delta / max|delta| (>= 0 when the direction enters the face).
+    Returns (face, local index of v), or (-1, -1) when every incident face is degenerate.
+    """
+    best_f, best_j, best = -1, -1, -np.inf
+    for k in range(vf_ptr[v], vf_ptr[v + 1]):
+        g = vf_idx[k]
+        if not canonical_face_frame(X, faces, g, frame):
+            continue
+        j = 0
+        while faces[g, j] != v:
+            j += 1
+        s0, s1 = vector_into_face_plane(frame, drive)
+        cartesian_step_to_barycentric(frame, s0, s1, delta)
+        scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
+        if scale <= 0.0:
+            score = 0.0
+        else:
+            score = min(delta[(j + 1) % 3], delta[(j + 2) % 3]) / scale
+        if score > best:
+            best, best_f, best_j = score, g, j
+    return best_f, best_j
+
+
+@numba.njit(cache=True)
+def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, max_faces,
+             stamp, tag, frame, delta):
+    """Walk a single anchor in place (beta is modified). Returns (face, stop, faces_crossed, length)."""
+    dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    if not (dn > 0.0):
+        return f, INSIDE, 0, 0.0
+    dhat = d / dn
+    drem = d.copy()
+    # step 0: start on a vertex -> pick the incident face whose wedge contains the direction
+    nzero = 0
+    vloc = -1
+    for i in range(3):
+        if beta[i] <= EPS_BARY:
+            nzero += 1
+        else:
+            vloc = i
+    if nzero >= 2 and vf_ptr.shape[0] > 1:
+        g, j = choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, faces[f, vloc], d, frame, delta)
+        if g >= 0:
+            f = g
+            beta[0] = beta[1] = beta[2] = 0.0
+            beta[j] = 1.0
+    ein = -1
+    stamp[f] = tag
+    crossed = 0
+    length = 0.0
+    L = -1.0
+    while True:
+        # step 2: frame
+        if not canonical_face_frame(X, faces, f, frame):
+            return f, DEGENERATE, crossed, length
+        # step 3: 2D step
+        if preserve_length:
+            p0, p1 = vector_into_face_plane(frame, dhat)
+            pn = np.sqrt(p0 * p0 + p1 * p1)
+            if L < 0.0:
+                L = pn * dn  # tangential length in the start face
+            if L <= EPS_LEN * frame[6]:
+                return f, INSIDE, crossed, length
+            if pn <= EPS_NORMAL:  # drive normal to this face, reached mid-walk: quarter turn
+                return f, CREASE, crossed, length
+            s0, s1 = L * p0 / pn, L * p1 / pn
+        else:
+            s0, s1 = vector_into_face_plane(frame, drem)
+        slen = np.sqrt(s0 * s0 + s1 * s1)
+        if slen <= EPS_LEN * frame[6]:
+            return f, INSIDE, crossed, length
+        # step 4: barycentric step
+        cartesian_step_to_barycentric(frame, s0, s1, delta)
+        scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
+        for i in range(3):
+            if abs(delta[i]) < EPS_DELTA * scale:
+                delta[i] = 0.0
+        # step 6: immediate crease test / grazing along the entry edge
+        if ein >= 0:
+            if delta[ein] < -EPS_GRAZE * scale:
+                return f, CREASE, crossed, length
+            if delta[ein] < 0.0:
+                delta[ein] = 0.0
+        # step 5: inside test
+        inside = True
+        for i in range(3):
+            if beta[i] + delta[i] < -EPS_BARY:
+                inside = False
+        if inside:
+            for i in range(3):
+                beta[i] += delta[i]
+            clamp_renormalise(beta)
+            return f, INSIDE, crossed, length + slen
+        # step 7: exit edge by argmin t
+        istar = -1
+        t = np.inf
+        for i in range(3):
+            if i != ein and delta[i] < 0.0:
+                ti = -beta[i] / delta[i]
+                if ti < t:
+                    t, istar = ti, i
+        if istar < 0:  # unreachable when sum(delta) = 0; stop in place rather than guess
+            clamp_renormalise(beta)
+            return f, INSIDE, crossed, length
+        t = min(max(t, 0.0), T_MAX)
+        # step 8: advance onto the exit edge
+        for i in range(3):
+            beta[i] += t * delta[i]
+        beta[istar] = 0.0
+        clamp_renormalise(beta)
+        length += t * slen
+        # step 9: update the drive
+        if preserve_length:
+            L = L - t * slen
+        else:
+            for k in range(3):
+                drem[k] *= (1.0 - t)
+        # step 10: boundary
+        g = neighbors[f, istar]
+        if g < 0:
+            return f, BOUNDARY, crossed, length
+        # step 11: face repeat
+        if stamp[g] == tag:
+            return f, CREASE, crossed, length
+        # step 12: cross the edge by copying the shared vertices' barycentrics
+        va = faces[f, (istar + 1) % 3]
+        vb = faces[f, (istar + 2) % 3]
+        ja = -1
+        jb = -1
+        for j in range(3):
+            if faces[g, j] == va:
+                ja = j
+            elif faces[g, j] == vb:
+                jb = j
+        if ja < 0 or jb < 0:  # adjacency does not match the faces: treat the edge as a boundary
+            return f, BOUNDARY, crossed, length
+        ba, bb = beta[(istar + 1) % 3], beta[(istar + 2) % 3]
+        ein = 3 - ja - jb
+        beta[ja] = ba
+        beta[jb] = bb
+        beta[ein] = 0.0
+        f = g
+        stamp[g] = tag
+        crossed += 1
+        # step 13: budget
+        if crossed >= max_faces:
+            return f, MAX_ITERS, crossed, length
+
+
+@numba.njit(cache=True, parallel=True)
+def _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, preserve_length,
+              max_faces, nchunks, out_face, out_bary, out_stop, out_crossed, out_length):
+    n = start_face.shape[0]
+    nf = faces.shape[0]
+    chunk = (n + nchunks - 1) // nchunks
+    for c in numba.prange(nchunks):
+        stamp = np.zeros(nf, dtype=np.int64)  # visited marks: stamp[f] == tag for this anchor's walk
+        frame = np.empty(9)
+        delta = np.empty(3)
+        beta = np.empty(3)
+        for a in range(c * chunk, min(n, (c + 1) * chunk)):
+            for i in range(3):
+                beta[i] = start_bary[a, i]
+            clamp_renormalise(beta)
+            f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
+                                                disp[a], preserve_length, max_faces, stamp, a + 1,
+                                                frame, delta)
+            out_face[a] = f
+            out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
+            out_stop[a] = stop
+            out_crossed[a] = crossed
+            out_length[a] = length
+
+
+def vertex_face_incidence(faces: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR (ptr, idx) of the faces incident to each vertex."""
+    flat = faces.reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    ptr = np.zeros(nv + 1, dtype=np.int64)
+    np.cumsum(np.bincount(flat, minlength=nv), out=ptr[1:])
+    return ptr, (order // 3).astype(np.int64)
+
+
+def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_length: bool = True,
+         max_faces: int | None = None) -> WalkResult:
+    """Walk every anchor (start_face[a], start_bary[a]) over the mesh by the 3D displacement[a].
+
+    X (nv, 3) positions of the current frame; faces (nf, 3); neighbors (nf, 3) from
+    ``fem_skin.surface.face_neighbors`` (neighbors[f, i] across the edge opposite vertex i, -1 boundary).
+    ``max_faces``: edges one walk may cross (default 10 * nf).
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    neighbors = np.ascontiguousarray(neighbors, dtype=np.int64)
+    start_face = np.ascontiguousarray(np.atleast_1d(start_face), dtype=np.int64)
+    start_bary = np.ascontiguousarray(np.atleast_2d(start_bary), dtype=np.float64)
+    disp = np.ascontiguousarray(np.atleast_2d(displacement), dtype=np.float64)
+    n = len(start_face)
+    if start_bary.shape != (n, 3) or disp.shape != (n, 3):
+        raise ValueError(f"walk: start_bary {start_bary.shape} and displacement {disp.shape} "
+                         f"must be ({n}, 3)")
+    if neighbors.shape != faces.shape:
+        raise ValueError(f"walk: neighbors {neighbors.shape} must match faces {faces.shape}")
+    if n and (start_face.min() < 0 or start_face.max() >= len(faces)):
+        raise ValueError("walk: start_face out of range")
+    if max_faces is None:
+        max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
+    at_vertex = np.count_nonzero(start_bary <= EPS_BARY, axis=1) >= 2
+    if np.any(at_vertex):
+        vf_ptr, vf_idx = vertex_face_incidence(faces, len(X))
+    else:  # step 0 is only needed for vertex starts; skip building the incidence otherwise
+        vf_ptr, vf_idx = np.zeros(1, np.int64), np.zeros(0, np.int64)
+    out_face = np.empty(n, np.int64)
+    out_bary = np.empty((n, 3))
+    out_stop = np.empty(n, np.int8)
+    out_crossed = np.empty(n, np.int64)
+    out_length = np.empty(n)
+    nchunks = max(1, min(n, 4 * numba.get_num_threads()))
+    if n:
+        _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, bool(preserve_length),
+                  int(max_faces), nchunks, out_face, out_bary, out_stop, out_crossed, out_length)
+    return WalkResult(out_face, out_bary, out_stop, out_crossed, out_length)
+
+
+def anchor_points(X, faces, anchor_faces, bary) -> np.ndarray:
+    """3D points S(f, beta) of anchors."""
+    tri = np.asarray(X)[np.asarray(faces)[np.asarray(anchor_faces)]]
+    return np.einsum("ni,nij->nj", np.asarray(bary, dtype=np.float64), tri)
+
+
+def walk_to(X, faces, neighbors, start_face, start_bary, targets, **kwargs) -> WalkResult:
+    """Mode D with displacement = targets - S(anchor): walk each anchor toward its (off-surface) target."""
+    start_face = np.atleast_1d(start_face)
+    start_bary = np.atleast_2d(start_bary)
+    disp = np.atleast_2d(targets) - anchor_points(X, faces, start_face, start_bary)
+    return walk(X, faces, neighbors, start_face, start_bary, disp, **kwargs)
