@@ -1,0 +1,216 @@
+"""Geometry checks for the gmsh test shapes (meshes.gmsh_shapes) and the procedural animated
+surfaces (meshes.procedural). Meshes are coarse so the whole file runs in well under a minute."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from meshes import gmsh_shapes
+
+gmsh = pytest.importorskip("gmsh")
+pytest.importorskip("meshio")
+
+
+@pytest.fixture(autouse=True)
+def fresh_cache(tmp_path, monkeypatch):
+    """Every test meshes into its own empty cache, so none depends on a warm one."""
+    monkeypatch.setenv("FEM_SKIN_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def polygon_deficit(h, radius):
+    """Relative area lost by an inscribed polygon with edges about h on a circle of radius r:
+    1 - sin(t)/t ~ t^2/6 with t = h/r; a factor 2 absorbs gmsh's uneven edge lengths."""
+    return 2.0 * (h / radius) ** 2 / 6.0
+
+
+SHAPES = {
+    "box": dict(lx=1.0, ly=2.0, lz=0.5, h=0.25),
+    "cylinder": dict(length=1.0, radius=0.2, h=0.08),
+    "sphere": dict(radius=1.0, h=0.3, cap_angle=30.0),
+    "bicep": dict(h=0.06),
+    "bipennate": dict(h=0.08),
+}
+
+
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape):
+    m = gmsh_shapes.load(gmsh_shapes.generate(shape, **SHAPES[shape]))
+    assert m.tets.shape[1] == 4 and len(m.tets) > 0
+    assert m.tet_volumes().min() > 0.0
+    assert np.isfinite(m.points).all()
+    faces = {tuple(sorted(f)) for t in m.tets for f in
+             ((t[0], t[1], t[2]), (t[0], t[1], t[3]), (t[0], t[2], t[3]), (t[1], t[2], t[3]))}
+    assert all(tuple(sorted(f)) in faces for f in m.facets), "tagged facets must conform"
+    assert set(np.unique(m.cell_tags)) == set(m.cell_names.values())
+    assert set(np.unique(m.facet_tags)) == set(m.facet_names.values())
+
+
+def test_box_volume_and_face_areas_are_exact():
+    m = gmsh_shapes.load(gmsh_shapes.box(1.0, 2.0, 0.5, h=0.25))
+    assert m.names == {"body": 1, "x0": 11, "x1": 12, "y0": 13, "y1": 14, "z0": 15, "z1": 16}
+    assert m.volume() == pytest.approx(1.0, rel=1e-12)
+    for name, area in {"x0": 1.0, "x1": 1.0, "y0": 0.5, "y1": 0.5, "z0": 2.0, "z1": 2.0}.items():
+        assert m.area(name) == pytest.approx(area, rel=1e-12)
+    x0 = m.points[np.unique(m.facets[m.facet_tags == m.names["x0"]])]
+    assert np.abs(x0[:, 0]).max() < 1e-12
+
+
+def test_cylinder_volume_and_caps_match_pi_r_squared():
+    L, r, h = 1.0, 0.2, 0.08
+    m = gmsh_shapes.load(gmsh_shapes.cylinder(L, r, h))
+    assert m.names == {"muscle": 1, "origin": 11, "insertion": 12, "side": 13}
+    tol = polygon_deficit(h, r)
+    assert m.volume("muscle") == pytest.approx(math.pi * r * r * L, rel=tol)
+    for cap in ("origin", "insertion"):
+        assert m.area(cap) == pytest.approx(math.pi * r * r, rel=tol)
+    assert m.area("side") == pytest.approx(2 * math.pi * r * L, rel=tol)
+    x_origin = m.points[np.unique(m.facets[m.facet_tags == m.names["origin"]]), 0]
+    x_insertion = m.points[np.unique(m.facets[m.facet_tags == m.names["insertion"]]), 0]
+    assert np.abs(x_origin).max() < 1e-12 and np.abs(x_insertion - L).max() < 1e-12
+
+
+def test_sphere_volume_converges_as_h_decreases():
+    exact = 4.0 * math.pi / 3.0
+    errors = [abs(gmsh_shapes.load(gmsh_shapes.sphere(1.0, h)).volume() / exact - 1.0)
+              for h in (0.4, 0.2)]
+    assert errors[1] < 0.5 * errors[0]
+    # An inscribed polyhedron loses about (h/R)^2 / 6 of the volume; gmsh's facets are uneven.
+    assert errors[1] < 0.5 * 0.2 ** 2
+
+
+def test_sphere_polar_caps_have_spherical_cap_area():
+    R, alpha, h = 1.0, 30.0, 0.2
+    m = gmsh_shapes.load(gmsh_shapes.sphere(R, h, cap_angle=alpha))
+    assert m.names == {"body": 1, "surface": 11, "origin": 12, "insertion": 13}
+    cap = 2 * math.pi * R * R * (1 - math.cos(math.radians(alpha)))
+    tol = (h / R) ** 2  # chordal deficit of the curved cap plus its polygonal rim
+    assert m.area("origin") == pytest.approx(cap, rel=tol)
+    assert m.area("insertion") == pytest.approx(cap, rel=tol)
+    assert m.area("surface") + 2 * cap == pytest.approx(4 * math.pi * R * R, rel=tol)
+    c = R * math.cos(math.radians(alpha))
+    origin_x = m.points[np.unique(m.facets[m.facet_tags == m.names["origin"]]), 0]
+    assert origin_x.max() < -c + 1e-9
+    # The cut planes split the ball but add no group: the whole ball is still one "body".
+    assert m.volume("body") == pytest.approx(4 * math.pi / 3, rel=tol)
+
+
+def test_bicep_three_regions_sum_to_total_and_match_profile_integral():
+    kw = dict(length=1.0, belly_radius=0.15, tendon_radius=0.04, tendon_length=0.15, h=0.06)
+    m = gmsh_shapes.load(gmsh_shapes.bicep(**kw))
+    assert m.names == {"tendon_origin": 1, "belly": 2, "tendon_insertion": 3, "origin": 11,
+                       "insertion": 12, "side": 13}
+    parts = [m.volume(n) for n in ("tendon_origin", "belly", "tendon_insertion")]
+    assert min(parts) > 0
+    assert sum(parts) == pytest.approx(m.volume(), rel=1e-12)
+
+    x = np.linspace(0.0, kw["length"], 20001)
+    r = gmsh_shapes.bicep_profile(x, kw["length"], kw["belly_radius"], kw["tendon_radius"],
+                                  kw["tendon_length"])
+    exact_total = np.trapz(np.pi * r * r, x)
+    exact_tendon = math.pi * kw["tendon_radius"] ** 2 * kw["tendon_length"]
+    tendon_h = min(kw["h"], 0.75 * kw["tendon_radius"])
+    assert m.volume() == pytest.approx(exact_total, rel=polygon_deficit(kw["h"], 0.1))
+    assert parts[0] == pytest.approx(exact_tendon, rel=polygon_deficit(tendon_h, 0.04))
+    assert parts[2] == pytest.approx(exact_tendon, rel=polygon_deficit(tendon_h, 0.04))
+    # The tendons are the thin ends: every tendon tet lies inside its x-range.
+    centroid_x = m.points[m.tets].mean(axis=1)[:, 0]
+    assert centroid_x[m.cell_tags == 1].max() < kw["tendon_length"]
+    assert centroid_x[m.cell_tags == 3].min() > kw["length"] - kw["tendon_length"]
+    area_cap = math.pi * kw["tendon_radius"] ** 2
+    assert m.area("origin") == pytest.approx(area_cap, rel=polygon_deficit(tendon_h, 0.04))
+
+
+def test_bipennate_sheet_and_septum_cover_midplane():
+    L, W, H, s = 1.0, 0.4, 0.2, 0.5
+    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.08, sheet_start=s))
+    assert m.names == {"half_neg": 1, "half_pos": 2, "sheet": 11, "origin": 12, "insertion": 13,
+                       "septum": 14, "surface": 15}
+    assert m.volume("half_neg") == pytest.approx(L * W * H / 2, rel=1e-12)
+    assert m.volume("half_pos") == pytest.approx(L * W * H / 2, rel=1e-12)
+    assert m.area("sheet") == pytest.approx((1 - s) * L * H, rel=1e-12)
+    assert m.area("sheet") + m.area("septum") == pytest.approx(L * H, rel=1e-12)
+    assert m.area("origin") == pytest.approx(2 * s * L * H, rel=1e-12)
+    assert m.area("insertion") == pytest.approx(W * H, rel=1e-12)
+    sheet_pts = m.points[np.unique(m.facets[m.facet_tags == m.names["sheet"]])]
+    assert np.abs(sheet_pts[:, 1]).max() < 1e-12 and sheet_pts[:, 0].min() > s * L - 1e-12
+
+
+def _p1_laplace(m, one, zero):
+    """Solve the P1 Laplace problem u = 1 on facet group ``one``, u = 0 on ``zero``."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    p = m.points[m.tets]
+    D = p[:, 1:] - p[:, :1]
+    vol = np.linalg.det(D) / 6.0
+    G = np.linalg.inv(D)  # rows: gradients of barycentric coords 1..3
+    grads = np.concatenate([-G.sum(axis=1, keepdims=True), G], axis=1)
+    K = np.einsum("cid,cjd,c->cij", grads, grads, vol)
+    n = len(m.points)
+    A = sp.coo_matrix((K.ravel(), (np.repeat(m.tets, 4, axis=1).ravel(),
+                                   np.tile(m.tets, (1, 4)).ravel())), shape=(n, n)).tocsr()
+    u = np.zeros(n)
+    fixed_one = np.unique(m.facets[m.facet_tags == m.names[one]])
+    fixed_zero = np.unique(m.facets[m.facet_tags == m.names[zero]])
+    u[fixed_one] = 1.0
+    fixed = np.union1d(fixed_one, fixed_zero)
+    free = np.setdiff1d(np.arange(n), fixed)
+    u[free] = spla.spsolve(A[free][:, free].tocsc(), -A[free][:, fixed] @ u[fixed])
+    return np.einsum("cid,ci->cd", grads, u[m.tets])
+
+
+def test_bipennate_laplace_field_from_sheet_to_sides_is_a_chevron():
+    L, W, H = 1.0, 0.4, 0.2
+    # h resolves each half's width with about 7 elements; coarser meshes skew the mean direction.
+    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.03))
+    grad = _p1_laplace(m, "sheet", "origin")
+    c = m.points[m.tets].mean(axis=1)
+    vol = m.tet_volumes()
+    mid = (c[:, 0] > 0.4 * L) & (c[:, 0] < 0.6 * L)
+    means = {}
+    for name in ("half_neg", "half_pos"):
+        sel = mid & (m.cell_tags == m.names[name])
+        d = (grad[sel] * vol[sel, None]).sum(axis=0)
+        means[name] = d / np.linalg.norm(d)
+    neg, pos = means["half_neg"], means["half_pos"]
+    # Both halves point distally (+x) and toward the sheet, mirrored in y: a chevron whose angle
+    # to the muscle axis lies well between parallel (0) and transverse (90 degrees).
+    assert neg[0] > 0 and pos[0] > 0 and neg[1] > 0 > pos[1]
+    assert neg[1] == pytest.approx(-pos[1], abs=0.1)
+    angle = math.degrees(math.atan2(abs(neg[1]), neg[0]))
+    assert 20.0 < angle < 70.0
+
+
+def test_cache_hit_returns_same_file_without_running_gmsh(fresh_cache, monkeypatch):
+    first = gmsh_shapes.cylinder(1.0, 0.2, 0.1)
+    mtime = first.stat().st_mtime_ns
+
+    def no_gmsh(*args, **kwargs):
+        raise AssertionError("a cache hit must not run gmsh")
+
+    monkeypatch.setattr(gmsh_shapes, "_write_mesh", no_gmsh)
+    t0 = time.perf_counter()
+    again = gmsh_shapes.generate("cylinder", length=1, radius=0.2, h=0.1)  # ints hash as floats
+    assert time.perf_counter() - t0 < 0.05
+    assert again == first and first.parent == fresh_cache
+    assert first.stat().st_mtime_ns == mtime
+    assert not list(fresh_cache.glob("*.tmp.msh")), "no temporary file may be left behind"
+
+
+def test_cache_key_changes_with_parameters_and_defaults_are_bound():
+    a = gmsh_shapes.cache_path("cylinder", length=1.0, radius=0.2, h=0.1)
+    assert a != gmsh_shapes.cache_path("cylinder", length=1.0, radius=0.2, h=0.05)
+    assert gmsh_shapes.cache_path("cylinder") == gmsh_shapes.cache_path(
+        "cylinder", length=1.0, radius=0.2, h=0.1)
+    assert a.name.startswith("cylinder_") and a.suffix == ".msh"
+    with pytest.raises(ValueError):
+        gmsh_shapes.generate("torus", h=0.1)
+
+
+def test_written_file_is_msh_41():
+    path = gmsh_shapes.box(h=0.5)
+    head = path.read_text().splitlines()[:2]
+    assert head[0] == "$MeshFormat" and head[1].startswith("4.1")
