@@ -1,0 +1,107 @@
+"""Per-cell P1 kinematics in numpy: the part of the math UFL cannot do in closed form.
+
+For P1 elements F is constant per cell, so the runtime can evaluate it from nodal positions,
+take signed SVDs (frames for co-rotated/ARAP/biphasic in 3D), and project element Hessians to
+positive semi-definite for projected Newton — all vectorised over cells.
+
+Membranes work in each cell's rest tangent basis T = [t₁, t₂] (t₁ × t₂ = N, the dolfinx
+CellNormal of the cell's vertex order), where F restricted to the surface is a 3×2 matrix.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# A cell with |σ| below this is treated as collapsed when building frames (no NaN).
+COLLAPSE_EPS = 1e-12
+
+
+def _normalize(v):
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
+
+
+class CellKinematics:
+    def __init__(self, X_cells: np.ndarray, dim: int):
+        """X_cells: (ncells, nodes, 3) rest positions in the cell's dof order."""
+        self.dim = dim
+        E = X_cells[:, 1:] - X_cells[:, :1]                      # (n, dim, 3) rest edges
+        if dim == 3:
+            self.T = np.broadcast_to(np.eye(3), (len(E), 3, 3)).copy()
+            self.N = None
+        else:
+            self.N = _normalize(np.cross(E[:, 0], E[:, 1]))
+            t1 = _normalize(E[:, 0])
+            self.T = np.stack([t1, np.cross(self.N, t1)], axis=2)  # (n, 3, 2)
+        Dm = np.einsum("njk,nik->nji", self.T, E)                 # (n, dim, dim): Dm[:, :, i] = Tᵀ e_i
+        Dm_inv = np.linalg.inv(Dm)
+        # Gradients of the P1 shape functions in tangent coordinates: rows of Dm⁻¹, node 0 = −sum.
+        G = np.empty((len(E), dim + 1, dim))
+        G[:, 1:] = Dm_inv
+        G[:, 0] = -Dm_inv.sum(axis=1)
+        self.G = G
+        self.measure = np.abs(np.linalg.det(Dm)) / (6.0 if dim == 3 else 2.0)
+
+    def F_tangent(self, x_cells: np.ndarray) -> np.ndarray:
+        """(n, 3, dim) deformation gradient from the rest tangent space: Σ_a x_a ⊗ G_a."""
+        return np.einsum("nai,naj->nij", x_cells, self.G)
+
+    def F_full(self, x_cells: np.ndarray) -> np.ndarray:
+        """(n, 3, 3) F as UFL sees it (F N = 0 on membranes)."""
+        return np.einsum("nij,nkj->nik", self.F_tangent(x_cells), self.T)
+
+    # -- signed SVD (Irving et al. 2004 convention) --------------------------------------------
+    def signed_svd(self, x_cells: np.ndarray, reference_normals: np.ndarray | None = None):
+        """Frames U, V (n, 3, 3) and signed σ (n, dim) with U, V rotations (3D) and the
+        reflection carried by the smallest σ. For membranes, U = [u₀, u₁, u₀×u₁] and
+        V = [T v₀, T v₁, N]; σ₁ < 0 when the deformed triangle faces against the reference normal.
+        """
+        Ft = self.F_tangent(x_cells)
+        U, s, Vt = np.linalg.svd(Ft, full_matrices=(self.dim == 3))
+        V = np.swapaxes(Vt, 1, 2)
+        if self.dim == 3:
+            # Push reflections out of U and V into the last (smallest) singular value.
+            fix_u = np.linalg.det(U) < 0
+            U[fix_u, :, 2] *= -1
+            s[fix_u, 2] *= -1
+            fix_v = np.linalg.det(V) < 0
+            V[fix_v, :, 2] *= -1
+            s[fix_v, 2] *= -1
+            return U, V, s
+        # Membrane: make V a rotation of the tangent plane, then sign σ₁ by the reference normal.
+        fix_v = np.linalg.det(V) < 0
+        V[fix_v, :, 1] *= -1
+        U[fix_v, :, 1] *= -1
+        n_ref = self.N if reference_normals is None else reference_normals
+        area_vec = np.cross(Ft[:, :, 0], Ft[:, :, 1])
+        flip = np.einsum("ni,ni->n", area_vec, n_ref) < 0
+        U[flip, :, 1] *= -1
+        s[flip, 1] *= -1
+        U3 = np.concatenate([U, np.cross(U[:, :, 0], U[:, :, 1])[:, :, None]], axis=2)
+        V3 = np.concatenate([np.einsum("nij,njk->nik", self.T, V), self.N[:, :, None]], axis=2)
+        return U3, V3, s
+
+    # -- projected Newton ----------------------------------------------------------------------
+    def restrict(self, H: np.ndarray, cells: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """∂²Ψ/∂F² (n,3,3,3,3) of `cells` → Hessian w.r.t. the 3×dim tangent F, (n, 3·dim, 3·dim).
+
+        On a membrane this drops the directions F N ≠ 0 that P1 displacements cannot reach, so
+        clamping does not remove curvature the element never sees."""
+        T = self.T[cells]
+        Hr = np.einsum("nkjlm,njp,nmq->nkplq", H, T, T)
+        d = 3 * self.dim
+        return Hr.reshape(len(H), d, d)
+
+    @staticmethod
+    def clamp(Hr: np.ndarray) -> np.ndarray:
+        """Eigenvalues clamped at 0 (Teran et al. 2005 / Smith et al. 2019 projection)."""
+        Hs = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
+        w, Q = np.linalg.eigh(Hs)
+        return np.einsum("nij,nj,nkj->nik", Q, np.maximum(w, 0.0), Q)
+
+    def element_matrices(self, Hr: np.ndarray, cells: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(n, 3·nodes, 3·nodes) element stiffness measure · Bᵀ H B in node-major (a, k) order."""
+        G = self.G[cells]
+        d = self.dim
+        H4 = Hr.reshape(len(Hr), 3, d, 3, d)
+        K = np.einsum("nap,nkplq,nbq->nakbl", G, H4, G) * self.measure[cells][:, None, None, None, None]
+        m = 3 * G.shape[1]
+        return K.reshape(len(Hr), m, m)

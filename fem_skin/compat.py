@@ -1,0 +1,129 @@
+"""The one place that knows which dolfinx is installed.
+
+Debian 12 ships dolfinx 0.5.2 (with the Python-3.11 Mesh wrapper backported, so the C++ mesh is
+``msh._mesh``); Debian 13 ships 0.9 (``msh._cpp_object``, basix.ufl elements, ``functionspace``,
+``form_compiler_options``, ``u.x.petsc_vec``). Every other module calls these helpers instead of
+branching on versions.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import ufl
+import dolfinx
+from dolfinx import fem, mesh as dmesh
+import dolfinx.fem.petsc as fpetsc  # 0.9 no longer imports it with dolfinx.fem
+from mpi4py import MPI
+
+VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
+LEGACY = VERSION < (0, 6)
+
+if LEGACY:
+    _FORM_KEYS = ("form_compiler_params", "jit_params")
+else:
+    _FORM_KEYS = ("form_compiler_options", "jit_options")
+    import basix.ufl
+
+
+def coordinate_domain(cell: str, gdim: int = 3) -> ufl.Mesh:
+    """P1 coordinate element for `cell` ("triangle" or "tetrahedron") embedded in `gdim` dimensions."""
+    if LEGACY:
+        return ufl.Mesh(ufl.VectorElement("Lagrange", ufl.Cell(cell, geometric_dimension=gdim), 1))
+    return ufl.Mesh(basix.ufl.element("Lagrange", cell, 1, shape=(gdim,)))
+
+
+def create_mesh(comm: MPI.Comm, cells: np.ndarray, x: np.ndarray, cell: str) -> dmesh.Mesh:
+    """Distributed mesh from arrays given on rank 0 (other ranks' arrays are ignored).
+
+    Passing the full arrays on every rank would duplicate cells, so only rank 0 contributes.
+    Cell-local vertex order is kept, which fixes the sign of manifold normals.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    x = np.asarray(x, dtype=np.float64)
+    if comm.rank != 0:
+        cells, x = cells[:0], x[:0]
+    domain = coordinate_domain(cell, 3)
+    if LEGACY:
+        return dmesh.create_mesh(comm, cells, x, domain)
+    return dmesh.create_mesh(comm, cells, x, domain)
+
+
+def cpp_mesh(msh):
+    return msh._mesh if LEGACY else msh._cpp_object
+
+
+def _as_2d(adj, n: int) -> np.ndarray:
+    arr = adj.array if hasattr(adj, "array") and not isinstance(adj, np.ndarray) else adj
+    return np.asarray(arr).reshape(n, -1)
+
+
+def num_cells(msh, ghosts: bool = True) -> int:
+    imap = msh.topology.index_map(msh.topology.dim)
+    return imap.size_local + (imap.num_ghosts if ghosts else 0)
+
+
+def cell_nodes(msh) -> np.ndarray:
+    """(num local cells incl. ghosts, nodes per cell) geometry node indices."""
+    return _as_2d(msh.geometry.dofmap, num_cells(msh))
+
+
+def cell_dofs(V) -> np.ndarray:
+    """(num local cells incl. ghosts, dofs per cell) block dof indices of space V."""
+    return _as_2d(V.dofmap.list, num_cells(V.mesh))
+
+
+def function_space(msh, family: str, degree: int, shape: tuple = ()):
+    if LEGACY:
+        if shape == ():
+            return fem.FunctionSpace(msh, (family, degree))
+        if len(shape) == 1:
+            return fem.VectorFunctionSpace(msh, (family, degree), dim=shape[0])
+        return fem.TensorFunctionSpace(msh, (family, degree), shape=shape)
+    return fem.functionspace(msh, (family, degree, shape) if shape else (family, degree))
+
+
+def petsc_vec(u: fem.Function):
+    return u.vector if LEGACY else u.x.petsc_vec
+
+
+def form(ufl_form, **compile_options):
+    """Compile a UFL form once (cached on disk by signature)."""
+    compiled = fem.form(ufl_form, **({_FORM_KEYS[0]: compile_options} if compile_options else {}))
+    # ffcx calls logging.basicConfig(); the first cffi build leaves the root logger at INFO.
+    logging.getLogger().setLevel(logging.WARNING)
+    return compiled
+
+
+def expression(expr, V):
+    pts = V.element.interpolation_points
+    pts = pts() if callable(pts) else pts
+    return fem.Expression(expr, pts)
+
+
+def eval_expression(expr: fem.Expression, msh, cells: np.ndarray) -> np.ndarray:
+    if LEGACY:
+        return expr.eval(cells)
+    return expr.eval(msh, cells)
+
+
+def model_to_mesh(model, comm, rank: int = 0, gdim: int = 3):
+    from dolfinx.io import gmshio
+    out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    return out[0], out[1], out[2]
+
+
+def write_meshtags(xdmf, tags, msh):
+    if LEGACY:
+        xdmf.write_meshtags(tags)
+    else:
+        xdmf.write_meshtags(tags, msh.geometry)
+
+
+def input_node_index(msh) -> np.ndarray:
+    """Geometry node -> row of the input point array."""
+    return np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
+
+
+def original_cell_index(msh) -> np.ndarray:
+    return np.asarray(msh.topology.original_cell_index, dtype=np.int64)

@@ -1,0 +1,167 @@
+"""Simulation meshes: a distributed dolfinx mesh plus the input-order maps every layer needs.
+
+Meshes come from numpy arrays (tests, procedural surfaces), meshio-readable files with cell tags,
+or the gmsh generators in ``meshes/``. Arrays are given on rank 0 and distributed; region tags,
+painted vertex data and attachment sets are kept in input order and mapped through
+``original_cell_index`` / ``input_global_indices``, which works the same on any number of ranks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_skin import compat
+
+CELL_NAMES = {4: "tetrahedron", 3: "triangle"}
+
+
+@dataclass
+class MeshData:
+    """A mesh in input order, before distribution (held on every rank; only rank 0's counts)."""
+    points: np.ndarray
+    cells: np.ndarray
+    cell_tags: np.ndarray
+    facets: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
+    facet_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    names: dict = field(default_factory=dict)       # region / group name -> tag
+    point_data: dict = field(default_factory=dict)  # name -> (npoints,) or (npoints, k)
+    source: str = "<arrays>"
+
+    @property
+    def kind(self) -> str:
+        return "tet" if self.cells.shape[1] == 4 else "membrane"
+
+    def group_vertices(self, name: str) -> np.ndarray:
+        """Input vertex ids of a named facet group (or of the cells of a named region)."""
+        if name not in self.names:
+            raise KeyError(f"{self.source}: no group named {name!r}; groups: {sorted(self.names)}")
+        tag = self.names[name]
+        sel = [self.facets[self.facet_tags == tag], self.cells[self.cell_tags == tag]]
+        return np.unique(np.concatenate([s.ravel() for s in sel]).astype(np.int64))
+
+
+def orient(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Tets with positive volume (vertex order swapped where det < 0)."""
+    cells = cells.copy()
+    if cells.shape[1] == 4:
+        d = points[cells[:, 1:]] - points[cells[:, :1]]
+        neg = np.linalg.det(d) < 0
+        cells[neg] = cells[neg][:, [0, 2, 1, 3]]
+    return cells
+
+
+def read_meshio(path: str | Path) -> MeshData:
+    """A meshio-readable file: the highest-dimensional cells, their tags (gmsh:physical, or any
+    integer cell data), boundary triangles with tags, and gmsh field names."""
+    import meshio
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"mesh file {path} does not exist")
+    mm = meshio.read(path)
+    kind = "tetra" if "tetra" in mm.cells_dict else "triangle"
+    if kind not in mm.cells_dict:
+        raise ValueError(f"{path}: has neither tetra nor triangle cells")
+    cells = mm.cells_dict[kind].astype(np.int64)
+    tags = np.zeros(len(cells), np.int32)
+    for key, data in mm.cell_data_dict.items():
+        if kind in data and np.issubdtype(np.asarray(data[kind]).dtype, np.integer):
+            tags = np.asarray(data[kind], np.int32)
+            break
+    facets = np.zeros((0, 3), np.int64)
+    ftags = np.zeros(0, np.int32)
+    if kind == "tetra" and "triangle" in mm.cells_dict:
+        facets = mm.cells_dict["triangle"].astype(np.int64)
+        ftags = np.asarray(mm.cell_data_dict.get("gmsh:physical", {}).get("triangle",
+                                                                           np.zeros(len(facets))), np.int32)
+    names = {name: int(tag) for name, (tag, _dim) in getattr(mm, "field_data", {}).items()}
+    used = np.unique(cells)
+    remap = -np.ones(len(mm.points), np.int64)
+    remap[used] = np.arange(len(used))
+    keep = np.all(remap[facets] >= 0, axis=1) if len(facets) else np.zeros(0, bool)
+    points = np.asarray(mm.points, np.float64)[used]
+    if points.shape[1] == 2:
+        points = np.column_stack([points, np.zeros(len(points))])
+    return MeshData(points, orient(points, remap[cells]), tags, remap[facets[keep]], ftags[keep],
+                    names, {k: np.asarray(v)[used] for k, v in mm.point_data.items()}, str(path))
+
+
+class SimMesh:
+    """The distributed dolfinx mesh of a MeshData, with its P1 displacement space."""
+
+    def __init__(self, data: MeshData, comm: MPI.Comm = MPI.COMM_WORLD):
+        self.data = data
+        self.comm = comm
+        self.kind = data.kind
+        self.dim = 3 if self.kind == "tet" else 2
+        if comm.rank == 0 and not np.all(np.isfinite(data.points)):
+            raise ValueError(f"{data.source}: non-finite vertex coordinates")
+        self.msh = compat.create_mesh(comm, data.cells, data.points, CELL_NAMES[data.cells.shape[1]])
+        self.V = compat.function_space(self.msh, "Lagrange", 1, (3,))
+        self.num_cells_owned = compat.num_cells(self.msh, ghosts=False)
+        self.num_cells = compat.num_cells(self.msh)
+        self.cell_input = compat.original_cell_index(self.msh)
+        tags = comm.bcast(np.asarray(data.cell_tags) if comm.rank == 0 else None, root=0)
+        self.cell_tags = np.asarray(tags)[self.cell_input]
+        self.names = comm.bcast(dict(data.names) if comm.rank == 0 else None, root=0)
+        # P1 vector dofs follow the cell vertex order of the geometry dofmap.
+        self.cell_dofs = compat.cell_dofs(self.V)
+        geo = compat.cell_nodes(self.msh)
+        node_input = compat.input_node_index(self.msh)
+        imap = self.V.dofmap.index_map
+        self.num_dofs_owned = imap.size_local
+        self.num_dofs = imap.size_local + imap.num_ghosts
+        self.dof_input = np.empty(self.num_dofs, np.int64)
+        self.dof_input[self.cell_dofs.ravel()] = node_input[geo.ravel()]
+        self.X = np.empty((self.num_dofs, 3))
+        self.X[self.cell_dofs.ravel()] = self.msh.geometry.x[geo.ravel()]
+
+    def dofs_of_input_vertices(self, input_ids: np.ndarray) -> np.ndarray:
+        """Local (block) dofs whose input vertex is in `input_ids`, ghosts included."""
+        return np.flatnonzero(np.isin(self.dof_input, np.asarray(input_ids))).astype(np.int32)
+
+    def point_field(self, name: str) -> np.ndarray:
+        """Painted per-vertex data from the mesh file, in local dof order."""
+        pd = self.comm.bcast(self.data.point_data.get(name) if self.comm.rank == 0 else None, root=0)
+        if pd is None:
+            raise KeyError(f"{self.data.source}: no point data named {name!r}")
+        return np.asarray(pd)[self.dof_input]
+
+    def region_cells(self, tag: int | None) -> np.ndarray:
+        if tag is None:
+            return np.arange(self.num_cells, dtype=np.int32)
+        return np.flatnonzero(self.cell_tags == tag).astype(np.int32)
+
+
+# -- structured grids for tests and examples (no gmsh needed) ------------------------------------
+
+def grid_box(n: tuple[int, int, int], size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0)) -> MeshData:
+    """A box split into 6 tets per hexahedron (Kuhn split: conforming, no orientation issues)."""
+    nx, ny, nz = n
+    xs = [np.linspace(o, o + s, m + 1) for o, s, m in zip(origin, size, n)]
+    P = np.stack(np.meshgrid(*xs, indexing="ij"), -1).reshape(-1, 3)
+    idx = np.arange(len(P)).reshape(nx + 1, ny + 1, nz + 1)
+    c = np.stack([idx[i:i + nx, j:j + ny, k:k + nz].ravel()
+                  for i in (0, 1) for j in (0, 1) for k in (0, 1)], 1)  # corner (i,j,k) = 4i+2j+k
+    paths = [(1, 2), (2, 1), (1, 4), (4, 1), (2, 4), (4, 2)]
+    tets = []
+    for a, b in paths:
+        tets.append(np.stack([c[:, 0], c[:, a], c[:, a + b], c[:, 7]], 1))
+    tets = orient(P, np.concatenate(tets))
+    return MeshData(P, tets, np.ones(len(tets), np.int32), names={"body": 1}, source="grid_box")
+
+
+def grid_sheet(n: tuple[int, int], size=(1.0, 1.0), origin=(0.0, 0.0)) -> MeshData:
+    """A flat sheet in the z = 0 plane, triangles oriented with normal +z."""
+    nx, ny = n
+    xs = np.linspace(origin[0], origin[0] + size[0], nx + 1)
+    ys = np.linspace(origin[1], origin[1] + size[1], ny + 1)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    P = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    idx = np.arange(len(P)).reshape(nx + 1, ny + 1)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return MeshData(P, tris, np.ones(len(tris), np.int32), names={"skin": 1}, source="grid_sheet")

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Idempotent set-up on Debian 12/13 as root: Debian's FEniCSx stack from apt, then a venv on
+# /usr/bin/python3 that sees those packages, with the project installed editable.
+# A second run with everything in place only checks and returns (about a second).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(python3-dolfinx python3-gmsh python3-meshio python3-scipy python3-matplotlib
+              python3-numba python3-pytest python3-tqdm python3-venv python3-h5py python3-setuptools
+              openmpi-bin)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+    echo "[install] apt packages missing: ${missing[*]}"
+    if [ "$(id -u)" -ne 0 ]; then
+        echo "[install] run as root (or install them yourself): apt-get install ${missing[*]}" >&2
+        exit 1
+    fi
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# The first python3 on PATH may be another interpreter that cannot import Debian's dolfinx.
+PY=/usr/bin/python3
+# A stray PETSC_DIR breaks dolfinx.pth.
+unset PETSC_DIR || true
+if [ ! -x .venv/bin/python ]; then
+    echo "[install] creating .venv on $PY with system site packages"
+    "$PY" -m venv --system-site-packages .venv
+fi
+# Pin Debian's numpy so no wheel can replace it (a numpy 2 wheel breaks dolfinx and petsc4py).
+echo "numpy==$("$PY" -c 'import numpy; print(numpy.__version__)')" > constraints.txt
+VENV_PY="$PWD/.venv/bin/python"
+# Check from another folder: the checkout itself is on sys.path when run from here.
+if ! (cd / && "$VENV_PY" -c "import fem_skin, forms, meshes" 2>/dev/null); then
+    echo "[install] installing fem_skin (editable)"
+    .venv/bin/pip install -q --no-deps --no-build-isolation -c constraints.txt -e .
+fi
+.venv/bin/python -c "import dolfinx, fem_skin; print('[install] ok: dolfinx', dolfinx.__version__)"
