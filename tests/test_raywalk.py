@@ -297,3 +297,52 @@ def test_rigidly_moving_surface_keeps_anchors_fixed_in_barycentric_terms():
         assert (res.stop == rw.INSIDE).all()
     np.testing.assert_array_equal(f, f0)
     np.testing.assert_allclose(b, b0, atol=1e-8)
+
+
+# --- self-intersection: projection jumps to the other leaf, the walk does not -----------------------------------
+
+def over_closed_fold(n_y=5):
+    """Connected strip whose profile (x, z) folds back through itself: leaf B passes through leaf A.
+
+    Profile: leaf A (-1,0)->(0,0), connector (0,0)->(0.3,0.3), leaf B (0.3,0.3)->(-0.8,-0.3); leaf B crosses
+    the plane of leaf A at x = -0.25. Extruded along y in [0, 1]. Face labels: 0 = A, 1 = connector, 2 = B.
+    """
+    corners = np.array([[-1.0, 0.0], [0.0, 0.0], [0.3, 0.3], [-0.8, -0.3]])
+    counts = [7, 3, 9]
+    prof, seg_of_cell = [corners[0]], []
+    for s, m in enumerate(counts):
+        for k in range(1, m + 1):
+            prof.append(corners[s] + (corners[s + 1] - corners[s]) * k / m)
+            seg_of_cell.append(s)
+    prof = np.array(prof)
+    _, F, U = grid(len(prof) - 1, n_y)
+    iu = np.rint(U[:, 0] * (len(prof) - 1)).astype(int)
+    X = np.column_stack([prof[iu, 0], U[:, 1], prof[iu, 1]])
+    cell = np.arange(len(F)) // 2 % (len(prof) - 1)
+    return X, F, np.array(seg_of_cell)[cell]
+
+
+def test_self_intersecting_fold_projection_jumps_to_wrong_leaf_but_walk_stays_on_its_leaf():
+    from fem_skin.closest_point import closest_point
+
+    X, F, leaf = over_closed_fold()
+    surf = KinematicSurface.from_arrays(F, X, source="over-closed fold")  # valid: intersection is allowed
+    rng = np.random.default_rng(7)
+    n = 60
+    a_faces = np.flatnonzero(leaf == 0)
+    # anchors on leaf A where leaf B passes just above it
+    x0 = np.column_stack([rng.uniform(-0.21, -0.15, n), rng.uniform(0.2, 0.8, n), np.zeros(n)])
+    A_cells = [locate_on_grid(X[:, :2], F[a_faces], p) for p in x0[:, :2]]
+    f0 = a_faces[np.array([c[0][0] for c in A_cells])]
+    b0 = np.array([c[1][0] for c in A_cells])
+    np.testing.assert_allclose(surf.point(f0, b0, 0), x0, atol=1e-14)
+    slide = np.column_stack([rng.uniform(-0.03, 0.03, n), rng.uniform(-0.03, 0.03, n), np.zeros(n)])
+    h = 0.04
+    skin = x0 + slide + h * surf.face_normals(0)[f0]  # face normal of leaf A is +z
+    walked = rw.walk_to(X, F, surf.neighbors, f0, b0, skin)
+    projected = closest_point(X, F, skin)
+    assert (leaf[projected.face] == 2).all()   # projection jumps to leaf B (closer than h)
+    assert (projected.distance < h).all()
+    assert (leaf[walked.face] == 0).all()      # the walk follows adjacency: stays on leaf A
+    assert (walked.stop == rw.INSIDE).all()
+    np.testing.assert_allclose(end_points(X, F, walked), x0 + slide, atol=1e-12)
