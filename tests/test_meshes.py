@@ -214,3 +214,134 @@ def test_written_file_is_msh_41():
     path = gmsh_shapes.box(h=0.5)
     head = path.read_text().splitlines()[:2]
     assert head[0] == "$MeshFormat" and head[1].startswith("4.1")
+
+
+# ----------------------------------------------------------------------------------------------
+# Procedural animated surfaces
+# ----------------------------------------------------------------------------------------------
+
+from meshes import procedural  # noqa: E402
+
+
+def edge_lengths(surface, frame):
+    e = surface.edges()
+    p = surface.frames[frame]
+    return np.linalg.norm(p[e[:, 1]] - p[e[:, 0]], axis=1)
+
+
+def test_rigid_motion_preserves_all_pairwise_distances():
+    base = procedural.folded_sheet(n=6, angles=[90.0])
+    s = procedural.rigid_motion(base.faces, base.frames[0], nframes=12, axis=(1.0, 2.0, 0.5),
+                                angle_per_frame=0.37, velocity=(0.3, -0.1, 0.2))
+    d0 = np.linalg.norm(s.frames[0][:, None] - s.frames[0][None], axis=2)
+    for k in range(s.nframes):
+        dk = np.linalg.norm(s.frames[k][:, None] - s.frames[k][None], axis=2)
+        assert np.abs(dk - d0).max() < 1e-12
+    assert np.abs(s.frames[-1] - s.frames[0]).max() > 1.0  # it did move
+
+
+def test_folded_sheet_is_developable_in_every_frame():
+    s = procedural.folded_sheet(n=20, nframes=25)
+    assert s.faces.dtype == np.int64 and s.frames.dtype == np.float64
+    assert len(s.faces) == 4 * 20 * 20
+    rest = np.concatenate([s.info["rest_uv"], np.zeros((s.nverts, 1))], axis=1)
+    e = s.edges()
+    flat = np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1)
+    for k in range(s.nframes):
+        assert np.abs(edge_lengths(s, k) - flat).max() < 1e-12
+    assert s.info["angles_deg"][0] == 180.0 and s.info["angles_deg"][-1] < 0.0
+    n_flat = procedural.face_normals(s.faces, s.frames[0])
+    assert (n_flat[:, 2] > 0).all(), "flat sheet normals are +z"
+    assert set(np.unique(s.labels)) == {0, 1}
+
+
+def _right_leaf_side_of_left_leaf(s, k):
+    """Signed distance of the right leaf's vertices to the left leaf's plane, measured along the
+    left leaf's (consistently oriented) normal: positive inside the wedge."""
+    left = s.faces[s.labels == 0]
+    n = procedural.face_normals(left, s.frames[k]).mean(axis=0)
+    n /= np.linalg.norm(n)
+    right = np.unique(s.faces[s.labels == 1])
+    right = right[s.info["rest_uv"][right, 0] > 0.5]  # away from the hinge line
+    return (s.frames[k][right] - s.frames[k][left[0, 0]]) @ n
+
+
+def test_folded_sheet_leaves_interpenetrate_when_over_closed():
+    s = procedural.folded_sheet(n=10, angles=[90.0, 30.0, 2.0, -10.0, -30.0])
+    for k, theta in enumerate(s.info["angles_deg"]):
+        side = _right_leaf_side_of_left_leaf(s, k)
+        if theta > 0:
+            assert (side > 0).all(), "an open wedge keeps each leaf on the other's inner side"
+        else:
+            assert (side < 0).all(), "over-closed: the right leaf has passed through the left"
+
+
+def test_intersection_check_finds_crossing_triangles_only():
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    a = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    crossing = np.array([[0.2, 0.2, -0.5], [0.2, 0.2, 0.5], [0.9, 0.9, 0.5]])
+    assert len(procedural.intersecting_face_pairs(faces, np.vstack([a, crossing]))) == 1
+    assert len(procedural.intersecting_face_pairs(faces, np.vstack([a, crossing + 2.0]))) == 0
+
+
+def test_bent_tube_normals_outward_and_inner_side_self_intersects_only_when_tight():
+    loose = procedural.bent_tube(radius=0.25, bend_radius=0.6, angles=[0.0, 90.0, 150.0],
+                                 n_around=32, n_along=60)
+    tight = procedural.bent_tube(radius=0.25, bend_radius=0.1, angles=[0.0, 150.0],
+                                 n_around=32, n_along=60)
+    rest = loose.frames[0]
+    centre = procedural.face_normals(loose.faces, rest)
+    radial = rest[loose.faces].mean(axis=1) * np.array([0.0, 1.0, 1.0])
+    assert (np.einsum("ij,ij->i", centre, radial) > 0).all()
+    # A rigid cross-section keeps the circumference; the centre line keeps its length.
+    for s in (loose, tight):
+        for k in range(s.nframes):
+            ring = s.frames[k][:32]
+            assert np.linalg.norm(ring - ring.mean(axis=0), axis=1) == pytest.approx(0.25)
+    for k in range(loose.nframes):
+        assert len(procedural.intersecting_face_pairs(loose.faces, loose.frames[k])) == 0
+    assert len(procedural.intersecting_face_pairs(tight.faces, tight.frames[0])) == 0
+    assert len(procedural.intersecting_face_pairs(tight.faces, tight.frames[1])) > 0
+
+
+@pytest.fixture(scope="module")
+def raccoon():
+    return procedural.raccoon_limb(nframes=41)
+
+
+def test_raccoon_limb_size_finite_and_closed_with_outward_normals(raccoon):
+    s = raccoon
+    assert 18000 <= len(s.faces) <= 20000
+    assert s.faces.dtype == np.int64 and s.frames.shape == (41, s.nverts, 3)
+    assert np.isfinite(s.frames).all()
+    # Closed and consistently oriented: every edge is shared by exactly two faces, and the
+    # enclosed volume is positive.
+    e = np.sort(np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]]), 1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    assert (counts == 2).all()
+    assert procedural.signed_volume(s.faces, s.info["rest"]) > 0
+    assert set(np.unique(s.labels)) == {0, 1}
+
+
+def test_raccoon_limb_moves_several_edge_lengths_per_frame_with_bounded_distortion(raccoon):
+    s = raccoon
+    h = s.info["mean_edge"]
+    step = np.linalg.norm(np.diff(s.frames, axis=0), axis=2)
+    assert step.mean(axis=1).min() > 2.0 * h, "every frame moves the mesh several edge lengths"
+    assert s.info["bend_deg"].max() > 150.0
+    e = s.edges()
+    rest = s.info["rest"]
+    L0 = np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1)
+    ratio = np.linalg.norm(s.frames[:, e[:, 1]] - s.frames[:, e[:, 0]], axis=2) / L0
+    assert ratio.min() > 0.02 and ratio.max() < 3.5
+
+
+def test_raccoon_limb_self_intersects_at_peak_bend_and_not_at_rest(raccoon):
+    s = raccoon
+    assert len(procedural.intersecting_face_pairs(s.faces, s.frames[0])) == 0
+    peak = s.info["peak_frames"][0]
+    pairs = procedural.intersecting_face_pairs(s.faces, s.frames[peak])
+    assert len(pairs) > 100
+    # Most crossings are the leg passing into the torso, not only the crease folding on itself.
+    lab = s.labels[pairs]
+    assert (lab[:, 0] != lab[:, 1]).sum() > 0.5 * len(pairs)
