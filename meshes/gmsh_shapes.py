@@ -18,8 +18,10 @@ The geometry follows muscle-and-flesh.md section 8 (fusiform loft, fragment-conf
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import inspect
+import io
 import json
 import math
 import os
@@ -109,7 +111,9 @@ def load(path) -> MeshArrays:
     """
     import meshio
 
-    mesh = meshio.read(str(path))
+    # meshio 5.0's msh reader prints a blank line per file; keep callers' output clean.
+    with contextlib.redirect_stdout(io.StringIO()):
+        mesh = meshio.read(str(path))
     tets, cell_tags = _cells_of_type(mesh, "tetra")
     facets, facet_tags = _cells_of_type(mesh, "triangle")
 

@@ -288,7 +288,7 @@ def bent_tube(radius: float = 0.25, length: float = 4.0, bend_radius: float = 0.
         frames[k] = _wrap_round_circle(x, oy, oz, bend_radius, ph)
     labels = (x[faces].mean(axis=1) > 0).astype(np.int64)
     info = dict(angles_deg=np.degrees(phi), radius=radius, bend_radius=bend_radius,
-                rest=frames[0].copy() if np.isclose(phi[0], 0.0) else None)
+                rest=_wrap_round_circle(x, oy, oz, bend_radius, 0.0))
     return AnimatedSurface(faces, frames, labels, info)
 
 
@@ -300,13 +300,11 @@ def _wrap_round_circle(x, oy, oz, bend_radius, phi):
     tangent = np.stack([np.cos(theta), np.sin(theta), np.zeros_like(theta)], axis=1)
     inward = np.stack([-np.sin(theta), np.cos(theta), np.zeros_like(theta)], axis=1)
     centre_arc = np.array([-half, bend_radius, 0.0])
-    on_arc = centre_arc + bend_radius * np.stack(
+    c = centre_arc + bend_radius * np.stack(
         [np.sin(theta), -np.cos(theta), np.zeros_like(theta)], axis=1)
-    before = x < -half
-    after = x > half
-    c = on_arc
-    c[before] = np.stack([x[before], 0 * x[before], 0 * x[before]], axis=1)
-    c[after] = on_arc[after] + (x[after] - half)[:, None] * tangent[after]
+    before, after = x < -half, x > half
+    c[before] = np.stack([x[before], np.zeros(before.sum()), np.zeros(before.sum())], axis=1)
+    c[after] += (x[after] - half)[:, None] * tangent[after]  # straight on past the arc's end
     return c + oy[:, None] * inward + oz[:, None] * np.array([0.0, 0.0, 1.0])
 
 
