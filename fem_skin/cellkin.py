@@ -38,6 +38,12 @@ class CellKinematics:
         G[:, 1:] = Dm_inv
         G[:, 0] = -Dm_inv.sum(axis=1)
         self.G = G
+        # B maps nodal displacements (a, l) to tangent-F entries (k, p): δ_kl G[a, p].
+        nodes = dim + 1
+        B = np.zeros((len(E), 3, dim, nodes, 3))
+        for k in range(3):
+            B[:, k, :, :, k] = np.swapaxes(G, 1, 2)
+        self.B = B.reshape(len(E), 3 * dim, 3 * nodes)
         self.measure = np.abs(np.linalg.det(Dm)) / (6.0 if dim == 3 else 2.0)
 
     def F_tangent(self, x_cells: np.ndarray) -> np.ndarray:
@@ -85,10 +91,11 @@ class CellKinematics:
 
         On a membrane this drops the directions F N ≠ 0 that P1 displacements cannot reach, so
         clamping does not remove curvature the element never sees."""
+        if self.dim == 3:
+            return H.reshape(len(H), 9, 9)
         T = self.T[cells]
-        Hr = np.einsum("nkjlm,njp,nmq->nkplq", H, T, T)
-        d = 3 * self.dim
-        return Hr.reshape(len(H), d, d)
+        Hr = np.einsum("nkjlm,njp,nmq->nkplq", H, T, T, optimize=True)
+        return Hr.reshape(len(H), 6, 6)
 
     @staticmethod
     def clamp(Hr: np.ndarray) -> np.ndarray:
@@ -99,9 +106,5 @@ class CellKinematics:
 
     def element_matrices(self, Hr: np.ndarray, cells: np.ndarray | slice = slice(None)) -> np.ndarray:
         """(n, 3·nodes, 3·nodes) element stiffness measure · Bᵀ H B in node-major (a, k) order."""
-        G = self.G[cells]
-        d = self.dim
-        H4 = Hr.reshape(len(Hr), 3, d, 3, d)
-        K = np.einsum("nap,nkplq,nbq->nakbl", G, H4, G) * self.measure[cells][:, None, None, None, None]
-        m = 3 * G.shape[1]
-        return K.reshape(len(Hr), m, m)
+        B = self.B[cells]
+        return np.swapaxes(B, 1, 2) @ Hr @ B * self.measure[cells][:, None, None]

@@ -48,7 +48,7 @@ def has_igl() -> bool:
     return _igl is not None
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def closest_on_segment(p, a, b, ia, ib, out):
     """Closest point of segment ab to p; writes barycentric weights into out[ia], out[ib]; returns dist^2."""
     ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
@@ -128,10 +128,10 @@ def closest_on_triangle(p, a, b, c, out):
     return q0 * q0 + q1 * q1 + q2 * q2
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _best_of_candidates(X, faces, P, ptr, idx, out_face, out_bary, out_d2):
-    for q in numba.prange(P.shape[0]):
-        tmp = np.empty(3)
+    tmp = np.empty(3)
+    for q in range(P.shape[0]):
         best = np.inf
         for k in range(ptr[q], ptr[q + 1]):
             f = idx[k]

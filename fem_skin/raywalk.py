@@ -88,7 +88,7 @@ class WalkResult:
 
 # --- geometry helpers (numba) ----------------------------------------------------------------------------------
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def canonical_face_frame(X, faces, f, frame):
     """Thin QR of the edge matrix [e1, e2] of face f (reference §4).
 
@@ -118,7 +118,7 @@ def canonical_face_frame(X, faces, f, frame):
     return True
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def vector_into_face_plane(frame, v):
     """2D coordinates Q^T v of a 3D vector (its normal component is dropped)."""
     s0 = frame[0] * v[0] + frame[1] * v[1] + frame[2] * v[2]
@@ -126,7 +126,7 @@ def vector_into_face_plane(frame, v):
     return s0, s1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def cartesian_step_to_barycentric(frame, s0, s1, delta):
     """Barycentric displacement of a 2D step: back-substitute R (d1, d2) = s, d0 = -d1 - d2 (§4 item 4)."""
     d2 = s1 / frame[8]
@@ -136,7 +136,7 @@ def cartesian_step_to_barycentric(frame, s0, s1, delta):
     delta[2] = d2
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def clamp_renormalise(beta):
     s = 0.0
     for i in range(3):
@@ -179,13 +179,17 @@ def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
 
 @numba.njit(cache=True)
 def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, max_faces,
-             stamp, tag, frame, delta):
-    """Walk a single anchor in place (beta is modified). Returns (face, stop, faces_crossed, length)."""
+             stamp, tag, frame, delta, dhat, drem):
+    """Walk a single anchor in place (beta is modified). Returns (face, stop, faces_crossed, length).
+
+    dhat, drem: work arrays (3,) for the unit drive direction and the remaining displacement.
+    """
     dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     if not (dn > 0.0):
         return f, INSIDE, 0, 0.0
-    dhat = d / dn
-    drem = d.copy()
+    for k in range(3):
+        dhat[k] = d[k] / dn
+        drem[k] = d[k]
     # step 0: start on a vertex -> pick the incident face whose wedge contains the direction
     nzero = 0
     vloc = -1
@@ -303,29 +307,30 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
             return f, MAX_ITERS, crossed, length
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, preserve_length,
-              max_faces, nchunks, out_face, out_bary, out_stop, out_crossed, out_length):
+              max_faces, out_face, out_bary, out_stop, out_crossed, out_length):
+    # A serial loop: parallel=True measured no faster on this workload (memory-bound, ~1 us per anchor)
+    # and costs ~20 s of extra compile time.
     n = start_face.shape[0]
-    nf = faces.shape[0]
-    chunk = (n + nchunks - 1) // nchunks
-    for c in numba.prange(nchunks):
-        stamp = np.zeros(nf, dtype=np.int64)  # visited marks: stamp[f] == tag for this anchor's walk
-        frame = np.empty(9)
-        delta = np.empty(3)
-        beta = np.empty(3)
-        for a in range(c * chunk, min(n, (c + 1) * chunk)):
-            for i in range(3):
-                beta[i] = start_bary[a, i]
-            clamp_renormalise(beta)
-            f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
-                                                disp[a], preserve_length, max_faces, stamp, a + 1,
-                                                frame, delta)
-            out_face[a] = f
-            out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
-            out_stop[a] = stop
-            out_crossed[a] = crossed
-            out_length[a] = length
+    stamp = np.zeros(faces.shape[0], dtype=np.int64)  # visited marks: stamp[f] == a + 1 in walk a
+    frame = np.empty(9)
+    delta = np.empty(3)
+    beta = np.empty(3)
+    dhat = np.empty(3)
+    drem = np.empty(3)
+    for a in range(n):
+        for i in range(3):
+            beta[i] = start_bary[a, i]
+        clamp_renormalise(beta)
+        f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
+                                            disp[a], preserve_length, max_faces, stamp, a + 1,
+                                            frame, delta, dhat, drem)
+        out_face[a] = f
+        out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
+        out_stop[a] = stop
+        out_crossed[a] = crossed
+        out_length[a] = length
 
 
 def vertex_face_incidence(faces: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
@@ -371,10 +376,9 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
     out_stop = np.empty(n, np.int8)
     out_crossed = np.empty(n, np.int64)
     out_length = np.empty(n)
-    nchunks = max(1, min(n, 4 * numba.get_num_threads()))
     if n:
         _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, bool(preserve_length),
-                  int(max_faces), nchunks, out_face, out_bary, out_stop, out_crossed, out_length)
+                  int(max_faces), out_face, out_bary, out_stop, out_crossed, out_length)
     return WalkResult(out_face, out_bary, out_stop, out_crossed, out_length)
 
 

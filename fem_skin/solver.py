@@ -44,7 +44,7 @@ class SolverOptions:
     atol: float = 1e-10
     stol: float = 1e-14
     max_iterations: int = 50
-    projected_newton: bool = False
+    projected_newton: bool = True    # robust default: exact SNH tangents go indefinite under large load steps
     petsc_options: dict = field(default_factory=dict)
 
 

@@ -1,0 +1,126 @@
+"""Outputs: XDMF time series, stats.json and PNG renders, written so that an interrupted run
+leaves no half-written file (everything goes to a hidden staging folder first and is moved into
+place when complete)."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+
+class StagedOutput:
+    """Files are written under DIR/.partial-<pid>/ and moved into DIR by `commit()`."""
+
+    def __init__(self, out_dir: str | Path, comm: MPI.Comm):
+        self.comm = comm
+        self.final = Path(out_dir)
+        tag = comm.bcast(os.getpid() if comm.rank == 0 else None, root=0)
+        self.stage = self.final / f".partial-{tag}"
+        if comm.rank == 0:
+            self.stage.mkdir(parents=True, exist_ok=True)
+        comm.barrier()
+
+    def path(self, name: str) -> Path:
+        return self.stage / name
+
+    def commit(self) -> list[Path]:
+        self.comm.barrier()
+        moved = []
+        if self.comm.rank == 0:
+            for f in sorted(self.stage.iterdir()):
+                dest = self.final / f.name
+                if dest.is_dir():
+                    shutil.rmtree(dest)
+                os.replace(f, dest)
+                moved.append(dest)
+            self.stage.rmdir()
+        self.comm.barrier()
+        return self.comm.bcast(moved, root=0)
+
+    def abort(self):
+        self.comm.barrier()
+        if self.comm.rank == 0:
+            shutil.rmtree(self.stage, ignore_errors=True)
+
+
+def write_json(path: Path, data, comm: MPI.Comm):
+    if comm.rank == 0:
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(json.dumps(data, indent=1, default=_jsonable))
+        os.replace(tmp, path)
+
+
+def _jsonable(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def gather_input_order(mesh, values: np.ndarray) -> np.ndarray | None:
+    """Per-dof values (local blocks) → array in input vertex order on rank 0 (None elsewhere)."""
+    n_owned = mesh.num_dofs_owned
+    ids = mesh.dof_input[:n_owned]
+    parts = mesh.comm.gather((ids, np.asarray(values)[:n_owned]), root=0)
+    if mesh.comm.rank != 0:
+        return None
+    n = max(int(p[0].max()) + 1 if len(p[0]) else 0 for p in parts)
+    out = np.zeros((n,) + np.asarray(values).shape[1:])
+    for i, v in parts:
+        out[i] = v
+    return out
+
+
+def boundary_triangles(cells: np.ndarray) -> np.ndarray:
+    """Surface triangles of a tet mesh (faces used once), or the triangles themselves."""
+    if cells.shape[1] == 3:
+        return cells
+    faces = np.concatenate([cells[:, [1, 2, 3]], cells[:, [0, 3, 2]],
+                            cells[:, [0, 1, 3]], cells[:, [0, 2, 1]]])
+    key = np.sort(faces, axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return faces[counts[inv.ravel()] == 1]
+
+
+def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str,
+               color: np.ndarray | None = None, view=(25.0, -60.0), label: str = "",
+               overlays=()):
+    """A shaded 3D view of a surface, optionally coloured by a per-vertex field."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(6.4, 5.2), dpi=110)
+    ax = fig.add_subplot(111, projection="3d")
+    tri = points[triangles]
+    if color is None:
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        shade = 0.35 + 0.65 * np.abs(n @ np.array([0.3, -0.4, 0.86]))
+        fc = plt.cm.bone(0.25 + 0.6 * shade)
+        coll = Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0)
+    else:
+        face_val = np.asarray(color)[triangles].mean(axis=1)
+        norm = plt.Normalize(np.nanmin(face_val), np.nanmax(face_val) + 1e-300)
+        coll = Poly3DCollection(tri, facecolors=plt.cm.viridis(norm(face_val)), edgecolors="none")
+        sm = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
+        fig.colorbar(sm, ax=ax, shrink=0.6, label=label)
+    ax.add_collection3d(coll)
+    for draw in overlays:
+        draw(ax)
+    lo, hi = points.min(0), points.max(0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(c[0] - r, c[0] + r); ax.set_ylim(c[1] - r, c[1] + r); ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(*view)
+    ax.set_xlabel("x"); ax.set_ylabel("y"); ax.set_zlabel("z")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

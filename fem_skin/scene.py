@@ -1,0 +1,248 @@
+"""Scene files (TOML): what to simulate, validated before any work.
+
+A scene names the mesh, the materials per region, the solver settings, the frames, and the
+effects it calls for. Only listed effects are built. Every key is checked against a schema:
+unknown keys, wrong types, missing files and out-of-range values stop with a `SceneError` that
+names the file and the dotted key.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from forms import models as model_registry
+
+
+class SceneError(ValueError):
+    pass
+
+
+# -- schema helpers: each validator returns the cleaned value or raises ValueError -----------------
+
+def number(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, integer=False):
+    def check(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            raise ValueError(f"expected {'an integer' if integer else 'a number'}, got {v!r}")
+        if not math.isfinite(v):
+            raise ValueError(f"must be finite, got {v!r}")
+        if v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
+            lb = "(" if lo_open else "["
+            rb = ")" if hi_open else "]"
+            raise ValueError(f"must lie in {lb}{lo}, {hi}{rb}, got {v!r}")
+        return v if integer else float(v)
+    return check
+
+
+def choice(*options):
+    def check(v):
+        if v not in options:
+            raise ValueError(f"must be one of {', '.join(map(repr, options))}, got {v!r}")
+        return v
+    return check
+
+
+def of_type(*types):
+    def check(v):
+        if not isinstance(v, types) or isinstance(v, bool) and bool not in types:
+            raise ValueError(f"expected {' or '.join(t.__name__ for t in types)}, got {v!r}")
+        return v
+    return check
+
+
+def vector(n=3):
+    def check(v):
+        if not isinstance(v, list) or len(v) != n:
+            raise ValueError(f"expected a list of {n} numbers, got {v!r}")
+        return [number()(x) for x in v]
+    return check
+
+
+def list_of(item):
+    def check(v):
+        if not isinstance(v, list):
+            raise ValueError(f"expected a list, got {v!r}")
+        return [item(x) for x in v]
+    return check
+
+
+@dataclass
+class Table:
+    """A TOML table: required and optional keys with validators (or nested Tables)."""
+    required: dict
+    optional: dict
+    open_keys: Callable[[str, Any], Any] | None = None   # validator for keys not listed
+
+    def __call__(self, v, where: str, file: str):
+        if not isinstance(v, dict):
+            raise SceneError(f"{file}: [{where}] must be a table, got {v!r}")
+        out = {}
+        for key in v:
+            if key not in self.required and key not in self.optional and self.open_keys is None:
+                known = ", ".join(sorted({**self.required, **self.optional}))
+                raise SceneError(f"{file}: unknown key '{_join(where, key)}' (known keys: {known})")
+        for key, check in self.required.items():
+            if key not in v:
+                raise SceneError(f"{file}: missing required key '{_join(where, key)}'")
+        for key, val in v.items():
+            check = self.required.get(key) or self.optional.get(key)
+            if check is None:
+                out[key] = self.open_keys(_join(where, key), val)
+            else:
+                out[key] = _apply(check, val, _join(where, key), file)
+        return out
+
+
+def _apply(check, val, where, file):
+    if isinstance(check, Table):
+        return check(val, where, file)
+    if isinstance(check, ListOfTables):
+        return check(val, where, file)
+    try:
+        return check(val)
+    except ValueError as e:
+        raise SceneError(f"{file}: key '{where}': {e}") from None
+
+
+@dataclass
+class ListOfTables:
+    table: Table
+
+    def __call__(self, v, where, file):
+        if isinstance(v, dict):
+            v = [v]
+        if not isinstance(v, list):
+            raise SceneError(f"{file}: '{where}' must be an array of tables")
+        return [self.table(item, f"{where}[{i}]", file) for i, item in enumerate(v)]
+
+
+def _join(a, b):
+    return f"{a}.{b}" if a else b
+
+
+# -- the scene schema ------------------------------------------------------------------------------
+
+MATERIAL = Table(
+    required={"model": choice(*sorted(model_registry.MODELS)),
+              "youngs_modulus": number(0, lo_open=True),
+              "poisson_ratio": number(-1, 0.5, lo_open=True, hi_open=True)},
+    optional={"region": of_type(str, int), "density": number(0, lo_open=True),
+              "stiff_youngs_modulus": number(0, lo_open=True),
+              "stretch_threshold": number(1, lo_open=True), "transition": choice("C1", "C2"),
+              "ramp_width": number(0, lo_open=True), "base": choice("snh", "corotated")})
+
+SOLVER = Table(required={}, optional={
+    "method": choice("newtonls", "newtontr"), "line_search": choice("bt", "l2", "cp", "basic"),
+    "linear_solver": choice("mumps", "cg-gamg", "cg-hypre", "gmres-ilu"),
+    "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
+    "max_iterations": number(1, integer=True), "projected_newton": of_type(bool),
+    "petsc_options": of_type(dict), "quadrature_degree": number(1, 8, integer=True)})
+
+TIME = Table(required={}, optional={
+    "mode": choice("static", "dynamic"), "frames": number(1, integer=True),
+    "dt": number(0, lo_open=True), "substeps": number(1, integer=True)})
+
+MESH = Table(required={}, optional={
+    "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
+
+OUTPUT = Table(required={}, optional={
+    "xdmf": of_type(bool), "png_frames": list_of(number(integer=True)),
+    "png_view": vector(2)})
+
+SCENE = Table(required={"mesh": MESH, "materials": ListOfTables(MATERIAL)},
+              optional={"name": of_type(str), "description": of_type(str), "solver": SOLVER,
+                        "time": TIME, "effects": None, "output": OUTPUT})
+
+
+@dataclass
+class Scene:
+    path: Path
+    name: str
+    raw: dict
+
+    @property
+    def mesh(self) -> dict:
+        return self.raw["mesh"]
+
+    @property
+    def materials(self) -> list[dict]:
+        return self.raw["materials"]
+
+    @property
+    def solver(self) -> dict:
+        return self.raw.get("solver", {})
+
+    @property
+    def time(self) -> dict:
+        t = {"mode": "static", "frames": 1, "dt": 1.0 / 24.0, "substeps": 1}
+        t.update(self.raw.get("time", {}))
+        return t
+
+    @property
+    def effects(self) -> dict:
+        return self.raw.get("effects", {})
+
+    @property
+    def output(self) -> dict:
+        return {"xdmf": True, "png_frames": [0, -1], **self.raw.get("output", {})}
+
+    def resolve(self, relative: str) -> Path:
+        """Paths in a scene are relative to the scene file."""
+        p = Path(relative)
+        return p if p.is_absolute() else (self.path.parent / p)
+
+
+def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
+    from fem_skin import effects as effect_registry
+    path = Path(path)
+    if not path.exists():
+        raise SceneError(f"scene file {path} does not exist")
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"{path}: not valid TOML: {e}") from None
+    _deep_update(raw, overrides or {})
+    file = str(path)
+    SCENE.optional["effects"] = Table({}, {name: eff.schema for name, eff in
+                                           effect_registry.EFFECTS.items()})
+    clean = SCENE(raw, "", file)
+    scene = Scene(path, clean.get("name", path.stem), clean)
+    _check_consistency(scene, file)
+    return scene
+
+
+def _deep_update(d, u):
+    for k, v in u.items():
+        if isinstance(v, dict) and isinstance(d.get(k), dict):
+            _deep_update(d[k], v)
+        else:
+            d[k] = v
+
+
+def _check_consistency(scene: Scene, file: str):
+    mesh = scene.mesh
+    if ("generator" in mesh) == ("file" in mesh):
+        raise SceneError(f"{file}: [mesh] needs exactly one of 'mesh.generator' or 'mesh.file'")
+    if "file" in mesh and not scene.resolve(mesh["file"]).exists():
+        raise SceneError(f"{file}: key 'mesh.file': file {scene.resolve(mesh['file'])} does not exist")
+    if "generator" in mesh:
+        from fem_skin.meshing import GENERATORS
+        if mesh["generator"] not in GENERATORS:
+            raise SceneError(f"{file}: key 'mesh.generator': unknown generator {mesh['generator']!r} "
+                             f"(known: {', '.join(sorted(GENERATORS))})")
+    for i, m in enumerate(scene.materials):
+        if m["model"] == "biphasic":
+            for key in ("stiff_youngs_modulus", "stretch_threshold"):
+                if key not in m:
+                    raise SceneError(f"{file}: missing required key 'materials[{i}].{key}' for the biphasic model")
+            if m["stiff_youngs_modulus"] < m["youngs_modulus"]:
+                raise SceneError(f"{file}: key 'materials[{i}].stiff_youngs_modulus' must be >= youngs_modulus")
+    if scene.time["mode"] == "dynamic" and "inertia" not in scene.effects:
+        raise SceneError(f"{file}: time.mode = 'dynamic' needs [effects.inertia]")
+    if "elasticity" not in scene.effects:
+        raise SceneError(f"{file}: [effects] must list 'elasticity' (the scene has materials)")
+    from fem_skin import effects as effect_registry
+    for name, cfg in scene.effects.items():
+        effect_registry.EFFECTS[name].check(scene, cfg, file)
