@@ -217,6 +217,8 @@ class KinematicSurface:
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
             raise SurfaceError(f"{self.source}: faces must be a non-empty (nf, 3) array, got {f.shape}")
         X0 = self._raw_frame(0)
+        if X0.ndim != 2 or X0.shape[1] != 3:
+            raise SurfaceError(f"{self._label(0)} (frame 0): positions must be (nv, 3), got {X0.shape}")
         nv = len(X0)
         bad = np.flatnonzero(np.any((f < 0) | (f >= nv), axis=1))
         if len(bad):
@@ -229,8 +231,8 @@ class KinematicSurface:
                 self._check_frame(k, self._frames.array[k])
         else:
             self._check_frame(0, X0)
-        areas = triangle_areas(self._raw_frame(0), f)
-        h = mean_edge_length(self._raw_frame(0), f)
+        areas = triangle_areas(X0, f)
+        h = mean_edge_length(X0, f)
         small = np.flatnonzero(areas <= ZERO_AREA_REL * h * h)
         if len(small):
             k = int(small[0])
