@@ -24,7 +24,7 @@ Two variants of mode D:
   Where the walk crosses a bent edge the re-projection foreshortens the step, so it falls short of the
   unfolded straight line.
 - ``preserve_length=True`` (DEFAULT): keep the unit 3D direction d/|d| and the remaining 2D length L
-  (initially |Q_f0^T d|, the tangential length in the start face); in each face step L along
+  (initially |Q_f0^T d|, the tangential length in the caller's start face f0); in each face step L along
   normalize(Q_f^T d_hat) and subtract the 2D length travelled (§5.3). When the drive is perpendicular to a
   fold line (or to the generators of a cylinder) the re-projected direction stays perpendicular to it, so
   the walk reproduces the unfolded straight line / exact geodesic. The tests (test_raywalk.py) show it
@@ -190,6 +190,14 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
     for k in range(3):
         dhat[k] = d[k] / dn
         drem[k] = d[k]
+    L = -1.0
+    if preserve_length:
+        # the remaining length is the tangential length in the caller's start face (before step 0), so a
+        # start on a vertex or an edge travels the same distance whichever incident face it continues in
+        if not canonical_face_frame(X, faces, f, frame):
+            return f, DEGENERATE, 0, 0.0
+        p0, p1 = vector_into_face_plane(frame, dhat)
+        L = np.sqrt(p0 * p0 + p1 * p1) * dn
     # step 0: start on a vertex -> pick the incident face whose wedge contains the direction
     nzero = 0
     vloc = -1
@@ -208,7 +216,6 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
     stamp[f] = tag
     crossed = 0
     length = 0.0
-    L = -1.0
     while True:
         # step 2: frame
         if not canonical_face_frame(X, faces, f, frame):
@@ -217,8 +224,6 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
         if preserve_length:
             p0, p1 = vector_into_face_plane(frame, dhat)
             pn = np.sqrt(p0 * p0 + p1 * p1)
-            if L < 0.0:
-                L = pn * dn  # tangential length in the start face
             if L <= EPS_LEN * frame[6]:
                 return f, INSIDE, crossed, length
             if pn <= EPS_NORMAL:  # drive normal to this face, reached mid-walk: quarter turn

@@ -346,3 +346,27 @@ def test_self_intersecting_fold_projection_jumps_to_wrong_leaf_but_walk_stays_on
     assert (leaf[walked.face] == 0).all()      # the walk follows adjacency: stays on leaf A
     assert (walked.stop == rw.INSIDE).all()
     np.testing.assert_allclose(end_points(X, F, walked), x0 + slide, atol=1e-12)
+
+
+def test_walk_starting_on_fold_edge_or_fold_vertex_matches_unfolded_straight_line():
+    X2, F, U = grid(16, 7, -1.0, 1.0, 0.0, 1.0)
+    bend = np.radians(55.0)
+    X = fold(U[:, 0], U[:, 1], bend)
+    N, _ = face_neighbors(F)
+    on_fold = np.flatnonzero(np.abs(U[:, 0]) < 1e-15)
+    leaf_a = np.flatnonzero(U[F].mean(axis=1)[:, 0] < 0)
+    starts_f, starts_b = [], []
+    for f in leaf_a:
+        mask = np.isin(F[f], on_fold)
+        if mask.sum() == 2:  # an edge on the fold line: start at its midpoint
+            starts_f.append(f), starts_b.append(0.5 * mask)
+        for i in np.flatnonzero(mask):  # a vertex on the fold line: start there
+            starts_f.append(f), starts_b.append(np.eye(3)[i])
+    starts_f, starts_b = np.array(starts_f), np.array(starts_b, dtype=float)
+    starts_u = np.einsum("ni,nij->nj", starts_b, U[F[starts_f]])
+    keep = (starts_u[:, 1] > 0) & (starts_u[:, 1] < 1)  # interior of the fold line
+    starts_f, starts_b, starts_u = starts_f[keep], starts_b[keep], starts_u[keep]
+    assert np.all(np.abs(starts_u[:, 0]) < 1e-15) and len(starts_f) > 10
+    res = rw.walk(X, F, N, starts_f, starts_b, np.tile([0.6, 0.0, 0.0], (len(starts_f), 1)))
+    assert (res.stop == rw.INSIDE).all() and res.counts()["nan"] == 0
+    np.testing.assert_allclose(unfolded_coords(U, F, res), starts_u + [0.6, 0.0], atol=1e-12)
