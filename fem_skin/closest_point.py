@@ -21,6 +21,7 @@ Detection* §5.1.5), clamped to the triangle and renormalised; zero-area faces a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numba
 import numpy as np
@@ -180,11 +181,11 @@ class ClosestPointIndex:
         else:
             dv, _ = self._vertex_tree.query(P)
             radius = (dv + self._rho) * (1.0 + RADIUS_SLACK) + RADIUS_SLACK * self._rho
-            cand = self._centroid_tree.query_ball_point(P, radius)
-            lengths = np.fromiter((len(c) for c in cand), dtype=np.int64, count=n)
+            cand = self._centroid_tree.query_ball_point(P, radius, return_sorted=False)
+            lengths = np.fromiter(map(len, cand), dtype=np.int64, count=n)
             ptr = np.zeros(n + 1, dtype=np.int64)
             np.cumsum(lengths, out=ptr[1:])
-            idx = np.fromiter((f for c in cand for f in c), dtype=np.int64, count=int(ptr[-1]))
+            idx = np.fromiter(chain.from_iterable(cand), dtype=np.int64, count=int(ptr[-1]))
             _best_of_candidates(self.X, self.faces, P, ptr, idx, face, bary, d2)
         foot = np.einsum("ni,nij->nj", bary, self.X[self.faces[face]])
         return ClosestPointResult(face, bary, np.linalg.norm(foot - P, axis=1), foot)
