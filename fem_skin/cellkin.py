@@ -108,3 +108,44 @@ class CellKinematics:
         """(n, 3·nodes, 3·nodes) element stiffness measure · Bᵀ H B in node-major (a, k) order."""
         B = self.B[cells]
         return np.swapaxes(B, 1, 2) @ Hr @ B * self.measure[cells][:, None, None]
+
+    # -- rotation part of the Hessian of SVD-based energies -------------------------------------
+    def rotation_hessian(self, U, V, sig, dpsi, d2psi, cells) -> np.ndarray:
+        """Σ_i ψ_i ∂²σ_i/∂F² in the tangent-F basis [Smith, de Goes, Kim 2019, §4–5]:
+        twist (ψ_i+ψ_j)/(σ_i+σ_j) and flip (ψ_i−ψ_j)/(σ_i−σ_j) modes per pair, and on a
+        membrane the two out-of-plane modes ψ_i/σ_i (3×2 eigensystem). The flip quotient uses its
+        limit ½(A_ii + A_jj) − A_ij when σ_i ≈ σ_j."""
+        n, d = len(sig), self.dim
+        if d == 3:
+            Vt = V                                      # columns v_i in 3D
+        else:
+            Vt = np.einsum("njp,nji->npi", self.T[cells], V[:, :, :2])   # 2×2 in tangent coords
+        out = np.zeros((n, 3 * d, 3 * d))
+
+        def add(vec, lam):
+            v = vec.reshape(n, -1)
+            out[:] += lam[:, None, None] * v[:, :, None] * v[:, None, :]
+
+        for i in range(d):
+            for j in range(i + 1, d):
+                ui, uj, vi, vj = U[:, :, i], U[:, :, j], Vt[:, :, i], Vt[:, :, j]
+                outer = lambda a, b: a[:, :, None] * b[:, None, :]
+                twist = (outer(ui, vj) - outer(uj, vi)) / np.sqrt(2.0)
+                flip = (outer(ui, vj) + outer(uj, vi)) / np.sqrt(2.0)
+                ssum, sdiff = sig[:, i] + sig[:, j], sig[:, i] - sig[:, j]
+                lam_t = (dpsi[:, i] + dpsi[:, j]) / _safe(ssum)
+                limit = 0.5 * (d2psi[:, i, i] + d2psi[:, j, j]) - d2psi[:, i, j]
+                close = np.abs(sdiff) < 1e-8 * np.maximum(1.0, np.abs(sig[:, i]))
+                lam_f = np.where(close, limit, (dpsi[:, i] - dpsi[:, j]) / _safe(sdiff))
+                add(twist, lam_t)
+                add(flip, lam_f)
+        if d == 2:
+            normal = U[:, :, 2]
+            for i in range(2):
+                o = normal[:, :, None] * Vt[:, None, :, i]
+                add(o, dpsi[:, i] / _safe(sig[:, i]))
+        return out
+
+
+def _safe(x, eps=1e-12):
+    return np.where(np.abs(x) < eps, np.where(x < 0, -eps, eps), x)

@@ -91,6 +91,7 @@ class Problem:
         self.cellkin = CellKinematics(x_cells, mesh.dim)
         self.reference_normals: Optional[np.ndarray] = None   # membranes: sign of J (per cell)
         self._frames = None
+        self.svd = None                                         # latest (U, V, σ) per local cell
 
     # -- building ------------------------------------------------------------------------------
     def add_energy(self, name: str, energy: ufl.Form):
@@ -116,7 +117,8 @@ class Problem:
             cdofs = compat.cell_dofs(W)[:, 0]
 
             def update(x_cells):
-                Uc, Vc, _ = self.cellkin.signed_svd(x_cells, self.reference_normals)
+                Uc, Vc, sig = self.cellkin.signed_svd(x_cells, self.reference_normals)
+                self.svd = (Uc, Vc, sig)
                 U.x.array.reshape(-1, 9)[cdofs] = Uc.reshape(-1, 9)
                 Vf.x.array.reshape(-1, 9)[cdofs] = Vc.reshape(-1, 9)
 
@@ -129,21 +131,35 @@ class Problem:
         """Ψ of each material over its region. `rest_map` (a tet-only 3×3 UFL field F_r) makes
         the energy J_r Ψ(F F_r⁻¹): the rest state is the image of the mesh under F_r."""
         total = None
+        W0 = compat.function_space(self.mesh.msh, "DG", 0)
         for mat in materials:
             model = models.get(mat.model)
-            k = self.kinematics(model.needs_svd(self.mesh.dim), reference_normal)
+            needs_frames = model.needs_svd(self.mesh.dim)
+            if needs_frames and rest_map is not None:
+                raise ValueError(f"material model {mat.model!r} needs SVD frames of the elastic F, "
+                                 "which a rest-state map (activation, retargeting) would change; "
+                                 "use snh, snh_log, neohookean or stvk with rest-state maps")
+            k = self.kinematics(needs_frames, reference_normal)
             p = mat.parameters(self.mesh.dim)
             density = _elastic_density(model, k, p, rest_map)
             dx = self.dx if mat.region is None else self.dx(mat.region)
             total = density * dx if total is None else total + density * dx
-            # Hessian of the same density w.r.t. F, for projected Newton (P1: constant per cell).
+            # ∂²Ψ/∂F² of the same density (P1: constant per cell) for numpy element Hessians.
             Fv = ufl.variable(k.F)
-            psi_v = _elastic_density(model, k.with_F(Fv), p, rest_map)
+            kv = k.with_F(Fv)
+            psi_v = _elastic_density(model, kv, p, rest_map)
             H = ufl.diff(ufl.diff(psi_v, Fv), Fv)
+            sigma_channel = None
+            if kv.sigma_variables:
+                # With frozen frames σ is linear in F, so UFL's H misses Σ ψ_i ∂²σ_i/∂F²; the
+                # runtime adds it from ψ_i = ∂Ψ/∂σ_i and A = ∂²Ψ/∂σ² (twist/flip terms).
+                sv = [kv.sigma_variables[i] for i in range(self.mesh.dim)]
+                dpsi = [ufl.diff(psi_v, si) for si in sv]
+                d2psi = [ufl.diff(d, sj) for d in dpsi for sj in sv]
+                sigma_channel = compat.expression(ufl.as_vector(dpsi + d2psi), W0)
             cells = self.mesh.region_cells(mat.region)
             cells = cells[cells < self.mesh.num_cells_owned]
-            W0 = compat.function_space(self.mesh.msh, "DG", 0)
-            self._elastic_hessians.append((cells, compat.expression(H, W0)))
+            self._elastic_hessians.append((cells, compat.expression(H, W0), sigma_channel))
             self._elastic_densities.append((cells, compat.expression(density, W0)))
         self.add_energy(name, total)
 
@@ -180,7 +196,11 @@ class Problem:
         R = ufl.derivative(Pi, self.u, self.v)
         self.Pi_c = compat.form(Pi)
         self.R_c = compat.form(R)
-        if projected_newton:
+        # Elastic tangents come from numpy element Hessians when they must be clamped (projected
+        # Newton) or completed with the rotation terms UFL cannot see (SVD-frame models).
+        self.numpy_elastic_jacobian = projected_newton or any(
+            sc is not None for _, _, sc in self._elastic_hessians)
+        if self.numpy_elastic_jacobian:
             rest = [e for n, e in self.energies.items() if n != "elasticity"]
             # Keep the full sparsity even if no other term contributes.
             zero = fem.Constant(self.mesh.msh, 0.0) * ufl.inner(self.du, self.v) * self.dx
@@ -270,8 +290,8 @@ class Problem:
         # FLUSH before ADD_VALUES on top of the INSERT of the BC diagonal.
         A.assemblyBegin(PETSc.Mat.AssemblyType.FLUSH)
         A.assemblyEnd(PETSc.Mat.AssemblyType.FLUSH)
-        if self.projected_newton:
-            self._add_projected_elastic_hessian(A)
+        if self.numpy_elastic_jacobian:
+            self._add_elastic_hessian(A)
         t1 = time.perf_counter()
         for term in self.python_terms:
             term.add_jacobian(self, self.u_blocks, A)
@@ -280,17 +300,27 @@ class Problem:
         self.timers.assembly += (t1 - t0) + (time.perf_counter() - t2)
         self.timers.springs += t2 - t1
 
-    def elastic_hessians(self, cells: np.ndarray, expr) -> np.ndarray:
-        """∂²Ψ/∂F² per cell, (n, 3, 3, 3, 3)."""
-        vals = compat.eval_expression(expr, self.mesh.msh, cells)
-        return vals.reshape(len(cells), -1, 81)[:, 0].reshape(-1, 3, 3, 3, 3)
-
-    def _add_projected_elastic_hessian(self, A: PETSc.Mat):
+    def element_hessians(self, cells: np.ndarray, expr, sigma_channel=None, clamp=False) -> np.ndarray:
+        """Per-cell Hessian w.r.t. the tangent F, (n, 3·dim, 3·dim): UFL's ∂²Ψ/∂F², plus the
+        rotation terms of SVD models, optionally projected to positive semi-definite."""
         ck = self.cellkin
-        for cells, expr in self._elastic_hessians:
+        vals = compat.eval_expression(expr, self.mesh.msh, cells)
+        H = vals.reshape(len(cells), -1, 81)[:, 0].reshape(-1, 3, 3, 3, 3)
+        Hr = ck.restrict(H, cells)
+        if sigma_channel is not None:
+            d = ck.dim
+            sc = compat.eval_expression(sigma_channel, self.mesh.msh, cells)
+            sc = sc.reshape(len(cells), -1, d + d * d)[:, 0]
+            U, V, sig = (a[cells] for a in self.svd)
+            Hr = Hr + ck.rotation_hessian(U, V, sig, sc[:, :d], sc[:, d:].reshape(-1, d, d), cells)
+        return ck.clamp(Hr) if clamp else Hr
+
+    def _add_elastic_hessian(self, A: PETSc.Mat):
+        ck = self.cellkin
+        for cells, expr, sigma_channel in self._elastic_hessians:
             if len(cells) == 0:
                 continue
-            Hr = ck.clamp(ck.restrict(self.elastic_hessians(cells, expr), cells))
+            Hr = self.element_hessians(cells, expr, sigma_channel, clamp=self.projected_newton)
             K = ck.element_matrices(Hr, cells)
             dofs = self.mesh.cell_dofs[cells]
             free = (~self.bc_mask[dofs]).reshape(len(cells), -1).astype(float)

@@ -16,7 +16,7 @@ Hessian loses the terms from rotating frames.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 import ufl
@@ -30,6 +30,8 @@ class Kinematics:
     reference_normal: Optional[ufl.core.expr.Expr] = None   # sign of J (membranes)
     U: Optional[ufl.core.expr.Expr] = None          # signed-SVD frames, 3×3 cell fields
     V: Optional[ufl.core.expr.Expr] = None
+    # σ_i as ufl.variables, so the runtime can take ∂Ψ/∂σ_i for the rotation part of the Hessian.
+    sigma_variables: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # -- construction -------------------------------------------------------------------------
     @staticmethod
@@ -85,9 +87,11 @@ class Kinematics:
         """Signed singular value i from the frozen frames (smallest one carries the reflection)."""
         if not self.has_frames:
             raise ValueError("this model needs signed-SVD frames U, V (set by the runtime)")
-        u = ufl.as_vector([self.U[j, i] for j in range(3)])
-        v = ufl.as_vector([self.V[j, i] for j in range(3)])
-        return ufl.dot(u, self.F * v)
+        if i not in self.sigma_variables:
+            u = ufl.as_vector([self.U[j, i] for j in range(3)])
+            v = ufl.as_vector([self.V[j, i] for j in range(3)])
+            self.sigma_variables[i] = ufl.variable(ufl.dot(u, self.F * v))
+        return self.sigma_variables[i]
 
     def sum_sigma(self):
         """σ₀ + … : closed form on membranes, from frames on tets.

@@ -1,0 +1,116 @@
+"""fem-skin command line: run scenes, the default demo, studies and benchmarks.
+
+    fem-skin run SCENE --out DIR [--anchor-update raywalk|projection] [--set key=value ...]
+    fem-skin demo --out DIR
+    fem-skin study NAME --out DIR
+    fem-skin bench --out DIR
+    fem-skin models
+
+Every command runs under ``mpirun -n N`` (the mesh is distributed; studies spread their cases).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+
+
+def _parse_set(items):
+    """--set solver.linear_solver=cg-gamg → nested dict (values parsed as TOML)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SystemExit(f"--set needs KEY=VALUE, got {item!r}")
+        key, val = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {val}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = val
+        d = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = value
+    return out
+
+
+def cmd_run(args):
+    from fem_skin.scene import load_scene
+    from fem_skin.simulation import Simulation
+    overrides = _parse_set(args.set)
+    if args.anchor_update:
+        overrides.setdefault("effects", {}).setdefault("skin", {})["anchor_update"] = args.anchor_update
+    scene = load_scene(args.scene, overrides)
+    if args.anchor_update and "skin" not in scene.effects:
+        raise SystemExit(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
+    sim = Simulation(scene)
+    files = sim.run(args.out, progress=not args.quiet)
+    if sim.comm.rank == 0:
+        print(f"wrote {len(files)} files to {args.out}:")
+        for f in files:
+            print(f"  {f}")
+
+
+def cmd_demo(args):
+    from fem_skin import report
+    report.run_demo(args.out)
+
+
+def cmd_study(args):
+    import studies
+    from mpi4py import MPI
+    if args.name not in studies.STUDIES:
+        raise SystemExit(f"unknown study {args.name!r}; known: {', '.join(sorted(studies.STUDIES))}")
+    studies.STUDIES[args.name](args.out, MPI.COMM_WORLD)
+
+
+def cmd_bench(args):
+    from fem_skin import bench
+    bench.run(args.out)
+
+
+def cmd_models(args):
+    from forms import models
+    for name, m in sorted(models.MODELS.items()):
+        print(f"{name:12s} {m.CITATION}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="fem-skin", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scene file and write XDMF, stats.json and PNGs to --out")
+    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("--out", required=True, help="output folder (created; files appear when complete)")
+    r.add_argument("--anchor-update", choices=["raywalk", "projection"],
+                   help="override effects.skin.anchor_update")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scene key, e.g. --set solver.linear_solver=\"cg-gamg\"")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+    d = sub.add_parser("demo", help="the default scene (raccoon skin, ray-walk vs projection) and its report")
+    d.add_argument("--out", default="out/demo")
+    d.set_defaults(func=cmd_demo)
+    s = sub.add_parser("study", help="run a study from studies/ (CSV + plots)")
+    s.add_argument("name")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=cmd_study)
+    b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
+    b.add_argument("--out", default="out/bench")
+    b.set_defaults(func=cmd_bench)
+    m = sub.add_parser("models", help="list the constitutive models and their sources")
+    m.set_defaults(func=cmd_models)
+    args = ap.parse_args(argv)
+    from fem_skin.scene import SceneError
+    from fem_skin.solver import SolverError
+    try:
+        args.func(args)
+    except (SceneError, SolverError, FileNotFoundError) as e:
+        print(f"fem-skin: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
