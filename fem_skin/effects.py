@@ -32,6 +32,7 @@ class Context:
     output_fields: list = field(default_factory=list)    # dolfinx Functions written per frame
     frame_stats: list = field(default_factory=list)      # f() -> dict merged into stats.json
     density: object = None                               # DG0 field of material densities
+    rest_maps: list = field(default_factory=list)        # 3×3 UFL rest maps (activation, retarget)
 
 
 @dataclass
@@ -56,7 +57,8 @@ def effect(name: str, schema: Table, check=None):
 
 @effect("elasticity", Table({}, {}))
 def build_elasticity(ctx: Context, cfg: dict):
-    ctx.problem.add_elasticity(ctx.materials)
+    from fem_skin.muscle import compose_rest_maps
+    ctx.problem.add_elasticity(ctx.materials, rest_map=compose_rest_maps(ctx.rest_maps))
 
 
 # -- inertia: backward Euler incremental potential ----------------------------------------------------
@@ -166,3 +168,7 @@ def build_attachments(ctx: Context, cfg: list):
                 const.value = float(evaluate(expr, where + ".displacement", t=t))
 
         ctx.before_solve.append(move)
+
+
+# Effects defined in their own modules register on import (after the helpers above exist).
+from fem_skin import muscle  # noqa: E402,F401

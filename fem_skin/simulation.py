@@ -20,9 +20,10 @@ from fem_skin.problem import Material, Problem
 from fem_skin.scene import Scene, SceneError, load_scene
 from fem_skin.solver import Solver, SolverOptions
 
-# Effects are built in this order whatever order the scene lists them in: elasticity first, so
-# later effects (activation, retargeting) can see the materials.
-BUILD_ORDER = ["elasticity"]
+# Effects are built in this order whatever order the scene lists them in: the rest maps first
+# (retargeting, then activation along the retargeted fibers), so elasticity can wrap its energy
+# in them; then elasticity, so later effects can see the materials.
+BUILD_ORDER = ["retarget", "activation", "elasticity"]
 
 
 class Simulation:
@@ -40,7 +41,8 @@ class Simulation:
                                    dt=fem.Constant(self.mesh.msh, PETSc.ScalarType(t["dt"] / t["substeps"])),
                                    time=fem.Constant(self.mesh.msh, PETSc.ScalarType(0.0)),
                                    density=self._density_field())
-        names = sorted(sc.effects, key=lambda n: (n not in BUILD_ORDER, list(sc.effects).index(n)))
+        order = {n: i for i, n in enumerate(BUILD_ORDER)}
+        names = sorted(sc.effects, key=lambda n: (order.get(n, len(order)), list(sc.effects).index(n)))
         for name in names:
             effects.EFFECTS[name].build(self.ctx, sc.effects[name])
         self.problem.compile(projected_newton=solver_cfg.get("projected_newton", True))
