@@ -32,6 +32,7 @@ class Context:
     output_fields: list = field(default_factory=list)    # dolfinx Functions written per frame
     frame_stats: list = field(default_factory=list)      # f() -> dict merged into stats.json
     density: object = None                               # DG0 field of material densities
+    reference_normal: object = None                      # membranes: UFL normal signing J (skin sets it)
     rest_maps: list = field(default_factory=list)        # 3×3 UFL rest maps (activation, retarget)
 
 
@@ -58,7 +59,8 @@ def effect(name: str, schema: Table, check=None):
 @effect("elasticity", Table({}, {}))
 def build_elasticity(ctx: Context, cfg: dict):
     from fem_skin.muscle import compose_rest_maps
-    ctx.problem.add_elasticity(ctx.materials, rest_map=compose_rest_maps(ctx.rest_maps))
+    ctx.problem.add_elasticity(ctx.materials, rest_map=compose_rest_maps(ctx.rest_maps),
+                               reference_normal=ctx.reference_normal)
 
 
 # -- inertia: backward Euler incremental potential ----------------------------------------------------
@@ -172,3 +174,4 @@ def build_attachments(ctx: Context, cfg: list):
 
 # Effects defined in their own modules register on import (after the helpers above exist).
 from fem_skin import muscle  # noqa: E402,F401
+from fem_skin import skin  # noqa: E402,F401  (projection springs + anchors, [effects.skin])

@@ -22,8 +22,9 @@ from fem_skin.solver import Solver, SolverOptions
 
 # Effects are built in this order whatever order the scene lists them in: the rest maps first
 # (retargeting, then activation along the retargeted fibers), so elasticity can wrap its energy
-# in them; then elasticity, so later effects can see the materials.
-BUILD_ORDER = ["retarget", "activation", "elasticity"]
+# in them; skin before elasticity (it provides the membrane reference normal that signs J);
+# then elasticity, so later effects can see the materials.
+BUILD_ORDER = ["retarget", "activation", "skin", "elasticity"]
 
 
 class Simulation:

@@ -1,0 +1,157 @@
+"""Projection springs: zero-length anisotropic springs from skin points to anchors on the
+kinematic surface (skin-sliding reference §3; I2 talk, "Projection Springs").
+
+For an anchor a with skin point x_a, anchor point p_a = S(f_a, β_a) and kinematic face normal n_a
+
+    E_a = ½ k_n,a (n_a·δ_a)² + ½ k_t,a |δ_a − (n_a·δ_a) n_a|²,   δ_a = x_a − p_a,
+
+stiff along the normal (the skin stays on the surface) and weak in the tangent plane (it slides).
+The gradient is K_a δ_a with K_a = k_n n nᵀ + k_t (I − n nᵀ), and the Hessian is K_a: the energy
+is a quadratic in x for fixed (p, n), so Newton is exact.
+
+Two kinds of skin point:
+
+- a vertex anchor: x_a is one skin vertex (one 3×3 diagonal block of the Jacobian);
+- a face anchor: x_a is the mean of a skin triangle's three vertices (the I2 talk's barycenter
+  anchor, which stops a face from straddling a crease); the force K δ / 3 goes to each vertex and
+  the Jacobian gets nine blocks K / 9 coupling them (inside the FE sparsity: they share a cell).
+
+``p``, ``n`` and the effective stiffnesses (painted maps × inversion relaxation) are set by the
+skin effect before each solve and held fixed during it: the spring normal is the kinematic face
+normal at the anchor at the start of the solve, so the energy the line search sees is exactly the
+one whose gradient and Hessian are assembled.
+
+Parallel: every rank keeps the anchors of all its local vertices and cells (ghosts included, so
+relaxation and reference normals are available everywhere) but adds only the anchors of the
+vertices and cells it OWNS, exactly once in total. Face anchors of owned cells add to ghost rows
+too; the residual's reverse scatter and PETSc's matrix assembly move those to their owners.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+
+@dataclass
+class SpringState:
+    """Per-anchor data held fixed during one solve."""
+    point: np.ndarray      # (n, 3) anchor points on the kinematic surface
+    normal: np.ndarray     # (n, 3) unit kinematic normals (zero on a degenerate face)
+    k_normal: np.ndarray   # (n,) effective normal stiffness (map × area weight × relaxation)
+    k_tangent: np.ndarray  # (n,) effective tangent stiffness (map × area weight)
+
+
+def spring_matrices(normal: np.ndarray, k_normal: np.ndarray, k_tangent: np.ndarray) -> np.ndarray:
+    """K = k_n n nᵀ + k_t (I − n nᵀ), (n, 3, 3)."""
+    nn = normal[:, :, None] * normal[:, None, :]
+    return k_normal[:, None, None] * nn + k_tangent[:, None, None] * (np.eye(3) - nn)
+
+
+class ProjectionSprings:
+    """The Python-layer term (``Problem.add_python_term``) of all projection springs."""
+
+    name = "projection_springs"
+
+    def __init__(self, mesh, vertex_blocks: np.ndarray, face_cells: np.ndarray | None):
+        """``vertex_blocks``: local dof blocks with a vertex anchor (all local dofs, ghosts
+        included); ``face_cells``: local cells with a face anchor (or None for vertex anchors only)."""
+        self.mesh = mesh
+        self.vertex_blocks = np.asarray(vertex_blocks, np.int64)
+        self.face_cells = None if face_cells is None else np.asarray(face_cells, np.int64)
+        self.face_dofs = None if face_cells is None else mesh.cell_dofs[self.face_cells].astype(np.int64)
+        self.vertex_owned = self.vertex_blocks < mesh.num_dofs_owned
+        self.face_owned = (None if face_cells is None
+                           else self.face_cells < mesh.num_cells_owned)
+        self.vertex_state: SpringState | None = None
+        self.face_state: SpringState | None = None
+
+    # -- skin points -----------------------------------------------------------------------------
+    def vertex_points(self, u: np.ndarray) -> np.ndarray:
+        b = self.vertex_blocks
+        return self.mesh.X[b] + u[b]
+
+    def face_points(self, u: np.ndarray) -> np.ndarray:
+        d = self.face_dofs
+        return (self.mesh.X[d] + u[d]).mean(axis=1)
+
+    def offsets(self, u: np.ndarray):
+        """δ = x − p for vertex anchors and face anchors (None if there are none)."""
+        dv = self.vertex_points(u) - self.vertex_state.point
+        df = None if self.face_dofs is None else self.face_points(u) - self.face_state.point
+        return dv, df
+
+    # -- energy, gradient, Hessian ---------------------------------------------------------------
+    @staticmethod
+    def _energy(state: SpringState, delta: np.ndarray, keep: np.ndarray) -> float:
+        dn = np.einsum("ij,ij->i", state.normal, delta)
+        dt2 = np.einsum("ij,ij->i", delta, delta) - dn * dn
+        e = 0.5 * (state.k_normal * dn * dn + state.k_tangent * dt2)
+        return float(e[keep].sum())
+
+    def energy(self, u: np.ndarray) -> float:
+        dv, df = self.offsets(u)
+        e = self._energy(self.vertex_state, dv, self.vertex_owned)
+        if df is not None:
+            e += self._energy(self.face_state, df, self.face_owned)
+        return e
+
+    def energy_parts(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per-anchor energies (vertex, face), all local anchors."""
+        dv, df = self.offsets(u)
+        out = []
+        for st, d in ((self.vertex_state, dv), (self.face_state, df)):
+            if d is None:
+                out.append(None)
+                continue
+            dn = np.einsum("ij,ij->i", st.normal, d)
+            dt2 = np.einsum("ij,ij->i", d, d) - dn * dn
+            out.append(0.5 * (st.k_normal * dn * dn + st.k_tangent * dt2))
+        return out[0], out[1]
+
+    def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
+        dv, df = self.offsets(u)
+        sv = self.vertex_state
+        Kv = spring_matrices(sv.normal, sv.k_normal, sv.k_tangent)
+        # add_residual_blocks keeps owned, unconstrained rows (each vertex anchor once).
+        problem.add_residual_blocks(b, self.vertex_blocks, np.einsum("nij,nj->ni", Kv, dv))
+        if df is None:
+            return
+        sf = self.face_state
+        keep = self.face_owned
+        Kf = spring_matrices(sf.normal[keep], sf.k_normal[keep], sf.k_tangent[keep])
+        force = np.einsum("nij,nj->ni", Kf, df[keep]) / 3.0              # ∂x_a/∂x_i = I/3
+        dofs = self.face_dofs[keep]
+        vals = np.repeat(force[:, None, :], 3, axis=1) * ~problem.bc_mask[dofs]
+        # Owned cells may have ghost vertices: their rows are summed onto the owner by the
+        # residual's reverse scatter, so the face anchor is still counted exactly once.
+        np.add.at(b, dofs.ravel(), vals.reshape(-1, 3))
+
+    def add_jacobian(self, problem, u: np.ndarray, A: PETSc.Mat) -> None:
+        sv = self.vertex_state
+        problem.add_jacobian_blocks(A, self.vertex_blocks,
+                                    spring_matrices(sv.normal, sv.k_normal, sv.k_tangent))
+        if self.face_dofs is None:
+            return
+        sf = self.face_state
+        keep = self.face_owned
+        Kf = spring_matrices(sf.normal[keep], sf.k_normal[keep], sf.k_tangent[keep]) / 9.0
+        dofs = self.face_dofs[keep]
+        add_jacobian_stencil(problem, A, dofs, Kf)
+
+
+def add_jacobian_stencil(problem, A: PETSc.Mat, dofs: np.ndarray, K: np.ndarray) -> None:
+    """A[d_i, d_j] += K (n, 3, 3) for all pairs i, j of each stencil's blocks ``dofs`` (n, m),
+    with Dirichlet rows and columns left untouched (the identity rows of the BCs stay intact).
+    Rows may be ghosts: PETSc's assembly sends them to their owners."""
+    n, m = dofs.shape
+    if n == 0:
+        return
+    # Dense (3m × 3m) element matrix per stencil: block (i, j) = K.
+    E = np.zeros((n, m, 3, m, 3))
+    E[:] = K[:, None, :, None, :]
+    free = (~problem.bc_mask[dofs]).astype(float).reshape(n, 3 * m)
+    E = E.reshape(n, 3 * m, 3 * m) * free[:, :, None] * free[:, None, :]
+    idx = np.ascontiguousarray(dofs, dtype=np.int32)
+    A.setValuesBlockedLocalRCV(idx, idx, E.reshape(n, -1), addv=PETSc.InsertMode.ADD_VALUES)
