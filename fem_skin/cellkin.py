@@ -31,7 +31,7 @@ class CellKinematics:
             self.N = _normalize(np.cross(E[:, 0], E[:, 1]))
             t1 = _normalize(E[:, 0])
             self.T = np.stack([t1, np.cross(self.N, t1)], axis=2)  # (n, 3, 2)
-        Dm = np.einsum("njk,nik->nji", self.T, E)                 # (n, dim, dim): Dm[:, :, i] = Tᵀ e_i
+        Dm = np.einsum("nkp,nik->npi", self.T, E)                 # (n, dim, dim): Dm[:, :, i] = Tᵀ e_i
         Dm_inv = np.linalg.inv(Dm)
         # Gradients of the P1 shape functions in tangent coordinates: rows of Dm⁻¹, node 0 = −sum.
         G = np.empty((len(E), dim + 1, dim))

@@ -134,7 +134,7 @@ MATERIAL = Table(
               "ramp_width": number(0, lo_open=True), "base": choice("snh", "corotated")})
 
 SOLVER = Table(required={}, optional={
-    "method": choice("newtonls", "newtontr"), "line_search": choice("bt", "l2", "cp", "basic"),
+    "method": choice("newtonls", "newtontr"), "line_search": choice("backtracking", "bt", "l2", "cp", "basic"),
     "linear_solver": choice("mumps", "cg-gamg", "cg-hypre", "gmres-ilu"),
     "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
     "max_iterations": number(1, integer=True), "projected_newton": of_type(bool),

@@ -1,10 +1,13 @@
 """Newton on the total energy with PETSc SNES.
 
-One place sets the PETSc options of a problem (below, with the reason for each). Every trial
-state the line search visits is filtered twice before it is used: extra line-search filters may
-shorten the step (contact's continuous collision checks plug in here), and a finite-energy filter
-halves the step until the energy is finite, so an inverting step of a model undefined for J ≤ 0
-is rejected instead of producing NaN. A failed solve raises `SolverError` naming the reason,
+One place sets the PETSc options of a problem (below, with the reason for each). The default
+line search ("backtracking") is ours, run in SNES's pre-check with PETSc's own set to "basic":
+extra line-search filters may first shorten the step (contact's continuous collision checks plug
+in here), then the step is halved until the energy is finite and decreases enough (Armijo on the
+energy, the quantity Newton minimises). A non-finite energy is always rejected, so an inverting
+step of a model undefined for J ≤ 0 never produces NaN. Near convergence the energy change drops
+below round-off; there the full Newton step is accepted (PETSc's bt would stall on such steps and
+report DIVERGED_LINE_SEARCH on an already converged state). A failed solve raises `SolverError` naming the reason,
 the step and the residual history, and restores the state from before the solve.
 """
 from __future__ import annotations
@@ -15,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from fem_skin import compat
@@ -23,8 +27,10 @@ from fem_skin.problem import Problem
 REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 LINEAR_SOLVERS = ("mumps", "cg-gamg", "cg-hypre", "gmres-ilu")
 METHODS = ("newtonls", "newtontr")
-LINE_SEARCHES = ("bt", "l2", "cp", "basic")
-MAX_HALVINGS = 40          # finite-energy filter: 2⁻⁴⁰ of the Newton step is ~1e-12
+LINE_SEARCHES = ("backtracking", "bt", "l2", "cp", "basic")
+MAX_HALVINGS = 40          # 2⁻⁴⁰ of the Newton step is ~1e-12: give up and report
+ARMIJO = 1e-4              # sufficient decrease: Π(x + αd) ≤ Π(x) + ARMIJO·α·∇Π·d
+ROUNDOFF = 1e-13           # |ΔΠ| below ROUNDOFF·|Π| is round-off: accept the step
 
 LineSearchFilter = Callable[[np.ndarray, np.ndarray], float]   # (u, du) -> admissible fraction
 
@@ -38,7 +44,7 @@ class SolverError(RuntimeError):
 @dataclass
 class SolverOptions:
     method: str = "newtonls"
-    line_search: str = "bt"
+    line_search: str = "backtracking"
     linear_solver: str = "mumps"
     rtol: float = 1e-9
     atol: float = 1e-10
@@ -75,9 +81,10 @@ class Solver:
         snes.setOptionsPrefix(prefix)
         po = PETSc.Options()
         po[f"{prefix}snes_type"] = opts.method
+        self.own_line_search = opts.method == "newtonls" and opts.line_search == "backtracking"
         if opts.method == "newtonls":
-            # bt tests sufficient decrease of the objective (the energy), not of ‖R‖.
-            po[f"{prefix}snes_linesearch_type"] = opts.line_search
+            # With an objective set, PETSc's bt tests decrease of the energy, not of ‖R‖.
+            po[f"{prefix}snes_linesearch_type"] = "basic" if self.own_line_search else opts.line_search
         ksp_opts = {
             # Direct solve: robust for the indefinite tangents of large rotations.
             "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
@@ -121,22 +128,38 @@ class Solver:
         self._residuals.append(float(fnorm))
 
     def _precheck(self, x, y):
-        """y is the step that will be subtracted (x_new = x − λ y). Shorten it in place."""
+        """y is the step PETSc will subtract (x_new = x − y). Shorten it in place."""
         u = x.getArray(readonly=True)
-        dy = -y.getArray(readonly=True)
+        d = -y.getArray(readonly=True)
         alpha = 1.0
         for f in self.filters:
-            alpha = min(alpha, float(f(u, dy)))
-        comm = self.problem.comm
-        alpha = comm.allreduce(alpha, op=__import__("mpi4py").MPI.MIN)
+            alpha = min(alpha, float(f(u, d)))
+        alpha = self.problem.comm.allreduce(alpha, op=MPI.MIN)
+        e0 = self._objective(self.snes, x)
+        grad = self.snes.getFunction()[0]
+        slope = -grad.dot(y)                     # ∇Π · d, d = −y
+        if self.own_line_search and slope > 0:
+            # Not a descent direction (indefinite exact tangent): go the other way.
+            y.scale(-1.0)
+            slope = -slope
         trial = x.duplicate()
+        accepted = False
         for _ in range(MAX_HALVINGS):
             trial.waxpy(-alpha, y, x)
-            if math.isfinite(self._objective(self.snes, trial)):
-                break
+            e = self._objective(self.snes, trial)
+            if math.isfinite(e):
+                if not self.own_line_search:
+                    accepted = True
+                    break
+                if e <= e0 + ARMIJO * alpha * slope or abs(e - e0) <= ROUNDOFF * max(abs(e0), 1e-300):
+                    accepted = True
+                    break
             alpha *= 0.5
         trial.destroy()
-        if alpha < 1.0:
+        if not accepted:
+            self._line_search_failed = True
+            alpha = 0.0
+        if alpha != 1.0:
             y.scale(alpha)
         self.problem.set_state(x)
         return y
@@ -146,6 +169,7 @@ class Solver:
         p = self.problem
         p.timers.reset()
         self._residuals = []
+        self._line_search_failed = False
         ksp_before = self._ksp_event.getPerfInfo()["time"]
         t0 = time.perf_counter()
         u_vec = compat.petsc_vec(p.u)
@@ -163,7 +187,9 @@ class Solver:
         self.snes.solve(None, x)
         reason = self.snes.getConvergedReason()
         name = REASONS.get(reason, str(reason))
-        converged = reason > 0
+        converged = reason > 0 and not self._line_search_failed
+        if self._line_search_failed:
+            name = "DIVERGED_LINE_SEARCH (no step of 2^-40 of the Newton step lowers the energy)"
         if converged:
             p.set_state(x)
         x.destroy()

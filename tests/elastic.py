@@ -1,0 +1,153 @@
+"""Shared set-ups for the constitutive-model tests: homogeneous deformations on real dolfinx
+assemblies, and an independent numpy statement of every model in principal stretches (written
+from the reference formulas, not from forms/), so a wrong UFL energy cannot agree with it."""
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+from scipy.optimize import brentq
+
+from fem_skin import compat
+from fem_skin.compat import fpetsc
+from fem_skin.mesh import SimMesh, grid_box, grid_sheet
+from fem_skin.problem import Material, Problem
+from fem_skin.solver import Solver, SolverOptions
+
+MODELS = ["snh", "snh_log", "neohookean", "corotated", "arap", "stvk", "biphasic"]
+KINDS = ["tet", "membrane"]
+BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2, transition="C1")
+
+
+def lame(E, nu, dim):
+    mu = E / (2 * (1 + nu))
+    lam = E * nu / ((1 + nu) * (1 - 2 * nu)) if dim == 3 else E * nu / (1 - nu ** 2)
+    return mu, lam
+
+
+def psi_sigma(model, sig, E, nu, extra=None):
+    """Ψ(σ) from the reference (constitutive-models.md §1–4), σ signed principal stretches."""
+    sig = np.asarray(sig, float)
+    d = len(sig)
+    mu, lam = lame(E, nu, d)
+    I_C, J = np.sum(sig ** 2), np.prod(sig)
+    if model in ("snh", "biphasic"):
+        l2 = lam + mu
+        val = mu / 2 * (I_C - d) + l2 / 2 * (J - 1 - mu / l2) ** 2
+        if model == "biphasic":
+            e = extra or BIPHASIC
+            dk = e["stiff_youngs_modulus"] - E
+            val += np.sum(dk / 2 * np.maximum(sig - e["stretch_threshold"], 0) ** 2)
+        return val
+    if model == "snh_log":
+        if d == 3:
+            m2, l2 = 4 / 3 * mu, lam + 5 / 6 * mu
+            a = 1 + 3 * m2 / (4 * l2)
+        else:
+            m2, l2 = 1.5 * mu, lam + 2 / 3 * mu
+            a = 1 + 2 * m2 / (3 * l2)
+        return m2 / 2 * (I_C - d) + l2 / 2 * (J - a) ** 2 - m2 / 2 * np.log(I_C + 1)
+    if model == "neohookean":
+        return mu / 2 * (I_C - d) - mu * np.log(J) + lam / 2 * np.log(J) ** 2
+    if model == "corotated":
+        return mu * np.sum((sig - 1) ** 2) + lam / 2 * (np.sum(sig) - d) ** 2
+    if model == "arap":
+        return mu * np.sum((sig - 1) ** 2)
+    if model == "stvk":
+        e = (sig ** 2 - 1) / 2
+        return mu * np.sum(e ** 2) + lam / 2 * np.sum(e) ** 2
+    raise KeyError(model)
+
+
+def uniaxial_closed_form(model, dim, s, E, nu, extra=None):
+    """Traction-free lateral stretch t and P₁₁ = ∂Ψ/∂s for F = diag(s, t, t) (or diag(s, t))."""
+    h = 1e-6
+
+    def psi(s_, t_):
+        return psi_sigma(model, [s_] + [t_] * (dim - 1), E, nu, extra)
+
+    def dpsi_dt(t_):
+        return (psi(s, t_ + h) - psi(s, t_ - h)) / (2 * h)
+
+    t = brentq(dpsi_dt, 0.2, 1.5, xtol=1e-14)
+    P11 = (psi(s + h, t) - psi(s - h, t)) / (2 * h)
+    return t, P11
+
+
+def make_mesh(kind, n=None):
+    if kind == "tet":
+        return SimMesh(grid_box(n or (2, 1, 1)))
+    return SimMesh(grid_sheet(n or (2, 2)))
+
+
+def make_problem(model, kind, E=1.0, nu=0.3, extra=None, mesh=None, n=None):
+    mesh = mesh or make_mesh(kind, n)
+    p = Problem(mesh)
+    if model == "biphasic" and extra is None:
+        extra = BIPHASIC
+    p.add_elasticity([Material(model, E, nu, extra=extra or {})])
+    return p
+
+
+def roller_bcs(p, kind, stretch_value):
+    """Rollers on x=0, y=0 (and z=0 for tets; every z for a flat sheet), u_x = s−1 at x=1."""
+    X, tol = p.mesh.X, 1e-9
+    p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] < tol), 0.0)
+    p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] > 1 - tol), stretch_value)
+    p.add_dirichlet_component(1, np.flatnonzero(X[:, 1] < tol), 0.0)
+    zs = np.flatnonzero(X[:, 2] < tol) if kind == "tet" else np.arange(len(X))
+    p.add_dirichlet_component(2, zs, 0.0)
+
+
+def solve_uniaxial(model, kind, s, E=1.0, nu=0.3, extra=None, projected_newton=True):
+    """FEM uniaxial test → (t, J, P₁₁ from the reaction force on the x = 1 face)."""
+    p = make_problem(model, kind, E, nu, extra)
+    roller_bcs(p, kind, s - 1)
+    p.compile(projected_newton=projected_newton)
+    p.apply_bcs_to_state()
+    Solver(p, SolverOptions(rtol=1e-12, atol=1e-13, projected_newton=projected_newton)).solve(0)
+    X, U = p.mesh.X, p.u_blocks
+    own = slice(0, p.mesh.num_dofs_owned)
+    comm = p.comm
+    top = X[own, 1] > 1 - 1e-9
+    t = 1 + comm.allreduce(U[own][top, 1].sum()) / comm.allreduce(int(top.sum()))
+    J = s * t ** 2 if kind == "tet" else s * t
+    reaction = elastic_force(p)
+    face = X[own, 0] > 1 - 1e-9
+    P11 = comm.allreduce(reaction[own][face, 0].sum())   # rest face area (or length) is 1
+    return t, J, P11
+
+
+def elastic_force(p) -> np.ndarray:
+    """Internal force ∂Π/∂u per local block, without Dirichlet rows removed."""
+    b = fpetsc.create_vector(p.R_c)
+    fpetsc.assemble_vector(b, p.R_c)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    out = b.getArray().reshape(-1, 3).copy()
+    n = p.mesh.num_dofs
+    full = np.zeros((n, 3))
+    full[: len(out)] = out
+    return full
+
+
+def set_homogeneous(p, F):
+    """u = (F − I)X on every node (membranes: X is in the z = 0 plane)."""
+    X = p.mesh.X
+    p.u.x.array[:] = ((np.asarray(F) - np.eye(3)) @ X.T).T.ravel()
+    p.u.x.scatter_forward()
+    p.refresh_fields()
+
+
+def homogeneous_energy(p, F) -> float:
+    if not p._compiled:
+        p.compile()
+    set_homogeneous(p, F)
+    return p.energy()
+
+
+def random_rotation(rng):
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
