@@ -173,5 +173,5 @@ def build_attachments(ctx: Context, cfg: list):
 
 
 # Effects defined in their own modules register on import (after the helpers above exist).
-from fem_skin import muscle  # noqa: E402,F401
+from fem_skin import layering, muscle  # noqa: E402,F401
 from fem_skin import skin  # noqa: E402,F401  (projection springs + anchors, [effects.skin])

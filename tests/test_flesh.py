@@ -200,3 +200,46 @@ def test_retarget_target_with_other_topology_is_rejected(tmp_path):
         Simulation(write(tmp_path, RETARGET_BAR.replace(
             'displacement = ["0.1 * x[0] * x[1]", "0.15 * sin(2.0 * x[0])", "0.2 * x[0] ** 2 - 0.05 * x[2]"]',
             'generator = "grid_box"\nparams = { n = [5, 3, 3], size = [1.0, 0.4, 0.4] }')))
+
+
+@pytest.mark.parametrize("fmt", ["obj", "xdmf"])
+def test_exported_boundary_surface_reads_back_as_a_kinematic_surface(tmp_path, fmt):
+    from fem_skin.layering import boundary_surface
+    from fem_skin.output import gather_input_order
+    from fem_skin.surface import KinematicSurface
+    sim = Simulation(write(tmp_path, f"""
+        name = "layer"
+        [mesh]
+        generator = "grid_box"
+        params = {{ n = [6, 2, 2], size = [1.0, 0.2, 0.2] }}
+        [[materials]]
+        model = "snh"
+        youngs_modulus = 1.0e4
+        poisson_ratio = 0.45
+        [time]
+        frames = 2
+        [effects.elasticity]
+        [effects.activation]
+        fibers = {{ source = "axis", axis = [1.0, 0.0, 0.0] }}
+        curve = [[0.0, 0.0], [1.0, 0.3]]
+        [effects.export_surface]
+        folder = "surface_{fmt}"
+        format = "{fmt}"
+        [[effects.attachments]]
+        where = "x[0] < 1e-9"
+        """, f"layer_{fmt}"))
+    frames = [gather_input_order(sim.mesh, sim.mesh.X)]
+    for f in range(2):
+        sim.step(f)
+        frames.append(gather_input_order(sim.mesh, sim.mesh.X + sim.problem.u_blocks))
+    exporter = sim.ctx.surface_exporter
+    ks = (KinematicSurface.from_xdmf(exporter.path) if fmt == "xdmf"
+          else KinematicSurface.from_folder(exporter.path))
+    faces, ids = boundary_surface(sim.mesh.data.cells)
+    assert np.array_equal(ks.faces, faces)
+    assert ks.frame_count == 3
+    for k, pts in enumerate(frames):
+        assert np.abs(ks.positions(k) - pts[ids]).max() < 1e-6     # OBJ text keeps ~1e-9
+    # Outward orientation: the signed volume enclosed by the rest surface is positive.
+    P = frames[0][ids][faces]
+    assert np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])).sum() / 6 == pytest.approx(0.04)

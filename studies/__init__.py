@@ -1,0 +1,12 @@
+"""Experiments, each one command: ``fem-skin study NAME --out DIR``.
+
+``STUDIES`` maps a name to ``run(out_dir, comm)``; under mpirun the independent cases of a
+study are spread over the ranks (each case is solved on MPI.COMM_SELF) and rank 0 writes the
+CSV, plots and renders.
+"""
+from studies import contraction, fiber_fields
+
+STUDIES = {
+    "contraction": contraction.run,
+    "fiber_fields": fiber_fields.run,
+}

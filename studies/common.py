@@ -1,0 +1,92 @@
+"""Shared helpers of the studies: round-robin cases over ranks, per-cell geometry, glyph renders."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_skin.output import boundary_triangles
+
+
+def run_cases(cases: dict, solve, comm: MPI.Comm) -> dict:
+    """solve(name, spec) for each case on the rank that owns it (round-robin, COMM_SELF
+    solves); the results, in case order, on rank 0 (None elsewhere)."""
+    mine = {}
+    for i, (name, spec) in enumerate(cases.items()):
+        if i % comm.size == comm.rank:
+            t0 = time.perf_counter()
+            mine[name] = solve(name, spec)
+            mine[name]["wall_s"] = time.perf_counter() - t0
+    parts = comm.gather(mine, root=0)
+    if comm.rank != 0:
+        return None
+    merged = {k: v for p in parts for k, v in p.items()}
+    return {name: merged[name] for name in cases}
+
+
+def cell_gradients(X_cells: np.ndarray, x_cells: np.ndarray) -> np.ndarray:
+    """Deformation gradient per P1 tet from rest and current vertex positions (n, 4, 3)."""
+    Dm = np.transpose(X_cells[:, 1:] - X_cells[:, :1], (0, 2, 1))
+    Ds = np.transpose(x_cells[:, 1:] - x_cells[:, :1], (0, 2, 1))
+    return Ds @ np.linalg.inv(Dm)
+
+
+def tet_volumes(x_cells: np.ndarray) -> np.ndarray:
+    return np.linalg.det(x_cells[:, 1:] - x_cells[:, :1]) / 6.0
+
+
+def render_fibers(path: Path, points: np.ndarray, cells: np.ndarray, fibers: np.ndarray,
+                  title: str, view=(22.0, -65.0), max_glyphs: int = 500, color_by=None,
+                  color_label: str = ""):
+    """Translucent boundary surface with headless fiber glyphs at the cell centroids.
+
+    `points` and `fibers` are the (deformed) input-order vertices and per-cell fiber directions
+    (already pushed forward, F d / |F d|). Glyphs are coloured by |d_x| (alignment with the muscle
+    axis) unless `color_by` (per cell) is given.
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    tris = boundary_triangles(cells)
+    c = points[cells].mean(axis=1)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(c), size=min(max_glyphs, len(c)), replace=False)
+    size = (points.max(0) - points.min(0)).max()
+    length = 0.6 * np.cbrt(np.abs(tet_volumes(points[cells])).mean()) * 2.5
+    length = min(length, 0.05 * size) if length > 0 else 0.03 * size
+    d = fibers[pick] * length / 2
+    val = np.abs(fibers[pick, 0]) if color_by is None else np.asarray(color_by)[pick]
+    fig = plt.figure(figsize=(6.4, 4.8), dpi=100)
+    ax = fig.add_subplot(111, projection="3d")
+    ax.add_collection3d(Poly3DCollection(points[tris], facecolors=(0.75, 0.72, 0.68, 0.12),
+                                         edgecolors=(0.4, 0.4, 0.4, 0.08), linewidths=0.2))
+    norm = plt.Normalize(val.min(), max(val.max(), val.min() + 1e-12))
+    cols = plt.cm.plasma(norm(val))
+    ax.quiver(*(c[pick] - d).T, *(2 * d).T, colors=cols, arrow_length_ratio=0.0, linewidths=1.1)
+    sm = plt.cm.ScalarMappable(norm=norm, cmap="plasma")
+    fig.colorbar(sm, ax=ax, shrink=0.55, label=color_label or "|fiber · x̂|")
+    lo, hi = points.min(0), points.max(0)
+    mid, r = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(mid[0] - r, mid[0] + r); ax.set_ylim(mid[1] - r, mid[1] + r)
+    ax.set_zlim(mid[2] - r, mid[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(*view)
+    ax.set_axis_off()
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_csv(path: Path, rows: list[dict]):
+    keys = list(rows[0])
+    lines = [",".join(keys)] + [",".join(_fmt(r[k]) for k in keys) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _fmt(v):
+    return f"{v:.8g}" if isinstance(v, float) else str(v)

@@ -1,0 +1,124 @@
+"""Contraction study: does active-strain activation shorten a muscle by 1 − a at constant volume,
+and how do shape, partial activation and attachment change that?
+
+Cases (scenes in ``scenes/``): a free cylinder with Laplace fibers (the homogeneous reference),
+the same without lateral expansion, a free sphere with fibers fanning between two polar caps,
+a cylinder activated only on its distal half (sub-mesh), and a bicep attached at its origin with
+passive stiff tendons. Activation is ramped over the frames of each scene (a = 0.1 … 0.4).
+
+How to read ``contraction.png``:
+
+* left, origin–insertion length L/L0 against a. The dashed line is the closed form 1 − a of a
+  free homogeneous body (stress-free F = R F_a). The free cylinder sits on it (Laplace fibers
+  on a faceted cylinder are axial to about 0.5 %); partial activation and the passive tendons
+  shorten less; the sphere shortens along x by less than 1 − a because its fibers fan out.
+* middle, V/V0: 1 for the isochoric F_a up to the compressibility of the passive model where
+  the activated rest states are incompatible (sphere, sub-mesh front, bicep); the no-lateral
+  cylinder follows the dashed 1 − a.
+* right, elastic energy above the rest energy: ≈ 0 for compatible (stress-free) contraction;
+  it grows where neighbouring cells want different rest shapes.
+
+Renders ``<case>_rest.png`` and ``<case>_contracted.png`` draw the boundary surface with fiber
+glyphs (F d / |F d| at the cell centroids, coloured by alignment with the axis x).
+``contraction.csv`` holds every number of the plots, with Newton iterations and wall times.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from studies.common import cell_gradients, render_fibers, run_cases, tet_volumes, write_csv
+
+SCENES = Path(__file__).resolve().parent.parent / "scenes"
+
+CASES = {
+    "cylinder": {"scene": "muscle_cylinder.toml", "closed_form_length": True},
+    "cylinder_no_lateral": {"scene": "muscle_cylinder.toml", "closed_form_length": True,
+                            "overrides": {"name": "muscle_cylinder_no_lateral",
+                                          "solver": {"projected_newton": False},
+                                          "effects": {"activation": {"mode": "no_lateral"}}}},
+    "sphere": {"scene": "muscle_sphere.toml"},
+    "submesh": {"scene": "muscle_submesh.toml"},
+    "bicep": {"scene": "bicep.toml"},
+}
+
+
+def solve_case(name: str, spec: dict, out: Path) -> dict:
+    from fem_skin.output import gather_input_order
+    from fem_skin.scene import load_scene
+    from fem_skin.simulation import Simulation
+
+    sim = Simulation(load_scene(SCENES / spec["scene"], spec.get("overrides")), MPI.COMM_SELF)
+    mesh, p = sim.mesh, sim.problem
+    term = sim.ctx.muscle
+    cells = mesh.data.cells
+    X_in = gather_input_order(mesh, mesh.X)
+    X_cells = X_in[cells]
+    V0 = tet_volumes(X_cells).sum()
+    L0 = np.ptp(X_in[:, 0])
+    d_in = np.zeros((len(cells), 3))
+    d_in[mesh.cell_input] = term.d_local
+    e_rest = p.energy()
+    render_fibers(out / f"{name}_rest.png", X_in, cells, d_in, f"{name}: fibers at rest")
+    rows = [{"case": name, "frame": -1, "activation": 0.0, "length_ratio": 1.0,
+             "volume_ratio": 1.0, "elastic_energy": 0.0, "newton_iterations": 0,
+             "solve_s": 0.0, "cells": len(cells)}]
+    for frame in range(sim.scene.time["frames"]):
+        t0 = time.perf_counter()
+        rec = sim.step(frame)
+        x_in = gather_input_order(mesh, mesh.X + p.u_blocks)
+        rows.append({"case": name, "frame": frame, "activation": rec["activation_max"],
+                     "length_ratio": float(np.ptp(x_in[:, 0]) / L0),
+                     "volume_ratio": float(tet_volumes(x_in[cells]).sum() / V0),
+                     "elastic_energy": float(rec["energy"] - e_rest),
+                     "newton_iterations": rec["newton_iterations"],
+                     "solve_s": time.perf_counter() - t0, "cells": len(cells)})
+    F = cell_gradients(X_cells, x_in[cells])
+    fd = np.einsum("nij,nj->ni", F, d_in)
+    fd /= np.linalg.norm(fd, axis=1, keepdims=True)
+    render_fibers(out / f"{name}_contracted.png", x_in, cells, fd,
+                  f"{name}: a = {rows[-1]['activation']:.2f}, L/L0 = {rows[-1]['length_ratio']:.3f}")
+    return {"rows": rows, "closed_form_length": spec.get("closed_form_length", False)}
+
+
+def plot(path: Path, results: dict):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), dpi=90)
+    a = np.linspace(0, 0.4, 20)
+    axes[0].plot(a, 1 - a, "k--", lw=1, label="1 − a (free, homogeneous)")
+    axes[1].plot(a, 1 - a, "k:", lw=1, label="1 − a (no lateral)")
+    axes[1].axhline(1.0, color="k", ls="--", lw=1, label="1 (isochoric)")
+    for name, res in results.items():
+        r = res["rows"]
+        acts = [row["activation"] for row in r]
+        axes[0].plot(acts, [row["length_ratio"] for row in r], "o-", ms=3, label=name)
+        axes[1].plot(acts, [row["volume_ratio"] for row in r], "o-", ms=3, label=name)
+        axes[2].plot(acts, [max(row["elastic_energy"], 1e-12) for row in r], "o-", ms=3, label=name)
+    axes[0].set_ylabel("L / L0"); axes[1].set_ylabel("V / V0")
+    axes[2].set_ylabel("elastic energy above rest [J]"); axes[2].set_yscale("log")
+    for ax in axes:
+        ax.set_xlabel("activation a"); ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7); axes[1].legend(fontsize=7)
+    fig.suptitle("Active-strain contraction, W = J_a Ψ(F F_a⁻¹)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None) -> dict | None:
+    out = Path(out_dir)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    comm.barrier()
+    results = run_cases(cases or CASES, lambda n, s: solve_case(n, s, out), comm)
+    if comm.rank == 0:
+        rows = [dict(row, wall_s=res["wall_s"]) for res in results.values() for row in res["rows"]]
+        write_csv(out / "contraction.csv", rows)
+        plot(out / "contraction.png", results)
+    return results
