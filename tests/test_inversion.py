@@ -1,0 +1,61 @@
+"""Single-tet inversion recovery (constitutive-models.md §5.4 item 5): vertices 0–2 fixed, vertex 3
+reflected through the opposite face, so F = diag(1, 1, z) with z < 0."""
+import numpy as np
+import pytest
+
+from fem_skin.mesh import MeshData, SimMesh
+from fem_skin.problem import Material, Problem
+from fem_skin.solver import Solver, SolverError, SolverOptions
+
+TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+
+
+def _single_tet(model, z0, projected_newton=True):
+    m = SimMesh(MeshData(TET, np.array([[0, 1, 2, 3]]), np.array([1], np.int32)))
+    p = Problem(m)
+    extra = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2) if model == "biphasic" else {}
+    p.add_elasticity([Material(model, 1.0, 0.3, extra=extra)])
+    fixed = np.flatnonzero(m.X[:, 2] < 0.5).astype(np.int32)
+    p.add_dirichlet(fixed, np.zeros(3))
+    p.compile(projected_newton=projected_newton)
+    top = int(np.flatnonzero(m.X[:, 2] > 0.5)[0])
+    p.u.x.array.reshape(-1, 3)[top, 2] = z0 - 1.0      # z = z0 < 0: inverted
+    p.u.x.scatter_forward()
+    return p, top
+
+
+@pytest.mark.parametrize("model", ["snh", "snh_log", "corotated", "arap", "biphasic"])
+@pytest.mark.parametrize("projected_newton", [True, False])
+def test_invertible_models_recover_from_inversion(model, projected_newton):
+    p, top = _single_tet(model, -0.5, projected_newton)
+    Solver(p, SolverOptions(rtol=1e-10, atol=1e-12, max_iterations=100,
+                            projected_newton=projected_newton)).solve("inverted tet")
+    assert np.allclose(p.u_blocks[top], 0.0, atol=1e-7)   # back at rest, z = 1
+
+
+def test_stvk_stays_inverted_at_its_mirror_minimum():
+    """StVK depends on FᵀF only: z = −1 is a second stress-free equilibrium."""
+    p, top = _single_tet("stvk", -0.5)
+    Solver(p, SolverOptions(rtol=1e-10, atol=1e-12)).solve("inverted tet")
+    z = 1.0 + p.u_blocks[top, 2]
+    assert z == pytest.approx(-1.0, abs=1e-7)
+    assert np.allclose(p.u_blocks[top, :2], 0.0, atol=1e-7)
+
+
+def test_classical_neohookean_refuses_an_inverted_start_with_a_clear_error():
+    p, top = _single_tet("neohookean", -0.5)
+    before = p.u.x.array.copy()
+    with pytest.raises(SolverError, match=r"not finite.*cells 0.*J <= 0"):
+        Solver(p).solve("inverted tet")
+    assert np.array_equal(p.u.x.array, before)          # state untouched, no NaN written
+    assert np.all(np.isfinite(p.u.x.array))
+
+
+def test_classical_neohookean_never_steps_into_inversion():
+    """From a valid state, a load that would invert under a full Newton step is handled by
+    rejecting non-finite energies: the result is finite with J > 0."""
+    p, top = _single_tet("neohookean", 1.0)
+    p.u.x.array.reshape(-1, 3)[top, 2] = -0.95         # z = 0.05: nearly flat, Newton overshoots
+    p.u.x.scatter_forward()
+    Solver(p, SolverOptions(max_iterations=100)).solve("compressed tet")
+    assert 1.0 + p.u_blocks[top, 2] == pytest.approx(1.0, abs=1e-7)
