@@ -1,0 +1,100 @@
+"""Scenes: bad input is refused before any work with a message naming file and key; a run writes
+XDMF, stats.json and PNGs; a failed run leaves no partial output."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fem_skin.cli import main
+from fem_skin.scene import SceneError, load_scene
+from fem_skin.simulation import Simulation
+
+GOOD = """
+name = "t"
+[mesh]
+generator = "grid_box"
+params = { n = [2, 1, 1] }
+[[materials]]
+model = "snh"
+youngs_modulus = 10.0
+poisson_ratio = 0.3
+[time]
+frames = 2
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+[[effects.attachments]]
+where = "x[0] > 1 - 1e-9"
+components = [0]
+displacement = ["0.2 * t"]
+"""
+
+
+def _write(tmp_path, text, name="scene.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("edit,message", [
+    (("poisson_ratio = 0.3", "poisson_ratio = 0.5"), r"materials\[0\]\.poisson_ratio.*\(-1, 0.5\)"),
+    (("youngs_modulus = 10.0", "youngs_modulus = -1.0"), r"materials\[0\]\.youngs_modulus"),
+    (("[time]", "[time]\ndt = 0.0"), r"'time\.dt': must lie in \(0"),
+    (("[time]", "[time]\nfrmes = 3"), r"unknown key 'time\.frmes'"),
+    (("frames = 2", "frames = \"two\""), r"'time\.frames': expected an integer"),
+    (('model = "snh"', 'model = "snhh"'), r"materials\[0\]\.model.*must be one of"),
+    (('generator = "grid_box"', 'file = "missing.msh"'), r"mesh\.file.*missing\.msh does not exist"),
+    (('where = "x[0] < 1e-9"', 'where = "x[0] <"'), r"attachments\[0\]\.where.*cannot parse"),
+    (("[effects.elasticity]", "[effects.elasticity]\n[effects.gravty]"), r"unknown key 'effects\.gravty'"),
+    (("[time]", "[time]\nmode = \"dynamic\""), r"needs \[effects\.inertia\]"),
+])
+def test_bad_scene_is_refused_naming_file_and_key(tmp_path, edit, message):
+    path = _write(tmp_path, GOOD.replace(*edit))
+    with pytest.raises(SceneError, match=message) as err:
+        load_scene(path)
+    assert str(path) in str(err.value)
+
+
+def test_missing_scene_file_is_reported(tmp_path):
+    with pytest.raises(SceneError, match="does not exist"):
+        load_scene(tmp_path / "nope.toml")
+
+
+def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
+    path = _write(tmp_path, GOOD)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    names = sorted(f.name for f in out.iterdir())
+    assert names == ["stats.json", "t.h5", "t.xdmf", "t_frame0000.png", "t_frame0001.png"]
+    stats = json.loads((out / "stats.json").read_text())["frames"]
+    assert [s["frame"] for s in stats] == [0, 1]
+    for s in stats:
+        assert s["converged"] and s["newton_iterations"] >= 1 and s["residual"] < 1e-6
+        assert {"assembly", "linear_solve", "total"} <= set(s["time"])
+        assert s["time"]["total"] >= s["time"]["assembly"] >= 0
+
+
+def test_failed_run_leaves_no_partial_output_and_exits_nonzero(tmp_path, capsys):
+    path = _write(tmp_path, GOOD.replace("[time]", "[solver]\nmax_iterations = 1\n[time]"))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "frame 0" in err and "did not converge" in err and "residual history" in err
+    assert list(out.iterdir()) == []
+
+
+def test_cli_refuses_bad_scene_before_work(tmp_path, capsys):
+    path = _write(tmp_path, GOOD.replace("poisson_ratio = 0.3", "poisson_ratio = 0.7"))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "materials[0].poisson_ratio" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_only_named_effects_are_built(tmp_path):
+    sim = Simulation(load_scene(_write(tmp_path, GOOD)))
+    assert set(sim.problem.energies) == {"elasticity"}
+    dyn = GOOD.replace("[time]", "[time]\nmode = \"dynamic\"\ndt = 0.01") + "[effects.inertia]\n[effects.gravity]\n"
+    sim = Simulation(load_scene(_write(tmp_path, dyn, "dyn.toml")))
+    assert set(sim.problem.energies) == {"elasticity", "inertia", "gravity"}
