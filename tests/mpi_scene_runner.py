@@ -1,0 +1,22 @@
+"""Run a scene for its frames and save the displacement in input vertex order (rank 0).
+
+Used by tests/test_mpi.py under ``mpirun -n 2`` and serially, to compare the two."""
+import sys
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_skin.simulation import Simulation
+
+
+def main(scene, out):
+    sim = Simulation(scene, MPI.COMM_WORLD)
+    for frame in range(sim.scene.time["frames"]):
+        sim.step(frame)
+    U = sim.displacement_input_order()
+    if MPI.COMM_WORLD.rank == 0:
+        np.save(out, U)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])
