@@ -164,6 +164,8 @@ class Problem:
         self.add_energy(name, total)
 
     def add_dirichlet(self, dofs: np.ndarray, values: fem.Function | np.ndarray):
+        """Fix whole displacement blocks `dofs` (local block indices) to `values`."""
+        dofs = np.asarray(dofs, dtype=np.int32)
         if isinstance(values, fem.Function):
             bc = fem.dirichletbc(values, dofs)
         else:

@@ -89,7 +89,10 @@ class Solver:
             # Direct solve: robust for the indefinite tangents of large rotations.
             "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
             # Algebraic multigrid for large 3D problems; rigid-body near-nullspace is set below.
-            "cg-gamg": {"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-10},
+            # SOR smoothing: GAMG's default Chebyshev smoother mis-estimates eigenvalues on
+            # projected Hessians and CG stops with DIVERGED_INDEFINITE_PC (measured).
+            "cg-gamg": {"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-10,
+                        "mg_levels_ksp_type": "richardson", "mg_levels_pc_type": "sor"},
             "cg-hypre": {"ksp_type": "cg", "pc_type": "hypre", "pc_hypre_type": "boomeramg",
                          "ksp_rtol": 1e-10},
             "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "ksp_rtol": 1e-10},
