@@ -219,8 +219,9 @@ def stiffness_map(spec, mesh, scene, key: str) -> np.ndarray:
             raise SceneError(f"{where}: {spec!r} gives shape {vals.shape}, expected one value per vertex")
     bad = np.flatnonzero(~np.isfinite(vals) | (vals < 0))
     if len(bad):
-        v = int(mesh.dof_input[bad[0]])
-        raise SceneError(f"{where}: stiffness must be finite and >= 0, vertex {v} has {vals[bad[0]]!r}")
+        k = bad[np.argmin(mesh.dof_input[bad])]          # report the lowest input vertex
+        raise SceneError(f"{where}: stiffness must be finite and >= 0, vertex {int(mesh.dof_input[k])} "
+                         f"has {vals[k]!r} ({len(bad)} bad vertices)")
     return vals
 
 

@@ -92,3 +92,149 @@ def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
         x = skin.mesh.X + sim.problem.u_blocks
         p = raywalk.anchor_points(skin.Kt, skin.faces, skin.va.face, skin.va.bary)
         assert np.abs(x - p).max() < 1e-8 * skin.h
+
+
+# -- fast motion (reference §10.2 construction 7) --------------------------------------------------
+
+FAST = """
+    [mesh]
+    generator = "grid_sheet"
+    params = { n = [4, 4], size = [0.5, 0.5], origin = [0.2, 0.25] }
+    [effects.skin]
+    surface = { generator = "rigid_sheet", params = { n = [60, 10], size = [6.0, 1.0], nframes = 3, angle_per_frame = 0.0 } }
+    anchor_update = "%s"
+    normal_stiffness = 1e6
+    tangent_stiffness = 1.0
+    [[effects.attachments]]
+    where = "x[0] > -1.0"
+    components = [0, 1]
+    displacement = ["3.6 * t", "0.0"]
+"""
+
+
+@pytest.mark.parametrize("method", ["raywalk", "projection"])
+def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(tmp_path, method):
+    """The skin is dragged 1.2 (10.5 mean edge lengths) per solve across a flat kinematic sheet:
+    after each update every anchor is the exact foot (x, y, 0) of its skin point, and the walk's
+    length equals the tangential drive 1.2 / h̄ exactly."""
+    sc = scene(tmp_path, FAST % method, frames=3)
+    sim = Simulation(sc)
+    skin = sim.ctx.skin
+    assert 1.2 / skin.h > 10
+    for frame in range(3):
+        rec = sim.step(frame)
+        x = skin.mesh.X + sim.problem.u_blocks
+        assert np.allclose(x[:, 0] - skin.mesh.X[:, 0], 1.2 * (frame + 1), atol=1e-12)
+        p = raywalk.anchor_points(skin.Kt, skin.faces, skin.va.face, skin.va.bary)
+        foot = x.copy()
+        foot[:, 2] = 0.0
+        assert np.abs(p - foot).max() < 1e-9
+        pf = raywalk.anchor_points(skin.Kt, skin.faces, skin.fa.face, skin.fa.bary)
+        ff = x[skin.cdofs].mean(1)
+        ff[:, 2] = 0.0
+        assert np.abs(pf - ff).max() < 1e-9
+        a = rec["anchors"]
+        assert a["nan"] == 0 and a["boundary_stops"] == 0
+        assert a["max_jump"] == pytest.approx(1.2 / skin.h, rel=1e-9)
+        if method == "raywalk":
+            assert a["faces_crossed_max"] >= 10
+
+
+# -- spring term: gradient and Hessian are the derivatives of its energy ------------------------------
+
+def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_path):
+    """On a 120-degree fold (anchor normals differ by leaf) with face anchors and partly relaxed
+    normal springs, the assembled residual and Jacobian of the spring term match central
+    differences of its energy (vertex anchors: one block; face anchors: the 3-vertex stencil)."""
+    sc = scene(tmp_path, """
+        [mesh]
+        generator = "folded_sheet"
+        params = { n = 3, angles = [120.0] }
+        [effects.skin]
+        normal_stiffness = "expr:1e3 * (1.0 + x[0] ** 2)"
+        tangent_stiffness = "expr:10.0 + x[1]"
+        """, frames=1)
+    sim = Simulation(sc)
+    skin, p = sim.ctx.skin, sim.problem
+    term = skin.springs
+    rng = np.random.default_rng(3)
+    n = p.mesh.num_dofs
+    # partly relaxed springs and off-surface skin points
+    term.vertex_state.k_normal = term.vertex_state.k_normal * rng.uniform(0.2, 1.0, n)
+    term.face_state.k_normal = term.face_state.k_normal * rng.uniform(0.2, 1.0, len(skin.cdofs))
+    u = rng.normal(scale=0.05, size=(n, 3))
+    b = np.zeros((n, 3))
+    term.add_residual(p, u, b)
+    A = p.A
+    A.zeroEntries()
+    term.add_jacobian(p, u, A)
+    A.assemble()
+    H = A.convert("dense").getDenseArray()
+    eps = 1e-6
+    g_fd = np.zeros(3 * n)
+    for i in range(3 * n):
+        du = np.zeros(3 * n)
+        du[i] = eps
+        g_fd[i] = (term.energy(u + du.reshape(-1, 3)) - term.energy(u - du.reshape(-1, 3))) / (2 * eps)
+    assert np.abs(b.ravel() - g_fd).max() < 1e-6 * np.abs(g_fd).max()
+    H_fd = np.zeros((3 * n, 3 * n))
+    for i in range(3 * n):
+        du = np.zeros(3 * n)
+        du[i] = eps
+        bp, bm = np.zeros((n, 3)), np.zeros((n, 3))
+        term.add_residual(p, u + du.reshape(-1, 3), bp)
+        term.add_residual(p, u - du.reshape(-1, 3), bm)
+        H_fd[:, i] = (bp - bm).ravel() / (2 * eps)
+    assert np.abs(H - H_fd).max() < 1e-6 * np.abs(H_fd).max()
+    # the face-anchor stencil couples the three vertices of a cell (off-diagonal blocks present)
+    c = skin.cdofs[0]
+    assert np.abs(H[3 * c[0]:3 * c[0] + 3, 3 * c[1]:3 * c[1] + 3]).max() > 0
+
+
+def test_skin_scene_errors_name_the_key(tmp_path):
+    with pytest.raises(SceneError, match=r"effects\.skin\.normal_stiffness"):
+        scene(tmp_path, """
+            [mesh]
+            generator = "rigid_sheet"
+            [effects.skin]
+            normal_stiffness = "paint:foo"
+            """, frames=1)
+    sc = scene(tmp_path, """
+        [mesh]
+        generator = "rigid_sheet"
+        params = { nframes = 2 }
+        [effects.skin]
+        normal_stiffness = "expr:-1.0 + 0 * x[0]"
+        """, frames=1)
+    with pytest.raises(SceneError, match=r"effects\.skin\.normal_stiffness.*vertex 0"):
+        Simulation(sc)
+    with pytest.raises(SceneError, match=r"time\.frames.*only 2"):
+        Simulation(scene(tmp_path, """
+            [mesh]
+            generator = "rigid_sheet"
+            params = { nframes = 2 }
+            [effects.skin]
+            """, frames=3))
+
+
+# -- MPI ---------------------------------------------------------------------------------------------
+
+@pytest.mark.mpi
+def test_skin_two_ranks_equal_serial(tmp_path):
+    """A skin sliding on a rotating, folding sheet (walk + springs + inertia): the displacement
+    and the anchors after 3 frames on 2 ranks equal the serial run."""
+    script = ROOT / "tests" / "skin_mpi_case.py"
+    outs = []
+    for n in (1, 2):
+        out = tmp_path / f"r{n}.npz"
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(n), sys.executable, "-m",
+               "mpi4py", str(script), str(out)]
+        # a clean environment: this process's own MPI singleton must not leak into mpirun
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+        subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300, env=env)
+        outs.append(np.load(out))
+    a, b = outs
+    assert np.abs(a["u"] - b["u"]).max() < 1e-9 * max(np.abs(a["u"]).max(), 1e-300)
+    assert np.array_equal(a["face"], b["face"])
+    assert np.abs(a["bary"] - b["bary"]).max() < 1e-8
+    assert np.abs(a["u"]).max() > 1e-3          # the skin really moved

@@ -1,0 +1,258 @@
+"""The skin-sliding demo: the raccoon scene run with the 2D ray walk and with projection, side by side.
+
+``run_demo(out_dir)`` (what ``fem-skin demo`` / ``make demo`` calls) runs ``scenes/raccoon.toml``
+twice, once per anchor update, each into its own folder (XDMF of skin and kinematic surface,
+stats.json, frame arrays), then writes ``report.md`` with plots of the per-frame anchor figures
+(max_jump, wrong-segment anchors, normal offset, Newton iterations) and renders of chosen frames
+of both runs next to each other. A projection run that collapses (``SolverError``) is recorded —
+the frame it reached and why — and the report is still written.
+
+How to read it: the ray walk's ``max_jump`` stays at the skin's own sliding (plus at most one face)
+and no anchor changes body segment; under projection, anchors near the self-intersecting hip jump
+to the other leaf (torso ↔ leg), which shows as ``wrong_segment`` > 0, rest-space jumps of many
+edge lengths, spikes in the normal offset, and, when the springs yank the skin through the body,
+a failed solve.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from dolfinx.io import XDMFFile
+from mpi4py import MPI
+
+from fem_skin.output import gather_input_order, write_json
+from fem_skin.scene import load_scene
+from fem_skin.simulation import Simulation
+from fem_skin.skin import write_kinematic_series
+from fem_skin.solver import SolverError
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO_SCENE = ROOT / "scenes" / "raccoon.toml"
+METHODS = ("raywalk", "projection")
+
+
+def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, frames: int | None = None,
+              keep_frames=(), progress: bool = True) -> dict:
+    """Run a skin scene frame by frame into ``out_dir``; a failed solve ends the run and is recorded.
+
+    Returns {"frames": [stats records], "failure": None or {frame, reason, message},
+    "positions": {frame: (skin points, kinematic points)} for ``keep_frames`` (rank 0)}."""
+    over = {"effects": {"skin": {"anchor_update": anchor_update}}}
+    if frames is not None:
+        over["time"] = {"frames": frames}
+    sc = load_scene(scene_path, over)
+    out = Path(out_dir)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    comm.barrier()
+    t0 = time.perf_counter()
+    sim = Simulation(sc, comm)
+    build = time.perf_counter() - t0
+    skin = sim.ctx.skin
+    nframes = sc.time["frames"]
+    xdmf = XDMFFile(comm, str(out / f"{sc.name}_skin.xdmf"), "w")
+    xdmf.write_mesh(sim.mesh.msh)
+    records, failure, kept = [], None, {}
+    for frame in range(nframes):
+        try:
+            rec = sim.step(frame)
+        except SolverError as e:
+            failure = {"frame": frame, "reason": e.reason, "message": str(e)[:2000]}
+            break
+        ti = time.perf_counter()
+        t = float(sim.ctx.time.value)
+        xdmf.write_function(sim.problem.u, t)
+        for f in sim.ctx.output_fields:
+            xdmf.write_function(f, t)
+        if frame in keep_frames:
+            pts = gather_input_order(sim.mesh, sim.mesh.X + sim.problem.u_blocks)
+            if comm.rank == 0:
+                kept[frame] = (pts, skin.Kt.copy())
+        rec["time"]["io"] = time.perf_counter() - ti
+        records.append(rec)
+        if progress and comm.rank == 0:
+            a = rec["anchors"]
+            print(f"[{anchor_update}] frame {frame:3d}: newton {rec['newton_iterations']:3d}  "
+                  f"{rec['time']['total']:.2f} s  max_jump {a['max_jump']:.2f}  "
+                  f"wrong_segment {a['wrong_segment']}  nan {a['nan']}", flush=True)
+    xdmf.close()
+    write_kinematic_series(sim, out / f"{sc.name}_kinematic.xdmf", frames=len(records) or 1)
+    summary = {"scene": str(scene_path), "anchor_update": anchor_update, "ranks": comm.size,
+               "build_time": build, "frames_requested": nframes, "frames_completed": len(records),
+               "failure": failure, "frames": records,
+               "mean_edge": skin.h, "skin_triangles": int(len(sim.mesh.data.cells)) if comm.rank == 0 else None}
+    write_json(out / "stats.json", summary, comm)
+    if comm.rank == 0 and kept:
+        faces = sim.mesh.data.cells
+        np.savez_compressed(out / "frames.npz", faces=faces, kin_faces=skin.faces,
+                            **{f"skin_{k}": v[0] for k, v in kept.items()},
+                            **{f"kin_{k}": v[1] for k, v in kept.items()})
+    return {"frames": records, "failure": failure, "positions": kept, "summary": summary,
+            "faces": sim.mesh.data.cells if comm.rank == 0 else None}
+
+
+def run_demo(out_dir="out/demo", scene=DEMO_SCENE, frames: int | None = None, comm=MPI.COMM_WORLD,
+             render_frames=None) -> Path:
+    """Both runs of the raccoon scene and the side-by-side report; returns the report path."""
+    out = Path(out_dir)
+    sc = load_scene(scene)
+    n = frames or sc.time["frames"]
+    if render_frames is None:
+        render_frames = sorted({n // 4, n // 2, (3 * n) // 4, n - 1})
+    runs = {}
+    for m in METHODS:
+        runs[m] = run_scene(scene, m, out / m, comm, frames=frames, keep_frames=set(render_frames))
+    report = out / "report.md"
+    if comm.rank == 0:
+        write_report(out, runs, render_frames, sc)
+    comm.barrier()
+    return report
+
+
+# -- report -------------------------------------------------------------------------------------------
+
+def _series(records, key, sub=None):
+    return np.array([(r[key][sub] if sub else r[key]) for r in records], float)
+
+
+def summarise(run) -> dict:
+    recs = run["frames"]
+    if not recs:
+        return {"frames_completed": 0, "failure": run["failure"]}
+    tot = _series(recs, "time", "total")
+    au = _series(recs, "time", "anchor_update")
+    a = lambda k: _series([r["anchors"] for r in recs], k)
+    return {"frames_completed": len(recs), "failure": run["failure"],
+            "mean_frame_time": float(tot.mean()), "anchor_share_pct": float(100 * au.sum() / tot.sum()),
+            "max_anchor_share_pct": float(100 * np.max(au / tot)),
+            "newton_mean": float(_series(recs, "newton_iterations").mean()),
+            "newton_max": int(_series(recs, "newton_iterations").max()),
+            "max_jump": float(a("max_jump").max()), "max_jump_rest": float(a("max_jump_rest").max()),
+            "max_drive": float(a("max_drive").max()), "excess_jumps": int(a("excess_jumps").sum()),
+            "wrong_segment_max": int(a("wrong_segment").max()), "nan": int(a("nan").sum()),
+            "crease_stops": int(a("crease_stops").sum()), "boundary_stops": int(a("boundary_stops").sum()),
+            "max_hops": int(a("max_hops").max()),
+            "max_normal_offset": float(_series([r["skin"] for r in recs], "max_normal_offset").max()),
+            "min_phi": float(_series([r["skin"] for r in recs], "min_phi").min())}
+
+
+def _plots(out: Path, runs):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), dpi=100)
+    panels = [("max_jump_rest", "anchors", "largest anchor jump (rest-surface, mean edges)"),
+              ("wrong_segment", "anchors", "anchors on the wrong body segment"),
+              ("max_normal_offset", "skin", "max |normal offset| (mean edges)"),
+              ("newton_iterations", None, "Newton iterations per frame")]
+    colors = {"raywalk": "tab:blue", "projection": "tab:red"}
+    for ax, (key, grp, title) in zip(axes.ravel(), panels):
+        for m, run in runs.items():
+            recs = run["frames"]
+            if not recs:
+                continue
+            y = [r[grp][key] if grp else r[key] for r in recs]
+            ax.plot([r["frame"] for r in recs], y, "-o", ms=2.5, color=colors[m], label=m)
+            if run["failure"]:
+                ax.axvline(run["failure"]["frame"], color=colors[m], ls="--", lw=1)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("frame")
+        if key in ("max_jump_rest", "max_normal_offset"):
+            ax.set_yscale("symlog", linthresh=1.0)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "anchor_metrics.png")
+    plt.close(fig)
+
+
+def _renders(out: Path, runs, frames):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    paths = []
+    for f in frames:
+        have = {m: run["positions"].get(f) for m, run in runs.items()}
+        if not any(v is not None for v in have.values()):
+            continue
+        fig = plt.figure(figsize=(11, 5), dpi=90)
+        for i, m in enumerate(METHODS):
+            ax = fig.add_subplot(1, 2, i + 1, projection="3d")
+            v = have.get(m)
+            if v is None:
+                fail = runs[m]["failure"]
+                ax.set_title(f"{m}: collapsed at frame {fail['frame'] if fail else '?'}", fontsize=10)
+                ax.set_axis_off()
+                continue
+            skin, kin = v
+            faces = runs[m]["faces"]
+            tri = skin[faces]
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+            wrong = None
+            shade = 0.35 + 0.65 * np.abs(n @ np.array([0.3, -0.4, 0.86]))
+            fc = plt.cm.bone(0.25 + 0.6 * shade)
+            # colour by distance to the kinematic surface's rest-pose correspondence: skin far off
+            # its own kinematic point (torn off / through the body) shows red
+            off = np.linalg.norm(skin - kin, axis=1)[faces].mean(1) if len(kin) == len(skin) else None
+            if off is not None:
+                h = runs[m]["summary"]["mean_edge"]
+                bad = off > 2 * h
+                fc[bad] = plt.cm.Reds(0.5 + 0.5 * np.clip(off[bad] / (10 * h), 0, 1))
+                wrong = int(bad.sum())
+            ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none"))
+            lo, hi = skin.min(0), skin.max(0)
+            c, r = (lo + hi) / 2, (hi - lo).max() / 2
+            ax.set_xlim(c[0] - r, c[0] + r); ax.set_ylim(c[1] - r, c[1] + r); ax.set_zlim(c[2] - r, c[2] + r)
+            ax.set_box_aspect((1, 1, 1))
+            ax.view_init(35, -70)
+            ax.set_axis_off()
+            rec = runs[m]["frames"][f]
+            ax.set_title(f"{m}, frame {f}: wrong-segment anchors {rec['anchors']['wrong_segment']}"
+                         + (f", faces >2h off {wrong}" if wrong is not None else ""), fontsize=9)
+        fig.tight_layout()
+        p = out / f"side_by_side_frame{f:03d}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def write_report(out: Path, runs, render_frames, scene):
+    _plots(out, runs)
+    pngs = _renders(out, runs, render_frames)
+    s = {m: summarise(r) for m, r in runs.items()}
+    (out / "summary.json").write_text(json.dumps(s, indent=1))
+    rows = [("frames completed", "frames_completed", "{}"), ("mean frame time [s]", "mean_frame_time", "{:.2f}"),
+            ("anchor update share of frame time [%]", "anchor_share_pct", "{:.2f}"),
+            ("Newton iterations (mean / max)", None, None),
+            ("max_jump (walk length or rest distance) [h]", "max_jump", "{:.2f}"),
+            ("largest rest-surface anchor jump [h]", "max_jump_rest", "{:.2f}"),
+            ("largest tangential drive of the skin [h]", "max_drive", "{:.2f}"),
+            ("anchors jumping > own drive + 1 face (sum)", "excess_jumps", "{}"),
+            ("wrong-segment anchors (max per frame)", "wrong_segment_max", "{}"),
+            ("NaN anchors", "nan", "{}"), ("crease stops (sum)", "crease_stops", "{}"),
+            ("max normal offset [h]", "max_normal_offset", "{:.3f}"), ("min phi", "min_phi", "{:.2f}")]
+    lines = [f"# Skin sliding on a self-intersecting raccoon-class limb: 2D ray walk vs projection", "",
+             f"Scene `{scene.path.name}`: {runs['raywalk']['summary'].get('skin_triangles')} skin triangles, "
+             f"{scene.time['frames']} frames × {scene.time['substeps']} substeps, "
+             f"{runs['raywalk']['summary']['ranks']} MPI rank(s). Lengths in mean kinematic edge lengths h.", "",
+             "| | raywalk | projection |", "|---|---|---|"]
+    for label, key, fmt in rows:
+        if key is None:
+            vals = [f"{s[m].get('newton_mean', float('nan')):.1f} / {s[m].get('newton_max', '-')}" for m in METHODS]
+        else:
+            vals = [fmt.format(s[m][key]) if key in s[m] else "-" for m in METHODS]
+        lines.append(f"| {label} | {vals[0]} | {vals[1]} |")
+    for m in METHODS:
+        f = runs[m]["failure"]
+        lines.append("")
+        lines.append(f"**{m}**: " + ("completed every frame." if f is None else
+                                        f"collapsed at frame {f['frame']} ({f['reason']}): {f['message'][:300]}"))
+    lines += ["", "![anchor metrics](anchor_metrics.png)", ""]
+    for p in pngs:
+        lines += [f"![{p.stem}]({p.name})", ""]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
