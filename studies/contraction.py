@@ -15,8 +15,9 @@ How to read ``contraction.png``:
 * middle, V/V0: 1 for the isochoric F_a up to the compressibility of the passive model where
   the activated rest states are incompatible (sphere, sub-mesh front, bicep); the no-lateral
   cylinder follows the dashed 1 − a.
-* right, elastic energy above the rest energy: ≈ 0 for compatible (stress-free) contraction;
-  it grows where neighbouring cells want different rest shapes.
+* right, elastic energy above the energy of the activated rest state (∫ J_a Ψ(I)): ≈ 0 for
+  compatible (stress-free) contraction; it grows where neighbouring cells want different rest
+  shapes (fanning fibers, an activation front, a passive tendon, an attachment).
 
 Renders ``<case>_rest.png`` and ``<case>_contracted.png`` draw the boundary surface with fiber
 glyphs (F d / |F d| at the cell centroids, coloured by alignment with the axis x).
@@ -61,7 +62,7 @@ def solve_case(name: str, spec: dict, out: Path) -> dict:
     L0 = np.ptp(X_in[:, 0])
     d_in = np.zeros((len(cells), 3))
     d_in[mesh.cell_input] = term.d_local
-    e_rest = p.energy()
+    rest_energy = _activated_rest_energy(sim)
     render_fibers(out / f"{name}_rest.png", X_in, cells, d_in, f"{name}: fibers at rest")
     rows = [{"case": name, "frame": -1, "activation": 0.0, "length_ratio": 1.0,
              "volume_ratio": 1.0, "elastic_energy": 0.0, "newton_iterations": 0,
@@ -73,7 +74,7 @@ def solve_case(name: str, spec: dict, out: Path) -> dict:
         rows.append({"case": name, "frame": frame, "activation": rec["activation_max"],
                      "length_ratio": float(np.ptp(x_in[:, 0]) / L0),
                      "volume_ratio": float(tet_volumes(x_in[cells]).sum() / V0),
-                     "elastic_energy": float(rec["energy"] - e_rest),
+                     "elastic_energy": float(rec["energy"] - rest_energy()),
                      "newton_iterations": rec["newton_iterations"],
                      "solve_s": time.perf_counter() - t0, "cells": len(cells)})
     F = cell_gradients(X_cells, x_in[cells])
@@ -82,6 +83,24 @@ def solve_case(name: str, spec: dict, out: Path) -> dict:
     render_fibers(out / f"{name}_contracted.png", x_in, cells, fd,
                   f"{name}: a = {rows[-1]['activation']:.2f}, L/L0 = {rows[-1]['length_ratio']:.3f}")
     return {"rows": rows, "closed_form_length": spec.get("closed_form_length", False)}
+
+
+def _activated_rest_energy(sim):
+    """∫ J_r Ψ(I) dx: the energy of the activated rest state itself (SNH's rest energy is not
+    zero, and it scales with J_a), so energy above it measures incompatibility only."""
+    import ufl
+    from dolfinx import fem
+    from fem_skin.muscle import compose_rest_maps
+    from forms import Kinematics, models
+
+    p = sim.problem
+    Jr = ufl.det(compose_rest_maps(sim.ctx.rest_maps))
+    k = Kinematics(ufl.Identity(3), 3)
+    form = sum(Jr * models.get(m.model).psi(k, m.parameters(3)) * (p.dx if m.region is None
+                                                                     else p.dx(m.region))
+               for m in sim.materials)
+    compiled = fem.form(form)
+    return lambda: p.comm.allreduce(fem.assemble_scalar(compiled))
 
 
 def plot(path: Path, results: dict):
@@ -116,7 +135,13 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None) -> 
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.barrier()
-    results = run_cases(cases or CASES, lambda n, s: solve_case(n, s, out), comm)
+    import tomllib
+    cases = cases or CASES
+    meshes = []
+    for spec in cases.values():
+        m = tomllib.loads((SCENES / spec["scene"]).read_text())["mesh"]
+        meshes.append((m.get("generator", ""), m.get("params", {})))
+    results = run_cases(cases, lambda n, s: solve_case(n, s, out), comm, meshes)
     if comm.rank == 0:
         rows = [dict(row, wall_s=res["wall_s"]) for res in results.values() for row in res["rows"]]
         write_csv(out / "contraction.csv", rows)

@@ -62,7 +62,8 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD) -> dict | None:
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     comm.barrier()
-    results = run_cases(CASES, lambda n, s: solve_case(n, s, out), comm)
+    results = run_cases(CASES, lambda n, s: solve_case(n, s, out), comm,
+                        meshes=[(c["generator"], c["params"]) for c in CASES.values()])
     if comm.rank == 0:
         write_csv(out / "fibers.csv", [dict(r["row"], wall_s=r["wall_s"]) for r in results.values()])
     return results
