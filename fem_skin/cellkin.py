@@ -98,11 +98,14 @@ class CellKinematics:
         return Hr.reshape(len(H), 6, 6)
 
     @staticmethod
-    def clamp(Hr: np.ndarray) -> np.ndarray:
-        """Eigenvalues clamped at 0 (Teran et al. 2005 / Smith et al. 2019 projection)."""
+    def clamp(Hr: np.ndarray, mode: str = "clamp") -> np.ndarray:
+        """Project to positive semi-definite: eigenvalues clamped at 0 (Teran et al. 2005 /
+        Smith et al. 2019), or mirrored (|λ|, "abs": Chen et al. 2024), which keeps the
+        curvature magnitude of compressed elements and avoids a singular global tangent."""
         Hs = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
         w, Q = np.linalg.eigh(Hs)
-        return np.einsum("nij,nj,nkj->nik", Q, np.maximum(w, 0.0), Q)
+        w = np.abs(w) if mode == "abs" else np.maximum(w, 0.0)
+        return (Q * w[:, None, :]) @ np.swapaxes(Q, 1, 2)
 
     def element_matrices(self, Hr: np.ndarray, cells: np.ndarray | slice = slice(None)) -> np.ndarray:
         """(n, 3·nodes, 3·nodes) element stiffness measure · Bᵀ H B in node-major (a, k) order."""

@@ -84,6 +84,7 @@ class Problem:
         self._elastic_hessians: list[tuple[np.ndarray, fem.Expression]] = []
         self._elastic_densities: list[tuple[np.ndarray, fem.Expression]] = []
         self.projected_newton = False
+        self.hessian_projection = "clamp"         # or "abs" (see CellKinematics.clamp)
         self.timers = Timers()
         self._compiled = False
         self._state_id = None
@@ -315,7 +316,7 @@ class Problem:
             sc = sc.reshape(len(cells), -1, d + d * d)[:, 0]
             U, V, sig = (a[cells] for a in self.svd)
             Hr = Hr + ck.rotation_hessian(U, V, sig, sc[:, :d], sc[:, d:].reshape(-1, d, d), cells)
-        return ck.clamp(Hr) if clamp else Hr
+        return ck.clamp(Hr, self.hessian_projection) if clamp else Hr
 
     def _add_elastic_hessian(self, A: PETSc.Mat):
         ck = self.cellkin

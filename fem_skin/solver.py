@@ -110,7 +110,8 @@ class Solver:
         if opts.linear_solver.startswith("cg-"):
             problem.A.setNearNullSpace(_rigid_body_modes(problem))
         self._residuals: list[float] = []
-        self._ksp_event = PETSc.Log.Event("KSPSolve")
+        # Factorisation / AMG set-up (PCSetUp) is logged apart from KSPSolve; count both.
+        self._linear_events = [PETSc.Log.Event("KSPSolve"), PETSc.Log.Event("PCSetUp")]
         PETSc.Log.begin()
 
     # -- callbacks -----------------------------------------------------------------------------
@@ -167,13 +168,16 @@ class Solver:
         self.problem.set_state(x)
         return y
 
+    def _linear_time(self) -> float:
+        return sum(ev.getPerfInfo()["time"] for ev in self._linear_events)
+
     # -- solve ---------------------------------------------------------------------------------
     def solve(self, step=None) -> SolveStats:
         p = self.problem
         p.timers.reset()
         self._residuals = []
         self._line_search_failed = False
-        ksp_before = self._ksp_event.getPerfInfo()["time"]
+        ksp_before = self._linear_time()
         t0 = time.perf_counter()
         u_vec = compat.petsc_vec(p.u)
         backup = u_vec.copy()
@@ -198,7 +202,7 @@ class Solver:
         x.destroy()
         energy = p.energy() if converged else float("nan")
         total = time.perf_counter() - t0
-        linear = self._ksp_event.getPerfInfo()["time"] - ksp_before
+        linear = self._linear_time() - ksp_before
         stats = SolveStats(self.snes.getIterationNumber(), converged, name,
                            self._residuals[-1] if self._residuals else float("nan"), energy,
                            list(self._residuals), p.timers.assembly, linear, p.timers.springs, total)

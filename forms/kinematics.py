@@ -60,12 +60,20 @@ class Kinematics:
 
     @property
     def J(self):
-        """Signed volume (tet) or area (membrane) ratio."""
+        """Signed volume (tet) or area (membrane) ratio.
+
+        A free membrane (no reference normal) uses sign(a·N)|a| with the rest normal N: exact
+        area ratio, invariant under rotations that keep the sheet's side. A membrane with a
+        reference normal n (skin on a kinematic surface) uses the projected area ratio a·n: a
+        polynomial in F, continuous and smooth through inversion and through tilts past 90°
+        (where sign·|a| jumps), equal to the area ratio while the skin lies on the surface.
+        """
         if self.dim == 3:
             return ufl.det(self.F)
         a = self.area_vector
-        n_ref = self.N if self.reference_normal is None else self.reference_normal
-        return ufl.sign(ufl.dot(a, n_ref)) * ufl.sqrt(ufl.dot(a, a))
+        if self.reference_normal is not None:
+            return ufl.dot(a, self.reference_normal)
+        return ufl.sign(ufl.dot(a, self.N)) * ufl.sqrt(ufl.dot(a, a))
 
     @property
     def identity(self):
