@@ -32,7 +32,7 @@ class Simulation:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.comm = comm
         sc = self.scene
-        self.mesh = SimMesh(mesh_from_scene(sc), comm)
+        self.mesh = SimMesh(mesh_from_scene(sc, comm), comm)
         self.materials = self._materials()
         solver_cfg = dict(sc.solver)
         q = solver_cfg.pop("quadrature_degree", 2)

@@ -185,14 +185,16 @@ def _mpi_comm():
     return comm if comm.size > 1 else None
 
 
-def generate(shape: str, **params) -> pathlib.Path:
+def generate(shape: str, comm=None, **params) -> pathlib.Path:
     """Mesh ``shape`` with ``params`` (see the per-shape functions) and return the cached ``.msh``.
 
-    A cache hit returns the existing file without touching gmsh. Under MPI only rank 0 runs gmsh;
-    the other ranks wait at a barrier and get the same path (or the same error).
+    A cache hit returns the existing file without touching gmsh. Under MPI only rank 0 of
+    ``comm`` (default: COMM_WORLD when launched with several ranks) runs gmsh; the other ranks
+    wait at a barrier and get the same path (or the same error). A one-rank solve inside a
+    parallel study passes ``MPI.COMM_SELF`` so it never waits for the other ranks.
     """
     path = cache_path(shape, **params)
-    comm = _mpi_comm()
+    comm = _mpi_comm() if comm is None else (comm if comm.size > 1 else None)
     if comm is None:
         if not path.exists():
             _write_mesh(shape, params, path)

@@ -1,7 +1,6 @@
 """Shared helpers of the studies: round-robin cases over ranks, per-cell geometry, glyph renders."""
 from __future__ import annotations
 
-import contextlib
 import time
 from pathlib import Path
 
@@ -11,40 +10,26 @@ from mpi4py import MPI
 from fem_skin.output import boundary_triangles
 
 
-def prepare_meshes(meshes):
-    """Generate (or find cached) gmsh meshes on every rank together: ``gmsh_shapes.generate``
-    is collective on COMM_WORLD, so calling it inside a one-rank case would deadlock."""
+def prepare_meshes(meshes, comm: MPI.Comm):
+    """Generate (or find cached) gmsh meshes once, collectively, before cases split over ranks
+    (rank 0 runs gmsh, so two ranks never write the same cache file)."""
     from meshes import gmsh_shapes
     for generator, params in meshes:
         if generator in gmsh_shapes.SHAPES:
-            gmsh_shapes.generate(generator, **params)
-
-
-@contextlib.contextmanager
-def _one_rank_mesh_cache():
-    """Inside a case only this rank runs: ``generate`` must not wait for the others (its cache
-    hit still synchronises COMM_WORLD). The files exist after :func:`prepare_meshes`."""
-    from meshes import gmsh_shapes
-    saved = gmsh_shapes._mpi_comm
-    gmsh_shapes._mpi_comm = lambda: None
-    try:
-        yield
-    finally:
-        gmsh_shapes._mpi_comm = saved
+            gmsh_shapes.generate(generator, comm=comm, **params)
 
 
 def run_cases(cases: dict, solve, comm: MPI.Comm, meshes=()) -> dict:
     """solve(name, spec) for each case on the rank that owns it (round-robin, COMM_SELF
     solves); the results, in case order, on rank 0 (None elsewhere). `meshes`, a list of
     (generator, params), are generated collectively first."""
-    prepare_meshes(meshes)
+    prepare_meshes(meshes, comm)
     mine = {}
-    with _one_rank_mesh_cache():
-        for i, (name, spec) in enumerate(cases.items()):
-            if i % comm.size == comm.rank:
-                t0 = time.perf_counter()
-                mine[name] = solve(name, spec)
-                mine[name]["wall_s"] = time.perf_counter() - t0
+    for i, (name, spec) in enumerate(cases.items()):
+        if i % comm.size == comm.rank:
+            t0 = time.perf_counter()
+            mine[name] = solve(name, spec)
+            mine[name]["wall_s"] = time.perf_counter() - t0
     parts = comm.gather(mine, root=0)
     if comm.rank != 0:
         return None

@@ -34,7 +34,7 @@ def solve_case(name: str, spec: dict, out: Path) -> dict:
     from fem_skin.mesh import SimMesh
     from fem_skin.meshing import GENERATORS
 
-    data = GENERATORS[spec["generator"]](**spec["params"])
+    data = GENERATORS[spec["generator"]](comm=MPI.COMM_SELF, **spec["params"])
     mesh = SimMesh(data, MPI.COMM_SELF)
     d_local = fibers.laplace_fibers(mesh, spec["origin"], spec["insertion"])
     d = np.zeros((len(data.cells), 3))
