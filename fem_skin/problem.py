@@ -84,7 +84,7 @@ class Problem:
         self._elastic_hessians: list[tuple[np.ndarray, fem.Expression]] = []
         self._elastic_densities: list[tuple[np.ndarray, fem.Expression]] = []
         self.projected_newton = False
-        self.hessian_projection = "clamp"         # or "abs" (see CellKinematics.clamp)
+        self.hessian_projection = "abs"           # or "clamp" (see CellKinematics.clamp)
         self.timers = Timers()
         self._compiled = False
         self._state_id = None
@@ -190,9 +190,11 @@ class Problem:
         self.u.x.scatter_forward()
 
     # -- compile -------------------------------------------------------------------------------
-    def compile(self, projected_newton: bool = False):
-        """Residual and Jacobian by ufl.derivative, compiled once."""
-        self.projected_newton = projected_newton
+    def compile(self, projected_newton: bool | str = False):
+        """Residual and Jacobian by ufl.derivative, compiled once. With projected Newton (True
+        or "adaptive") the elastic tangent is assembled from numpy element Hessians, so the
+        solver can switch projection on and off between iterations without recompiling."""
+        self.projected_newton = bool(projected_newton)
         if not self.energies:
             raise ValueError("the problem has no energy terms")
         Pi = _sum(self.energies.values())

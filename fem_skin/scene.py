@@ -38,7 +38,7 @@ def number(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, integer=Fals
 
 def choice(*options):
     def check(v):
-        if v not in options:
+        if not any(v is o or (type(v) is type(o) and v == o) for o in options):
             raise ValueError(f"must be one of {', '.join(map(repr, options))}, got {v!r}")
         return v
     return check
@@ -137,7 +137,9 @@ SOLVER = Table(required={}, optional={
     "method": choice("newtonls", "newtontr"), "line_search": choice("backtracking", "bt", "l2", "cp", "basic"),
     "linear_solver": choice("mumps", "cg-gamg", "cg-hypre", "gmres-ilu"),
     "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
-    "max_iterations": number(1, integer=True), "projected_newton": of_type(bool),
+    "max_iterations": number(1, integer=True),
+    "projected_newton": choice(True, False, "adaptive"),
+    "hessian_projection": choice("clamp", "abs"),
     "petsc_options": of_type(dict), "quadrature_degree": number(1, 8, integer=True)})
 
 TIME = Table(required={}, optional={

@@ -46,7 +46,7 @@ class Simulation:
         names = sorted(sc.effects, key=lambda n: (order.get(n, len(order)), list(sc.effects).index(n)))
         for name in names:
             effects.EFFECTS[name].build(self.ctx, sc.effects[name])
-        self.problem.compile(projected_newton=solver_cfg.get("projected_newton", True))
+        self.problem.compile(projected_newton=solver_cfg.get("projected_newton", "adaptive"))
         self.solver = Solver(self.problem, SolverOptions(**solver_cfg))
         self.stats: list[dict] = []
 

@@ -31,6 +31,7 @@ LINE_SEARCHES = ("backtracking", "bt", "l2", "cp", "basic")
 MAX_HALVINGS = 40          # 2⁻⁴⁰ of the Newton step is ~1e-12: give up and report
 ARMIJO = 1e-4              # sufficient decrease: Π(x + αd) ≤ Π(x) + ARMIJO·α·∇Π·d
 ROUNDOFF = 1e-13           # |ΔΠ| below ROUNDOFF·|Π| is round-off: accept the step
+ADAPTIVE_SWITCH = 1e-3     # adaptive projected Newton: exact tangent once ‖R‖ ≤ this·‖R₀‖
 
 LineSearchFilter = Callable[[np.ndarray, np.ndarray], float]   # (u, du) -> admissible fraction
 
@@ -50,7 +51,15 @@ class SolverOptions:
     atol: float = 1e-10
     stol: float = 1e-14
     max_iterations: int = 50
-    projected_newton: bool = True    # robust default: exact SNH tangents go indefinite under large load steps
+    # True: always project element Hessians to PSD; False: exact tangent; "adaptive": project
+    # while far from the solution (‖R‖ > ADAPTIVE_SWITCH·‖R₀‖), then exact Newton for quadratic
+    # convergence (projection alone converges linearly where elements stay indefinite at the
+    # solution, e.g. activated muscle).
+    projected_newton: bool | str = "adaptive"
+    # "abs" (λ → |λ|, default) or "clamp" (λ → max(λ, 0)). Clamping leaves the global tangent
+    # singular when many elements share a negative mode (measured: activated muscle without
+    # lateral expansion fails the first step; abs converges in 5 iterations).
+    hessian_projection: str = "abs"
     petsc_options: dict = field(default_factory=dict)
 
 
@@ -74,6 +83,7 @@ class Solver:
     def __init__(self, problem: Problem, options: SolverOptions | None = None):
         self.problem = problem
         self.options = opts = options or SolverOptions()
+        problem.hessian_projection = opts.hessian_projection
         self.filters: list[LineSearchFilter] = []
         Solver._count += 1
         prefix = f"fem_skin_{Solver._count}_"
@@ -121,6 +131,9 @@ class Solver:
 
     def _jacobian(self, snes, x, A, P):
         self.problem.set_state(x)
+        if self.options.projected_newton == "adaptive":
+            r = self._residuals
+            self.problem.projected_newton = not (r and r[-1] <= ADAPTIVE_SWITCH * r[0])
         self.problem.assemble_jacobian(A)
 
     def _objective(self, snes, x):
@@ -161,8 +174,10 @@ class Solver:
             alpha *= 0.5
         trial.destroy()
         if not accepted:
+            # Stop SNES now (a zero step would otherwise spin until max_it).
             self._line_search_failed = True
             alpha = 0.0
+            self.snes.setConvergedReason(PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH)
         if alpha != 1.0:
             y.scale(alpha)
         self.problem.set_state(x)

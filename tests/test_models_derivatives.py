@@ -179,7 +179,7 @@ def _snh_closed_form_eigenvalues_membrane(Ft, mu, lam):
 @pytest.mark.parametrize("seed", range(4))
 def test_projected_newton_eigenvalues_match_snh_closed_form(kind, seed):
     """The element Hessian's eigenvalues equal the analytic SNH eigensystem, inverted F included,
-    and the projected Hessian's are exactly max(λ, 0)."""
+    and the projected Hessian's are exactly max(λ, 0) (clamp) or |λ| (abs)."""
     rng = np.random.default_rng(seed)
     E, nu = 1.0, 0.4
     dim = 3 if kind == "tet" else 2
@@ -205,5 +205,7 @@ def test_projected_newton_eigenvalues_match_snh_closed_form(kind, seed):
             pytest.skip("membrane reference eigensystem is stated for unsigned J")
     w = np.sort(np.linalg.eigvalsh(0.5 * (H + H.T)))
     assert w == pytest.approx(ref, rel=1e-9, abs=1e-9)
-    Hc = p.element_hessians(cells, expr, sc, clamp=True)[0]
-    assert np.sort(np.linalg.eigvalsh(Hc)) == pytest.approx(np.maximum(ref, 0), rel=1e-9, abs=1e-9)
+    for mode, filtered in (("clamp", np.maximum(ref, 0)), ("abs", np.abs(ref))):
+        p.hessian_projection = mode
+        Hc = p.element_hessians(cells, expr, sc, clamp=True)[0]
+        assert np.sort(np.linalg.eigvalsh(Hc)) == pytest.approx(np.sort(filtered), rel=1e-9, abs=1e-9)
