@@ -120,3 +120,25 @@ def test_hydrostatic_curvature_is_nine_times_bulk_modulus(model):
     e = [homogeneous_energy(p, (1 + k * h) * np.eye(3)) for k in (-1, 0, 1)]
     curv = (e[0] - 2 * e[1] + e[2]) / h ** 2
     assert curv == pytest.approx(9 * (lam + 2 * mu / 3), rel=1e-6)
+
+
+@pytest.mark.parametrize("method,linear_solver,projected", [
+    ("newtonls", "mumps", False), ("newtonls", "mumps", True), ("newtonls", "mumps", "adaptive"),
+    ("newtonls", "cg-gamg", True), ("newtonls", "cg-hypre", True), ("newtontr", "mumps", "adaptive"),
+])
+def test_every_solver_variant_reaches_the_closed_form(method, linear_solver, projected):
+    """Trust region, line search, direct and AMG-preconditioned CG, exact/projected/adaptive
+    tangents all converge to the same SNH uniaxial state."""
+    from fem_skin.solver import Solver, SolverOptions
+    from tests.elastic import make_problem, roller_bcs
+    s = 1.35
+    p = make_problem("snh", "tet", n=(3, 2, 2))
+    roller_bcs(p, "tet", s - 1)
+    p.compile(projected_newton=projected)
+    p.apply_bcs_to_state()
+    Solver(p, SolverOptions(method=method, linear_solver=linear_solver, projected_newton=projected,
+                            rtol=1e-11, atol=1e-12, max_iterations=80)).solve(0)
+    X, U = p.mesh.X, p.u_blocks
+    t = 1 + U[X[:, 1] > 1 - 1e-9, 1].mean()
+    t_ref, _ = uniaxial_closed_form("snh", 3, s, 1.0, 0.3)
+    assert t == pytest.approx(t_ref, rel=1e-8)
