@@ -6,7 +6,7 @@ with F = RS the polar decomposition and σ the signed singular values (ITF04 con
 rotations, a reflection carried by the smallest σ), so an inverted element is pushed back.
 Volume preservation does not improve as ν → ½ (the volume term is linear in σ).
 """
-from forms.lame import lame
+from forms.lame import lame_parameters
 
 NAME = "corotated"
 CITATION = "McAdams et al. 2011 (hyperelastic co-rotated form); signed SVD of Irving et al. 2004"
@@ -17,9 +17,8 @@ def needs_svd(dim: int) -> bool:
     return dim == 3
 
 
-def parameters(E: float, nu: float, dim: int, **_) -> dict:
-    mu, lam = lame(E, nu, dim)
-    return {"mu": mu, "lambda": lam}
+# Plain Lamé constants: the model linearises to linear elasticity with (μ, λ) as they are.
+parameters = lame_parameters
 
 
 # μ‖F − R‖² = μ(I_C − 2 tr(S) + d): only I_C and Σσ are needed.

@@ -20,3 +20,15 @@ def first_lame(E: float, nu: float, dim: int) -> float:
 def lame(E: float, nu: float, dim: int) -> tuple[float, float]:
     """(μ, λ) of linear elasticity for a tet (dim 3) or a plane-stress membrane (dim 2)."""
     return shear_modulus(E, nu), first_lame(E, nu, dim)
+
+
+def lame_parameters(E: float, nu: float, dim: int, **_) -> dict:
+    """Plain Lamé constants, for models that linearise to linear elasticity with (μ, λ) as they
+    are (Bonet–Wood NH, co-rotated, StVK)."""
+    mu, lam = lame(E, nu, dim)
+    return {"mu": mu, "lambda": lam}
+
+
+def never(dim: int) -> bool:
+    """`needs_svd` of models written in invariants (I_C, J, E) only."""
+    return False

@@ -7,20 +7,17 @@ error naming the cells (it never returns a NaN state).
 """
 import ufl
 
-from forms.lame import lame
+from forms.lame import lame_parameters, never
 
 NAME = "neohookean"
 CITATION = "Bonet & Wood 2008, Eq. 6.27 (HOBAK NEO_HOOKEAN_BW)"
 
 
-def needs_svd(dim: int) -> bool:
-    return False
+needs_svd = never
 
 
-def parameters(E: float, nu: float, dim: int, **_) -> dict:
-    """Plain Lamé constants: the model linearises to linear elasticity with (μ, λ) directly."""
-    mu, lam = lame(E, nu, dim)
-    return {"mu": mu, "lambda": lam}
+# Plain Lamé constants: the model linearises to linear elasticity with (μ, λ) as they are.
+parameters = lame_parameters
 
 
 def psi(k, p):

@@ -5,19 +5,17 @@ inverted; under compression the uniaxial stress peaks at s = 1/√3 and then sof
 """
 import ufl
 
-from forms.lame import lame
+from forms.lame import lame_parameters, never
 
 NAME = "stvk"
 CITATION = "Kim & Eberle 2022 course notes (HOBAK STVK)"
 
 
-def needs_svd(dim: int) -> bool:
-    return False
+needs_svd = never
 
 
-def parameters(E: float, nu: float, dim: int, **_) -> dict:
-    mu, lam = lame(E, nu, dim)
-    return {"mu": mu, "lambda": lam}
+# Plain Lamé constants: the model linearises to linear elasticity with (μ, λ) as they are.
+parameters = lame_parameters
 
 
 def psi(k, p):
