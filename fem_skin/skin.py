@@ -21,6 +21,12 @@ Per solve (``Simulation.step`` calls the hooks around every substep):
    phi = signed area ratio (sign from its anchor normal); phi below ``relax_phi`` scales the
    normal springs of its anchors by smoothstep(phi / relax_phi), 0 for phi ≤ 0, so an inverted
    element can leave the surface to un-invert (I2 talk: "the spring force lightens up").
+   A walk only follows the tangential part of the skin's motion, so a relaxed skin point that
+   left its anchor's face along the normal (a triangle righting itself off a wall of a concave
+   crease) would be yanked back once its spring stiffens again; the anchors that were relaxed
+   in the solve are therefore re-seated to the closest point among the faces near the walked
+   anchor (a few face rings, never a global search), when that point lies within the skin
+   point's own offset plus one face of the walked anchor on the rest surface.
 
 Scene schema (``[effects.skin]``)::
 
@@ -58,6 +64,10 @@ from fem_skin.surface import KinematicSurface, SurfaceError, face_neighbors, uni
 NORMAL_EPS = 1e-300
 # Hop counts (face-adjacency BFS) are computed for this many of the largest jumps per update.
 HOP_SAMPLES = 8
+# An anchor counts as on the wrong body segment only farther than this (in h̄, rest surface) from
+# the seam between segments: skin legitimately slides across the seam, a wrong-leaf jump lands deep
+# inside the other segment.
+SEAM_BAND = 3.0
 
 
 # -- kinematic surface sources ---------------------------------------------------------------------
@@ -251,7 +261,9 @@ class FrameMetrics:
     max_jump_rest: float = 0.0     # rest-surface (bind pose) distance old → new anchor, in h̄
     max_jump_3d: float = 0.0       # 3D distance on the current frame, in h̄
     max_drive: float = 0.0         # largest |x − p| tangential (the skin's own sliding), in h̄
-    excess_jumps: int = 0          # anchors with rest jump > own tangential drive + 1 face
+    max_drive_rest: float = 0.0    # the same drive mapped onto the rest surface, in h̄
+    excess_jumps: int = 0          # anchors with rest jump > own drive (rest surface) + 1 face
+    reseated: int = 0              # relaxed anchors re-seated to a nearby closest point
     max_hops: int = 0              # face-adjacency hops of the largest jumps
     faces_crossed: int = 0
     faces_crossed_max: int = 0
@@ -436,8 +448,11 @@ class Skin:
         xf = xv[self.cdofs].mean(1)
         old_v, old_f = self.va.copy(), self.fa.copy()
         self._index = None
-        res_v = self._update(self.va, xv, self.pv, self.nv_)
-        res_f = self._update(self.fa, xf, self.pf, self.nf_)
+        self._nan, self._reseated = {}, {}
+        res_v, res_f = self._update_all(xv, xf)
+        if self.relaxation:
+            self._reseat_relaxed(self.va, xv, self.relax_v < 1.0)
+            self._reseat_relaxed(self.fa, xf, self.relax_f < 1.0)
         m.anchor_update += time.perf_counter() - t0
         # metrics (not part of the timed update)
         self._metrics(old_v, self.va, res_v, xv, self.pv, self.nv_)
@@ -466,6 +481,61 @@ class Skin:
             int(np.count_nonzero(self.relax_v[self.va.owned] < 1)), op=MPI.SUM))
         m.updates += 1
 
+    def _update_all(self, xv: np.ndarray, xf: np.ndarray):
+        """Vertex and face anchors in one walk (one call, one vertex-face incidence)."""
+        if self.method != "raywalk":
+            return (self._update(self.va, xv, self.pv, self.nv_),
+                    self._update(self.fa, xf, self.pf, self.nf_))
+        nv = len(self.va.face)
+        res = raywalk.walk(self.Kt, self.faces, self.neighbors,
+                           np.concatenate([self.va.face, self.fa.face]),
+                           np.concatenate([self.va.bary, self.fa.bary]),
+                           np.concatenate([xv - self.pv, xf - self.pf]), max_faces=self.max_walk_faces)
+        out = []
+        for a, sl in ((self.va, slice(0, nv)), (self.fa, slice(nv, None))):
+            r = raywalk.WalkResult(res.face[sl], res.bary[sl], res.stop[sl], res.faces_crossed[sl],
+                                   res.length[sl])
+            ok = np.isfinite(r.bary).all(axis=1)
+            a.face[ok], a.bary[ok] = r.face[ok], r.bary[ok]
+            out.append(r)
+            self._nan[id(a)] = int(np.count_nonzero(~ok & a.owned))
+        return out[0], out[1]
+
+    def _reseat_relaxed(self, a: Anchors, x: np.ndarray, relaxed: np.ndarray):
+        """Anchors whose normal spring was relaxed in the solve: closest point among the faces
+        within a few rings of the walked anchor, accepted if it is within the skin point's offset
+        plus one face (rest surface) of the walked anchor."""
+        idx = np.flatnonzero(relaxed)
+        if len(idx) == 0:
+            return
+        from fem_skin.closest_point import _best_of_candidates
+        p = raywalk.anchor_points(self.Kt, self.faces, a.face[idx], a.bary[idx])
+        off = np.linalg.norm(x[idx] - p, axis=1)
+        rings = np.minimum(np.ceil(off / self.h).astype(int) + 1, 8)
+        cand, ptr = [], [0]
+        nb = self.neighbors
+        for f0, k in zip(a.face[idx], rings):
+            ring = {int(f0)}
+            front = [int(f0)]
+            for _ in range(k):
+                nxt = [int(g) for f in front for g in nb[f] if g >= 0 and g not in ring]
+                ring.update(nxt)
+                front = nxt
+            cand.extend(ring)
+            ptr.append(len(cand))
+        face = np.empty(len(idx), np.int64)
+        bary = np.empty((len(idx), 3))
+        d2 = np.empty(len(idx))
+        _best_of_candidates(np.ascontiguousarray(self.Kt, dtype=np.float64), self.faces,
+                            np.ascontiguousarray(x[idx]), np.asarray(ptr, np.int64),
+                            np.asarray(cand, np.int64), face, bary, d2)
+        rest_jump = np.linalg.norm(raywalk.anchor_points(self.K0, self.faces, face, bary)
+                                   - raywalk.anchor_points(self.K0, self.faces, a.face[idx], a.bary[idx]),
+                                   axis=1)
+        ok = (rest_jump <= off + self.h) & np.isfinite(bary).all(axis=1)
+        a.face[idx[ok]], a.bary[idx[ok]] = face[ok], bary[ok]
+        self._reseated[id(a)] = idx[ok]
+
     def _update(self, a: Anchors, x: np.ndarray, p: np.ndarray, n: np.ndarray):
         """Move anchors (in place) toward the skin points x; returns the walk result (or None)."""
         if self.method == "raywalk":
@@ -479,7 +549,7 @@ class Skin:
             face, bary, res = q.face, q.bary, None
         ok = np.isfinite(bary).all(axis=1)
         a.face[ok], a.bary[ok] = face[ok], bary[ok]
-        self._nan = int(np.count_nonzero(~ok & a.owned))
+        self._nan[id(a)] = int(np.count_nonzero(~ok & a.owned))
         return res
 
     def _metrics(self, old: Anchors, new: Anchors, res, x, p, n):
@@ -490,15 +560,22 @@ class Skin:
         d3 = np.linalg.norm(raywalk.anchor_points(self.Kt, self.faces, new.face, new.bary) - p, axis=1) / h
         dvec = x - p
         dn = np.einsum("ij,ij->i", n, dvec)
-        drive = np.linalg.norm(dvec - dn[:, None] * n, axis=1) / h
-        jump = res.length / h if res is not None else rest
+        tang = dvec - dn[:, None] * n
+        drive = np.linalg.norm(tang, axis=1) / h
+        drive_rest = self._rest_length(old.face, tang) / h
+        jump = res.length / h if res is not None else rest.copy()
         mx = lambda v: comm.allreduce(float(v[own].max(initial=0.0)), op=MPI.MAX)
         sm = lambda v: comm.allreduce(int(np.count_nonzero(v[own])), op=MPI.SUM)
+        rs = self._reseated.get(id(new))
+        if rs is not None and len(rs):
+            jump[rs] = np.maximum(jump[rs], rest[rs])
+        m.reseated += sm(np.isin(np.arange(len(own)), rs if rs is not None else []))
         m.max_jump = max(m.max_jump, mx(jump))
         m.max_jump_rest = max(m.max_jump_rest, mx(rest))
         m.max_jump_3d = max(m.max_jump_3d, mx(d3))
         m.max_drive = max(m.max_drive, mx(drive))
-        m.excess_jumps += sm(rest > drive + 1.0)
+        m.max_drive_rest = max(m.max_drive_rest, mx(drive_rest))
+        m.excess_jumps += sm(rest > drive_rest + 1.0)
         if res is not None:
             m.faces_crossed += comm.allreduce(int(res.faces_crossed[own].sum()), op=MPI.SUM)
             m.faces_crossed_max = max(m.faces_crossed_max, mx(res.faces_crossed.astype(float)))
@@ -507,8 +584,23 @@ class Skin:
                 setattr(m, name, getattr(m, name) + sm(res.stop == code))
         else:
             m.faces_crossed += sm(new.face != old.face)
-        m.nan += comm.allreduce(self._nan, op=MPI.SUM)
+        m.nan += comm.allreduce(self._nan.get(id(new), 0), op=MPI.SUM)
         m.max_hops = max(m.max_hops, self._hops(old.face[own], new.face[own], rest[own]))
+
+    def _rest_length(self, face: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Length on the rest surface of the tangent vectors t (n, 3) of the current faces: t is
+        written in the face's edge basis (least squares) and mapped by the rest edges."""
+        tri, tri0 = self.Kt[self.faces[face]], self.K0[self.faces[face]]
+        E = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]], axis=2)       # (n, 3, 2)
+        E0 = np.stack([tri0[:, 1] - tri0[:, 0], tri0[:, 2] - tri0[:, 0]], axis=2)
+        G = np.einsum("nki,nkj->nij", E, E)
+        det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
+        rhs = np.einsum("nki,nk->ni", E, t)
+        safe = np.where(det > 0, det, 1.0)
+        c0 = (G[:, 1, 1] * rhs[:, 0] - G[:, 0, 1] * rhs[:, 1]) / safe
+        c1 = (G[:, 0, 0] * rhs[:, 1] - G[:, 0, 1] * rhs[:, 0]) / safe
+        r = np.linalg.norm(E0[:, :, 0] * c0[:, None] + E0[:, :, 1] * c1[:, None], axis=1)
+        return np.where(det > 0, r, np.linalg.norm(t, axis=1))
 
     def _hops(self, f_old, f_new, jump) -> int:
         """Face-adjacency hop count (dual-graph BFS) for the largest jumps (reference §11)."""
@@ -530,18 +622,35 @@ class Skin:
         return self.comm.allreduce(best, op=MPI.MAX)
 
     def wrong_segment(self) -> int:
+        """Anchors on another body segment than their rest anchor, deeper than SEAM_BAND h̄ into it
+        (rest surface distance to the nearest seam vertex)."""
         if self.labels is None:
             return 0
         lab = self.labels
-        n = int(np.count_nonzero(lab[self.va.face[self.va.owned]] != lab[self.va.rest_face[self.va.owned]]))
-        n += int(np.count_nonzero(lab[self.fa.face[self.fa.owned]] != lab[self.fa.rest_face[self.fa.owned]]))
+        if not hasattr(self, "_seam_tree"):
+            from scipy.spatial import cKDTree
+            nb = self.neighbors
+            cross = (nb >= 0) & (lab[np.maximum(nb, 0)] != lab[:, None])
+            seam = np.unique(self.faces[np.any(cross, axis=1)])
+            self._seam_tree = cKDTree(self.K0[seam]) if len(seam) else None
+        n = 0
+        for a in (self.va, self.fa):
+            o = a.owned
+            off = np.flatnonzero(lab[a.face[o]] != lab[a.rest_face[o]])
+            if len(off) and self._seam_tree is not None:
+                pts = raywalk.anchor_points(self.K0, self.faces, a.face[o][off], a.bary[o][off])
+                d, _ = self._seam_tree.query(pts)
+                n += int(np.count_nonzero(d > SEAM_BAND * self.h))
+            else:
+                n += len(off) if self._seam_tree is None else 0
         return self.comm.allreduce(n, op=MPI.SUM)
 
     def frame_stats(self) -> dict:
         m = self.metrics
         self.metrics = FrameMetrics()
         anchors = {k: getattr(m, k) for k in
-                   ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "excess_jumps", "max_hops",
+                   ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "max_drive_rest",
+                    "excess_jumps", "reseated", "max_hops",
                     "faces_crossed", "faces_crossed_max", "crease_stops", "boundary_stops",
                     "degenerate_stops", "max_iters_stops", "nan")}
         anchors["wrong_segment"] = self.wrong_segment()
@@ -550,6 +659,19 @@ class Skin:
         skin = {"spring_energy": m.spring_energy, "max_normal_offset": m.max_normal_offset,
                 "min_phi": m.min_phi, "inverted": m.inverted, "relaxed_vertices": m.relaxed}
         return {"time": {"anchor_update": m.anchor_update}, "anchors": anchors, "skin": skin}
+
+    def rebind(self):
+        """Re-anchor every skin point to its closest point on the current kinematic positions and
+        refresh springs, reference normals and relaxation from the current skin state (a restart
+        from a given skin configuration, or a test that places the skin by hand)."""
+        u = self.problem.u_blocks
+        xv = self.mesh.X + u
+        idx = ClosestPointIndex(self.Kt, self.faces)
+        for a, q in ((self.va, idx.query(xv)), (self.fa, idx.query(xv[self.cdofs].mean(1)))):
+            a.face[:], a.bary[:] = q.face, q.bary
+        self._index = None
+        self._prepare_springs()
+        self._update_relaxation(u)
 
     # -- access for tests and reports ------------------------------------------------------------
     def anchor_state(self):
