@@ -87,7 +87,6 @@ class Problem:
         self.hessian_projection = "abs"           # or "clamp" (see CellKinematics.clamp)
         self.timers = Timers()
         self._compiled = False
-        self._state_id = None
         x_cells = mesh.X[mesh.cell_dofs]
         self.cellkin = CellKinematics(x_cells, mesh.dim)
         self.reference_normals: Optional[np.ndarray] = None   # membranes: sign of J (per cell)

@@ -85,9 +85,9 @@ class Simulation:
         t0 = time.perf_counter()
         hook_time = 0.0
         for s in range(sub):
-            t = (frame * sub + s + 1) * dt if t_cfg["mode"] == "dynamic" or t_cfg["frames"] > 1 else 1.0
-            if t_cfg["mode"] == "static" and t_cfg["frames"] > 1:
-                t = (frame + 1) / t_cfg["frames"]          # load parameter in (0, 1]
+            step = frame * sub + s + 1
+            # Dynamic: physical time. Static: a load parameter in (0, 1], reaching 1 at the end.
+            t = step * dt if t_cfg["mode"] == "dynamic" else step / (t_cfg["frames"] * sub)
             self.ctx.time.value = t
             th = time.perf_counter()
             for hook in self.ctx.before_solve:
