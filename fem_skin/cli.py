@@ -53,8 +53,12 @@ def cmd_run(args):
 
 
 def cmd_demo(args):
+    from mpi4py import MPI
     from fem_skin import report
-    report.run_demo(args.out)
+    path = report.run_demo(args.out)
+    if MPI.COMM_WORLD.rank == 0:
+        print(f"demo outputs in {args.out}/ (ray-walk and projection runs, XDMF for ParaView);"
+              f" side-by-side report: {path}")
 
 
 def cmd_study(args):
