@@ -24,9 +24,10 @@ Per solve (``Simulation.step`` calls the hooks around every substep):
    A walk only follows the tangential part of the skin's motion, so a relaxed skin point that
    left its anchor's face along the normal (a triangle righting itself off a wall of a concave
    crease) would be yanked back once its spring stiffens again; the anchors that were relaxed
-   in the solve are therefore re-seated to the closest point among the faces near the walked
-   anchor (a few face rings, never a global search), when that point lies within the skin
-   point's own offset plus one face of the walked anchor on the rest surface.
+   in the solve and whose skin point is more than a face off the walked anchor are therefore
+   re-seated to the closest point among the faces near the walked anchor (a few face rings,
+   never a global search), when that point lies within the skin point's own offset plus one
+   face of the walked anchor on the rest surface.
 
 Scene schema (``[effects.skin]``)::
 
@@ -511,6 +512,12 @@ class Skin:
         from fem_skin.closest_point import _best_of_candidates
         p = raywalk.anchor_points(self.Kt, self.faces, a.face[idx], a.bary[idx])
         off = np.linalg.norm(x[idx] - p, axis=1)
+        # Only skin points that really left the surface (by more than a face; springs at full
+        # stiffness hold the normal offset far below that) are re-seated.
+        far = off > self.h
+        idx, p, off = idx[far], p[far], off[far]
+        if len(idx) == 0:
+            return
         rings = np.minimum(np.ceil(off / self.h).astype(int) + 1, 8)
         cand, ptr = [], [0]
         nb = self.neighbors
