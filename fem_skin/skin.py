@@ -707,7 +707,10 @@ def write_kinematic_series(sim, path: str | Path, frames: int | None = None):
     S = skin.surface
     n = frames if frames is not None else sim.scene.time["frames"]
     dt = sim.scene.time["dt"]
-    with meshio.xdmf.TimeSeriesWriter(str(path)) as w:
+    import contextlib
+    path = Path(path).resolve()
+    # meshio writes the series' HDF5 file into the working directory: write from the output folder
+    with contextlib.chdir(path.parent), meshio.xdmf.TimeSeriesWriter(path.name) as w:
         w.write_points_cells(skin.K0, [("triangle", S.faces)])
         for k in range(n):
             X = S.positions(k)
