@@ -7,6 +7,7 @@ cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(python3-dolfinx python3-gmsh python3-meshio python3-scipy python3-matplotlib
               python3-numba python3-pytest python3-tqdm python3-venv python3-h5py python3-setuptools
+              python3-wheel
               openmpi-bin)
 
 missing=()
