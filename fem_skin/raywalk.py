@@ -53,6 +53,7 @@ DEGEN_TAU = 1e-12     # face is degenerate when |R[1,1]| <= DEGEN_TAU * max(R[0,
 T_MAX = 1.0           # the exact exit fraction is kept (no 1 - 1e-9 shortening) so that straight-line
                       # endpoints stay exact; progress past vertices is guaranteed by steps 11 and 13.
 DEFAULT_FACE_BUDGET_PER_FACE = 10  # max_faces default: 10 * nFaces (reference §7)
+MIN_CHUNK = 2048      # anchors per parallel chunk at least
 
 # --- stop codes ---------------------------------------------------------------------------------------------
 INSIDE = 0
@@ -312,30 +313,33 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
             return f, MAX_ITERS, crossed, length
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, preserve_length,
-              max_faces, out_face, out_bary, out_stop, out_crossed, out_length):
-    # A serial loop: parallel=True measured no faster on this workload (memory-bound, ~1 us per anchor)
-    # and costs ~20 s of extra compile time.
+              max_faces, n_chunks, out_face, out_bary, out_stop, out_crossed, out_length):
+    # Anchors are split into contiguous chunks walked in parallel; each chunk owns its visited
+    # marks (stamp[f] == a + 1 during walk a), so the face-repeat (crease) rule never sees another
+    # thread's marks and the result is the same for any thread count.
     n = start_face.shape[0]
-    stamp = np.zeros(faces.shape[0], dtype=np.int64)  # visited marks: stamp[f] == a + 1 in walk a
-    frame = np.empty(9)
-    delta = np.empty(3)
-    beta = np.empty(3)
-    dhat = np.empty(3)
-    drem = np.empty(3)
-    for a in range(n):
-        for i in range(3):
-            beta[i] = start_bary[a, i]
-        clamp_renormalise(beta)
-        f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
-                                            disp[a], preserve_length, max_faces, stamp, a + 1,
-                                            frame, delta, dhat, drem)
-        out_face[a] = f
-        out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
-        out_stop[a] = stop
-        out_crossed[a] = crossed
-        out_length[a] = length
+    per = (n + n_chunks - 1) // n_chunks
+    for c in numba.prange(n_chunks):
+        stamp = np.zeros(faces.shape[0], dtype=np.int64)
+        frame = np.empty(9)
+        delta = np.empty(3)
+        beta = np.empty(3)
+        dhat = np.empty(3)
+        drem = np.empty(3)
+        for a in range(c * per, min(n, (c + 1) * per)):
+            for i in range(3):
+                beta[i] = start_bary[a, i]
+            clamp_renormalise(beta)
+            f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
+                                                disp[a], preserve_length, max_faces, stamp, a + 1,
+                                                frame, delta, dhat, drem)
+            out_face[a] = f
+            out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
+            out_stop[a] = stop
+            out_crossed[a] = crossed
+            out_length[a] = length
 
 
 def vertex_face_incidence(faces: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
@@ -382,8 +386,10 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
     out_crossed = np.empty(n, np.int64)
     out_length = np.empty(n)
     if n:
+        # One chunk per thread, and no chunks of fewer than MIN_CHUNK anchors (thread start-up).
+        n_chunks = max(1, min(numba.get_num_threads(), n // MIN_CHUNK))
         _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, bool(preserve_length),
-                  int(max_faces), out_face, out_bary, out_stop, out_crossed, out_length)
+                  int(max_faces), n_chunks, out_face, out_bary, out_stop, out_crossed, out_length)
     return WalkResult(out_face, out_bary, out_stop, out_crossed, out_length)
 
 
