@@ -34,6 +34,7 @@ class Context:
     density: object = None                               # DG0 field of material densities
     reference_normal: object = None                      # membranes: UFL normal signing J (skin sets it)
     rest_maps: list = field(default_factory=list)        # 3×3 UFL rest maps (activation, retarget)
+    finish: list = field(default_factory=list)           # f(staged_output, frames_done) at the end
 
 
 @dataclass

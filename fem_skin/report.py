@@ -79,7 +79,8 @@ def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, fram
                   f"{rec['time']['total']:.2f} s  max_jump {a['max_jump']:.2f}  "
                   f"wrong_segment {a['wrong_segment']}  nan {a['nan']}", flush=True)
     xdmf.close()
-    write_kinematic_series(sim, out / f"{sc.name}_kinematic.xdmf", frames=len(records) or 1)
+    write_kinematic_series(skin, out / f"{sc.name}_kinematic.xdmf", len(records) or 1,
+                           sc.time["dt"], comm)
     summary = {"scene": str(scene_path), "anchor_update": anchor_update, "ranks": comm.size,
                "build_time": build, "frames_requested": nframes, "frames_completed": len(records),
                "failure": failure, "frames": records,

@@ -134,6 +134,8 @@ class Simulation:
             bar.close()
             if xdmf is not None:
                 xdmf.close()
+            for finish in self.ctx.finish:
+                finish(out, len(self.stats))
             write_json(out.path("stats.json"), {"scene": str(sc.path), "frames": self.stats,
                                                 "ranks": self.comm.size}, self.comm)
         except BaseException:

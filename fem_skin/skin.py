@@ -690,6 +690,10 @@ class Skin:
 def build_skin(ctx: Context, cfg: dict):
     skin = Skin(ctx, cfg)
     ctx.skin = skin
+    # The kinematic surface the skin slid on goes next to the skin's XDMF (ParaView opens both).
+    ctx.finish.append(lambda out, frames: write_kinematic_series(
+        skin, out.path(f"{ctx.scene.name}_kinematic.xdmf"), max(frames, 1),
+        ctx.scene.time["dt"], ctx.mesh.comm))
     return skin
 
 
@@ -698,16 +702,14 @@ def skin_of(sim) -> Skin:
     return sim.ctx.skin
 
 
-def write_kinematic_series(sim, path: str | Path, frames: int | None = None):
+def write_kinematic_series(skin: "Skin", path: str | Path, frames: int, dt: float, comm):
     """The kinematic surface frames a run used, as an XDMF time series (rank 0; meshio)."""
-    if sim.comm.rank != 0:
+    if comm.rank != 0:
         return
-    import meshio
-    skin = skin_of(sim)
-    S = skin.surface
-    n = frames if frames is not None else sim.scene.time["frames"]
-    dt = sim.scene.time["dt"]
     import contextlib
+    import meshio
+    S = skin.surface
+    n = frames
     path = Path(path).resolve()
     # meshio writes the series' HDF5 file into the working directory: write from the output folder
     with contextlib.chdir(path.parent), meshio.xdmf.TimeSeriesWriter(path.name) as w:
