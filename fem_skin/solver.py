@@ -90,6 +90,7 @@ class Solver:
         self.snes = snes = PETSc.SNES().create(problem.comm)
         snes.setOptionsPrefix(prefix)
         po = PETSc.Options()
+        self._option_keys = []          # released after the first solve (PETSc holds 512 at most)
         po[f"{prefix}snes_type"] = opts.method
         self.own_line_search = opts.method == "newtonls" and opts.line_search == "backtracking"
         if opts.method == "newtonls":
@@ -109,6 +110,8 @@ class Solver:
         }[opts.linear_solver]
         for k, v in {**ksp_opts, **opts.petsc_options}.items():
             po[f"{prefix}{k}"] = v
+        self._option_keys = [f"{prefix}{k}" for k in ("snes_type", "snes_linesearch_type",
+                                                      *ksp_opts, *opts.petsc_options)]
         snes.setTolerances(rtol=opts.rtol, atol=opts.atol, stol=opts.stol, max_it=opts.max_iterations)
         snes.setFunction(self._residual, problem.b)
         snes.setJacobian(self._jacobian, problem.A)
@@ -183,6 +186,16 @@ class Solver:
         self.problem.set_state(x)
         return y
 
+    def _release_options(self):
+        """Drop this solver's entries from the global PETSc options database once SNES, KSP and
+        the preconditioner (GAMG reads its level options at set-up) have consumed them; a
+        process that builds many problems would otherwise hit PETSc's limit of 512 options."""
+        po = PETSc.Options()
+        for key in self._option_keys:
+            if po.hasName(key):
+                po.delValue(key)
+        self._option_keys = []
+
     def _linear_time(self) -> float:
         return sum(ev.getPerfInfo()["time"] for ev in self._linear_events)
 
@@ -207,6 +220,7 @@ class Solver:
                 "NONFINITE_START", step, [])
         x = u_vec.copy()
         self.snes.solve(None, x)
+        self._release_options()
         reason = self.snes.getConvergedReason()
         name = REASONS.get(reason, str(reason))
         converged = reason > 0 and not self._line_search_failed
