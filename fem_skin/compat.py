@@ -12,6 +12,7 @@ import logging
 import numpy as np
 import ufl
 import dolfinx
+import dolfinx.la
 from dolfinx import fem, mesh as dmesh
 import dolfinx.fem.petsc as fpetsc  # 0.9 no longer imports it with dolfinx.fem
 from mpi4py import MPI
@@ -21,9 +22,15 @@ LEGACY = VERSION < (0, 6)
 
 if LEGACY:
     _FORM_KEYS = ("form_compiler_params", "jit_params")
+    _la_add = dolfinx.la.ScatterMode.add
 else:
     _FORM_KEYS = ("form_compiler_options", "jit_options")
     import basix.ufl
+    _la_add = dolfinx.la.InsertMode.add
+    # 0.9 renamed dolfinx.la.ScatterMode to InsertMode. Modules that still spell
+    # ``dla.ScatterMode.add`` keep working through this alias; new code calls scatter_reverse_add.
+    if not hasattr(dolfinx.la, "ScatterMode"):
+        dolfinx.la.ScatterMode = dolfinx.la.InsertMode
 
 
 def coordinate_domain(cell: str, gdim: int = 3) -> ufl.Mesh:
@@ -87,8 +94,30 @@ def petsc_vec(u: fem.Function):
     return u.vector if LEGACY else u.x.petsc_vec
 
 
+def share_subdomain_data(ufl_form):
+    """The form with one subdomain-data object per integral type.
+
+    0.9's ``fem.form`` asserts that every integral of a type carries the *same* subdomain data,
+    so ``dx(subdomain_data=tags) + dx(metadata=…)`` (no data) fails there; 0.5.2 accepts it.
+    Integrals without data get the type's data, which changes nothing for "everywhere" integrals.
+    """
+    if LEGACY or not isinstance(ufl_form, ufl.Form):
+        return ufl_form
+    data = {}
+    for itg in ufl_form.integrals():
+        if itg.subdomain_data() is not None:
+            data.setdefault(itg.integral_type(), itg.subdomain_data())
+    if not any(itg.subdomain_data() is None and itg.integral_type() in data
+               for itg in ufl_form.integrals()):
+        return ufl_form
+    return ufl.Form([itg.reconstruct(subdomain_data=data[itg.integral_type()])
+                     if itg.subdomain_data() is None and itg.integral_type() in data else itg
+                     for itg in ufl_form.integrals()])
+
+
 def form(ufl_form, **compile_options):
     """Compile a UFL form once (cached on disk by signature)."""
+    ufl_form = share_subdomain_data(ufl_form)
     compiled = fem.form(ufl_form, **({_FORM_KEYS[0]: compile_options} if compile_options else {}))
     # ffcx calls logging.basicConfig(); the first cffi build leaves the root logger at INFO.
     logging.getLogger().setLevel(logging.WARNING)
@@ -111,6 +140,12 @@ def model_to_mesh(model, comm, rank: int = 0, gdim: int = 3):
     from dolfinx.io import gmshio
     out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
     return out[0], out[1], out[2]
+
+
+def scatter_reverse_add(vec) -> None:
+    """Sum the ghost entries of a ``dolfinx.la`` vector into their owners (0.5.2:
+    ``ScatterMode.add``; 0.9: ``InsertMode.add``)."""
+    vec.scatter_reverse(_la_add)
 
 
 def write_meshtags(xdmf, tags, msh):

@@ -181,7 +181,7 @@ def test_retargeted_rest_state_is_the_stress_free_equilibrium(tmp_path):
         tgt = target_of(np.array([corner], float))[0] - corner
         cond = " and ".join(f"abs(x[{i}] - {v}) < 1e-9" for i, v in enumerate(corner))
         pins += (f'[[effects.attachments]]\nwhere = "({cond.replace(" and ", ") & (")})"\n'
-                 f"displacement = [{tgt[0]!r}, {tgt[1]!r}, {tgt[2]!r}]\n")
+                 f"displacement = [{float(tgt[0])!r}, {float(tgt[1])!r}, {float(tgt[2])!r}]\n")
     sim = Simulation(write(tmp_path, RETARGET_BAR + pins))
     rec = sim.step(0)
     X, U = sim.mesh.X, sim.problem.u_blocks
