@@ -26,11 +26,7 @@ if LEGACY:
 else:
     _FORM_KEYS = ("form_compiler_options", "jit_options")
     import basix.ufl
-    _la_add = dolfinx.la.InsertMode.add
-    # 0.9 renamed dolfinx.la.ScatterMode to InsertMode. Modules that still spell
-    # ``dla.ScatterMode.add`` keep working through this alias; new code calls scatter_reverse_add.
-    if not hasattr(dolfinx.la, "ScatterMode"):
-        dolfinx.la.ScatterMode = dolfinx.la.InsertMode
+    _la_add = dolfinx.la.InsertMode.add          # 0.9 renamed ScatterMode to InsertMode
 
 
 def coordinate_domain(cell: str, gdim: int = 3) -> ufl.Mesh:

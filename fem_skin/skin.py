@@ -382,7 +382,7 @@ class Skin:
         arr[:] = 0.0
         own = self.cell_owned
         np.add.at(arr, self.cdofs[own].ravel(), cell_vals[own].ravel())
-        self._vec.scatter_reverse(dla.ScatterMode.add)
+        compat.scatter_reverse_add(self._vec)
         self._vec.scatter_forward()
         return arr.copy()
 
