@@ -370,6 +370,10 @@ class Skin:
         self.metrics = FrameMetrics()
         self._prepare_springs()
         self._update_relaxation(self.problem.u_blocks)
+        if self.method == "raywalk" and len(self.va.face):
+            # Set-up, not frame time: load the compiled walk and start its thread pool once.
+            raywalk.walk(self.K0, self.faces, self.neighbors, self.va.face[:1], self.va.bary[:1],
+                         np.zeros((1, 3)))
         ctx.before_solve.append(self.before_solve)
         ctx.after_solve.append(self.after_solve)
         ctx.frame_stats.append(self.frame_stats)
@@ -497,7 +501,10 @@ class Skin:
             r = raywalk.WalkResult(res.face[sl], res.bary[sl], res.stop[sl], res.faces_crossed[sl],
                                    res.length[sl])
             ok = np.isfinite(r.bary).all(axis=1)
-            a.face[ok], a.bary[ok] = r.face[ok], r.bary[ok]
+            if ok.all():                 # the usual case: plain copies, no masked scatter
+                a.face[:], a.bary[:] = r.face, r.bary
+            else:
+                a.face[ok], a.bary[ok] = r.face[ok], r.bary[ok]
             out.append(r)
             self._nan[id(a)] = int(np.count_nonzero(~ok & a.owned))
         return out[0], out[1]
