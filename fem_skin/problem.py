@@ -262,9 +262,12 @@ class Problem:
         return self.comm.allreduce(e, op=MPI.SUM)
 
     def energy_by_term(self) -> dict:
+        """Energy of each term (diagnostics); each UFL term is compiled once, on first use."""
+        if not hasattr(self, "_term_forms"):
+            self._term_forms = {name: compat.form(e) for name, e in self.energies.items()}
         out = {}
-        for name, e in self.energies.items():
-            out[name] = self.comm.allreduce(fem.assemble_scalar(compat.form(e)), op=MPI.SUM)
+        for name, form in self._term_forms.items():
+            out[name] = self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
         for term in self.python_terms:
             out[term.name] = self.comm.allreduce(term.energy(self.u_blocks), op=MPI.SUM)
         return out
@@ -325,12 +328,7 @@ class Problem:
             if len(cells) == 0:
                 continue
             Hr = self.element_hessians(cells, expr, sigma_channel, clamp=self.projected_newton)
-            K = ck.element_matrices(Hr, cells)
-            dofs = self.mesh.cell_dofs[cells]
-            free = (~self.bc_mask[dofs]).reshape(len(cells), -1).astype(float)
-            K *= free[:, :, None] * free[:, None, :]
-            A.setValuesBlockedLocalRCV(dofs.astype(np.int32), dofs.astype(np.int32),
-                                       K.reshape(len(cells), -1), addv=PETSc.InsertMode.ADD_VALUES)
+            self.add_element_matrices(A, self.mesh.cell_dofs[cells], ck.element_matrices(Hr, cells))
 
     # -- helpers for Python-layer terms ---------------------------------------------------------
     def owned(self, blocks: np.ndarray) -> np.ndarray:
@@ -345,12 +343,20 @@ class Problem:
     def add_jacobian_blocks(self, A: PETSc.Mat, blocks: np.ndarray, values: np.ndarray):
         """3×3 diagonal blocks A[i, i] += values (n, 3, 3), owned and unconstrained only."""
         keep = self.owned(blocks)
-        blocks, values = blocks[keep], values[keep]
-        free = (~self.bc_mask[blocks]).astype(float)
-        values = values * free[:, :, None] * free[:, None, :]
-        idx = blocks.astype(np.int32).reshape(-1, 1)
-        A.setValuesBlockedLocalRCV(idx, idx, values.reshape(len(blocks), 9),
-                                   addv=PETSc.InsertMode.ADD_VALUES)
+        self.add_element_matrices(A, blocks[keep].reshape(-1, 1), values[keep])
+
+    def add_element_matrices(self, A: PETSc.Mat, dofs: np.ndarray, K: np.ndarray):
+        """A[dofs_e, dofs_e] += K_e for every element e: `dofs` (n, m) local blocks, K
+        (n, 3m, 3m) in node-major (block, component) order. Dirichlet rows and columns are left
+        untouched (the identity rows of the BCs stay intact); ghost rows reach their owners in
+        PETSc's assembly. One vectorised insertion for all elements."""
+        n, m = dofs.shape
+        if n == 0:
+            return
+        free = (~self.bc_mask[dofs]).reshape(n, 3 * m).astype(float)
+        K = np.asarray(K).reshape(n, 3 * m, 3 * m) * free[:, :, None] * free[:, None, :]
+        idx = np.ascontiguousarray(dofs, dtype=np.int32)
+        A.setValuesBlockedLocalRCV(idx, idx, K.reshape(n, -1), addv=PETSc.InsertMode.ADD_VALUES)
 
     def nonfinite_cells(self) -> np.ndarray:
         """Input indices of owned cells whose energy density is not finite (for error messages)."""

@@ -463,9 +463,7 @@ class Skin:
         self._metrics(old_v, self.va, res_v, xv, self.pv, self.nv_)
         self._metrics(old_f, self.fa, res_f, xf, self.pf, self.nf_)
         dv, df = self.springs.offsets(u)
-        ev, ef = self.springs.energy_parts(u)
-        e = float(ev[self.va.owned].sum()) + (float(ef[self.fa.owned].sum()) if ef is not None else 0.0)
-        m.spring_energy = self.comm.allreduce(e, op=MPI.SUM)
+        m.spring_energy = self.comm.allreduce(self.springs.energy(u), op=MPI.SUM)
         dn = np.einsum("ij,ij->i", self.nv_, dv)
         dt = np.linalg.norm(dv - dn[:, None] * self.nv_, axis=1)
         m.max_normal_offset = max(m.max_normal_offset,
@@ -526,17 +524,7 @@ class Skin:
         if len(idx) == 0:
             return
         rings = np.minimum(np.ceil(off / self.h).astype(int) + 1, 8)
-        cand, ptr = [], [0]
-        nb = self.neighbors
-        for f0, k in zip(a.face[idx], rings):
-            ring = {int(f0)}
-            front = [int(f0)]
-            for _ in range(k):
-                nxt = [int(g) for f in front for g in nb[f] if g >= 0 and g not in ring]
-                ring.update(nxt)
-                front = nxt
-            cand.extend(ring)
-            ptr.append(len(cand))
+        ptr, cand = self._face_rings(a.face[idx], rings)
         face = np.empty(len(idx), np.int64)
         bary = np.empty((len(idx), 3))
         d2 = np.empty(len(idx))
@@ -616,21 +604,39 @@ class Skin:
         r = np.linalg.norm(E0[:, :, 0] * c0[:, None] + E0[:, :, 1] * c1[:, None], axis=1)
         return np.where(det > 0, r, np.linalg.norm(t, axis=1))
 
+    def _face_adjacency(self):
+        """Dual graph of the kinematic mesh (faces sharing an edge), built once."""
+        if self._adj is None:
+            from scipy.sparse import csr_matrix
+            nb = self.neighbors
+            r = np.repeat(np.arange(len(nb)), 3)
+            c = nb.ravel()
+            keep = c >= 0
+            self._adj = csr_matrix((np.ones(keep.sum()), (r[keep], c[keep])), shape=(len(nb),) * 2)
+        return self._adj
+
+    def _face_rings(self, start: np.ndarray, rings: np.ndarray):
+        """CSR (ptr, faces) of the faces within rings[i] edge-hops of start[i], for all i at
+        once: boolean sparse products with the dual graph, one per ring."""
+        from scipy.sparse import csr_matrix, diags, identity
+        n, nf = len(start), len(self.faces)
+        step = (self._face_adjacency() + identity(nf, format="csr")).astype(bool)
+        S = csr_matrix((np.ones(n, bool), (np.arange(n), start)), shape=(n, nf))
+        for k in range(1, int(rings.max(initial=0)) + 1):
+            grow = diags((rings >= k).astype(float))
+            S = ((grow @ S.astype(float)) @ step.astype(float) + diags((rings < k).astype(float)) @ S
+                 ).astype(bool).tocsr()
+        S.sort_indices()
+        return S.indptr.astype(np.int64), S.indices.astype(np.int64)
+
     def _hops(self, f_old, f_new, jump) -> int:
         """Face-adjacency hop count (dual-graph BFS) for the largest jumps (reference §11)."""
-        from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import shortest_path
         moved = np.flatnonzero(f_old != f_new)
         best = 0
         if len(moved):
             top = moved[np.argsort(jump[moved])[-HOP_SAMPLES:]]
-            if self._adj is None:
-                nb = self.neighbors
-                r = np.repeat(np.arange(len(nb)), 3)
-                c = nb.ravel()
-                keep = c >= 0
-                self._adj = csr_matrix((np.ones(keep.sum()), (r[keep], c[keep])), shape=(len(nb),) * 2)
-            d = shortest_path(self._adj, unweighted=True, indices=f_old[top])
+            d = shortest_path(self._face_adjacency(), unweighted=True, indices=f_old[top])
             h = d[np.arange(len(top)), f_new[top]]
             best = int(np.max(np.where(np.isfinite(h), h, -1)))
         return self.comm.allreduce(best, op=MPI.MAX)

@@ -84,31 +84,25 @@ class ProjectionSprings:
 
     # -- energy, gradient, Hessian ---------------------------------------------------------------
     @staticmethod
-    def _energy(state: SpringState, delta: np.ndarray, keep: np.ndarray) -> float:
+    def _anchor_energies(state: SpringState, delta: np.ndarray) -> np.ndarray:
+        """½ k_n (n·δ)² + ½ k_t |δ_t|² per anchor."""
         dn = np.einsum("ij,ij->i", state.normal, delta)
         dt2 = np.einsum("ij,ij->i", delta, delta) - dn * dn
-        e = 0.5 * (state.k_normal * dn * dn + state.k_tangent * dt2)
-        return float(e[keep].sum())
+        return 0.5 * (state.k_normal * dn * dn + state.k_tangent * dt2)
 
     def energy(self, u: np.ndarray) -> float:
-        dv, df = self.offsets(u)
-        e = self._energy(self.vertex_state, dv, self.vertex_owned)
-        if df is not None:
-            e += self._energy(self.face_state, df, self.face_owned)
+        """Owned anchors only: each spring is counted on exactly one rank."""
+        ev, ef = self.energy_parts(u)
+        e = float(ev[self.vertex_owned].sum())
+        if ef is not None:
+            e += float(ef[self.face_owned].sum())
         return e
 
     def energy_parts(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Per-anchor energies (vertex, face), all local anchors."""
         dv, df = self.offsets(u)
-        out = []
-        for st, d in ((self.vertex_state, dv), (self.face_state, df)):
-            if d is None:
-                out.append(None)
-                continue
-            dn = np.einsum("ij,ij->i", st.normal, d)
-            dt2 = np.einsum("ij,ij->i", d, d) - dn * dn
-            out.append(0.5 * (st.k_normal * dn * dn + st.k_tangent * dt2))
-        return out[0], out[1]
+        ef = None if df is None else self._anchor_energies(self.face_state, df)
+        return self._anchor_energies(self.vertex_state, dv), ef
 
     def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
         dv, df = self.offsets(u)
@@ -142,16 +136,9 @@ class ProjectionSprings:
 
 
 def add_jacobian_stencil(problem, A: PETSc.Mat, dofs: np.ndarray, K: np.ndarray) -> None:
-    """A[d_i, d_j] += K (n, 3, 3) for all pairs i, j of each stencil's blocks ``dofs`` (n, m),
-    with Dirichlet rows and columns left untouched (the identity rows of the BCs stay intact).
-    Rows may be ghosts: PETSc's assembly sends them to their owners."""
+    """A[d_i, d_j] += K (n, 3, 3) for all pairs i, j of each stencil's blocks ``dofs`` (n, m):
+    the Hessian of a spring on the mean of m points (every block of the stencil gets K)."""
     n, m = dofs.shape
-    if n == 0:
-        return
-    # Dense (3m × 3m) element matrix per stencil: block (i, j) = K.
     E = np.zeros((n, m, 3, m, 3))
     E[:] = K[:, None, :, None, :]
-    free = (~problem.bc_mask[dofs]).astype(float).reshape(n, 3 * m)
-    E = E.reshape(n, 3 * m, 3 * m) * free[:, :, None] * free[:, None, :]
-    idx = np.ascontiguousarray(dofs, dtype=np.int32)
-    A.setValuesBlockedLocalRCV(idx, idx, E.reshape(n, -1), addv=PETSc.InsertMode.ADD_VALUES)
+    problem.add_element_matrices(A, dofs, E.reshape(n, 3 * m, 3 * m))

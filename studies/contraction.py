@@ -90,6 +90,7 @@ def _activated_rest_energy(sim):
     zero, and it scales with J_a), so energy above it measures incompatibility only."""
     import ufl
     from dolfinx import fem
+    from fem_skin import compat
     from fem_skin.muscle import compose_rest_maps
     from forms import Kinematics, models
 
@@ -99,7 +100,7 @@ def _activated_rest_energy(sim):
     form = sum(Jr * models.get(m.model).psi(k, m.parameters(3)) * (p.dx if m.region is None
                                                                      else p.dx(m.region))
                for m in sim.materials)
-    compiled = fem.form(form)
+    compiled = compat.form(form)
     return lambda: p.comm.allreduce(fem.assemble_scalar(compiled))
 
 
