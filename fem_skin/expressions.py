@@ -190,8 +190,8 @@ class _Compiler:
 
     def _Constant(self, node):
         v = node.value
-        if isinstance(v, bool):
-            return _Folded(np.bool_(v))
+        if isinstance(v, bool):                 # True / False are the numbers 1 and 0
+            return _Folded(np.float64(v))
         if isinstance(v, (int, float)):
             try:
                 return _Folded(np.float64(v))
@@ -219,6 +219,8 @@ class _Compiler:
 
     def _Subscript(self, node):
         target, index = node.value, node.slice
+        if isinstance(target, ast.Name) and target.id not in self.names:
+            self.compile(target)                # refuses the unknown name with its own message
         if not (isinstance(target, ast.Name) and self.names.get(target.id) == "vector"):
             raise _Refused(f"subscript {ast.get_source_segment(self.text, node)!r} is not "
                            f"allowed (only a point name such as x[0])", node)
