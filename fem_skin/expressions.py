@@ -164,7 +164,7 @@ class _Compiler:
     def __init__(self, text: str, names: dict[str, str]):
         self.text, self.names, self.used = text, names, set()
 
-    def compile(self, node: ast.AST):
+    def build(self, node: ast.AST):
         method = getattr(self, "_" + type(node).__name__, None)
         if isinstance(node, ast.Attribute):     # point the column at the '.', not at the object
             dot = types.SimpleNamespace(lineno=node.end_lineno,
@@ -220,7 +220,7 @@ class _Compiler:
     def _Subscript(self, node):
         target, index = node.value, node.slice
         if isinstance(target, ast.Name) and target.id not in self.names:
-            self.compile(target)                # refuses the unknown name with its own message
+            self.build(target)                # refuses the unknown name with its own message
         if not (isinstance(target, ast.Name) and self.names.get(target.id) == "vector"):
             raise _Refused(f"subscript {ast.get_source_segment(self.text, node)!r} is not "
                            f"allowed (only a point name such as x[0])", node)
@@ -238,19 +238,19 @@ class _Compiler:
         fn = _BINARY.get(type(node.op))
         if fn is None:
             raise _Refused(f"{self._describe(node)} is not allowed", node)
-        left, right = self.compile(node.left), self.compile(node.right)
+        left, right = self.build(node.left), self.build(node.right)
         if fn is np.power and isinstance(right, _Folded) and not abs(right.value) <= MAX_EXPONENT:
             raise _Refused(f"exponent {right.value:g} is too large (|p| <= {MAX_EXPONENT})",
                            node.right)
         return self._apply(fn, [left, right], node)
 
     def _UnaryOp(self, node):
-        return self._apply(_UNARY[type(node.op)], [self.compile(node.operand)], node)
+        return self._apply(_UNARY[type(node.op)], [self.build(node.operand)], node)
 
     def _BoolOp(self, node):
         fn = _BOOL[type(node.op)]
         return self._apply(lambda *vs: functools.reduce(fn, vs),
-                           [self.compile(v) for v in node.values], node)
+                           [self.build(v) for v in node.values], node)
 
     def _Compare(self, node):
         if any(type(op) not in _COMPARE for op in node.ops):
@@ -260,11 +260,11 @@ class _Compiler:
         def chained(*vs):
             pairs = [op(a, b) for op, a, b in zip(ops, vs, vs[1:])]
             return functools.reduce(np.logical_and, pairs)
-        return self._apply(chained, [self.compile(v) for v in [node.left, *node.comparators]],
+        return self._apply(chained, [self.build(v) for v in [node.left, *node.comparators]],
                            node)
 
     def _IfExp(self, node):
-        parts = [self.compile(n) for n in (node.test, node.body, node.orelse)]
+        parts = [self.build(n) for n in (node.test, node.body, node.orelse)]
         return self._apply(np.where, parts, node)
 
     def _Call(self, node):
@@ -285,7 +285,7 @@ class _Compiler:
         if len(node.args) != arity:
             raise _Refused(f"{func.id}() takes {arity} argument{'s' * (arity > 1)}, "
                            f"got {len(node.args)}", node)
-        return self._apply(fn, [self.compile(a) for a in node.args], node)
+        return self._apply(fn, [self.build(a) for a in node.args], node)
 
     def _apply(self, fn, parts, node):
         """Fold when every part is constant (errors refuse the text now), else a closure."""
@@ -309,7 +309,7 @@ def _compiled(text: str, names: tuple[tuple[str, str], ...]):
     tree = ast.parse(text, mode="eval")
     _check_tree(tree)
     compiler = _Compiler(text, dict(names))
-    return compiler.compile(tree.body), frozenset(compiler.used)
+    return compiler.build(tree.body), frozenset(compiler.used)
 
 
 def _column(text: str, node: ast.AST, shift: int) -> str:

@@ -227,7 +227,7 @@ def _expressions_in(value, key=None):
             yield value.partition(":")[2]
 
 
-# `key = "..."` or `key = [...]` anywhere in a test file (inside the Python strings that hold scenes).
+# `key = "..."` or `key = [...]` anywhere in a test file (in the Python strings holding scenes).
 TEST_SCENE_KEY = re.compile(r"\b(where|displacement|weights|angle|\w*_stiffness)\s*=\s*"
                             r"(\[(?:[^\]\"\n]|\"[^\"\n]*\")*\]|\"[^\"\n]*\")")
 
