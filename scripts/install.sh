@@ -41,4 +41,10 @@ if ! (cd / && "$VENV_PY" -c "import fem_skin, forms, meshes, studies; assert stu
     echo "[install] installing fem_skin (editable)"
     .venv/bin/pip install -q --no-deps --no-build-isolation -c constraints.txt -e .
 fi
+# IPC contact (fem_skin.contact): ipctk's cp311 manylinux wheel, kept beside Debian's numpy.
+IPCTK_VERSION=1.6.1
+if ! "$VENV_PY" -c "import ipctk" 2>/dev/null; then
+    echo "[install] installing ipctk $IPCTK_VERSION (contact)"
+    .venv/bin/pip install -q -c constraints.txt "ipctk==$IPCTK_VERSION"
+fi
 .venv/bin/python -c "import dolfinx, fem_skin; print('[install] ok: dolfinx', dolfinx.__version__)"
