@@ -87,7 +87,8 @@ def main(argv=None):
     r = sub.add_parser("run", help="run a scene file and write XDMF, stats.json and PNGs to --out")
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--out", required=True, help="output folder (created; files appear when complete)")
-    r.add_argument("--anchor-update", choices=["raywalk", "projection"],
+    from fem_skin.sliding.updaters import UPDATERS
+    r.add_argument("--anchor-update", choices=sorted(UPDATERS),
                    help="override effects.skin.anchor_update")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene key, e.g. --set solver.linear_solver=\"cg-gamg\"")

@@ -191,6 +191,20 @@ class ClosestPointIndex:
         return ClosestPointResult(face, bary, np.linalg.norm(foot - P, axis=1), foot)
 
 
+def closest_among(X, faces, points, ptr, candidates) -> ClosestPointResult:
+    """Closest point of each query point among its own candidate faces
+    (CSR: candidates[ptr[i]:ptr[i+1]] for point i), e.g. the faces a few rings around an anchor."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    P = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+    n = len(P)
+    face, bary, d2 = np.empty(n, np.int64), np.empty((n, 3)), np.empty(n)
+    _best_of_candidates(X, faces, P, np.asarray(ptr, np.int64), np.asarray(candidates, np.int64),
+                        face, bary, d2)
+    foot = np.einsum("ni,nij->nj", bary, X[faces[face]])
+    return ClosestPointResult(face, bary, np.linalg.norm(foot - P, axis=1), foot)
+
+
 def closest_point(X, faces, points, backend: str = "auto") -> ClosestPointResult:
     """Closest point on the mesh (X, faces) for each query point: (face, bary, distance, point)."""
     return ClosestPointIndex(X, faces, backend).query(points)

@@ -120,19 +120,6 @@ def smooth_structure(cells: np.ndarray, d: np.ndarray, iterations: int, weight: 
 
 # -- sources -----------------------------------------------------------------------------------------
 
-def _scalar_p1(mesh: SimMesh):
-    Q = compat.function_space(mesh.msh, "Lagrange", 1)
-    cd = compat.cell_dofs(Q)
-    geo = compat.cell_nodes(mesh.msh)
-    node_input = compat.input_node_index(mesh.msh)
-    imap = Q.dofmap.index_map
-    dof_input = np.empty(imap.size_local + imap.num_ghosts, np.int64)
-    dof_input[cd.ravel()] = node_input[geo.ravel()]
-    X = np.empty((len(dof_input), 3))
-    X[cd.ravel()] = mesh.msh.geometry.x[geo.ravel()]
-    return Q, cd, dof_input, X
-
-
 def _group_ids(mesh: SimMesh, groups) -> np.ndarray:
     groups = [groups] if isinstance(groups, str) else list(groups)
     ids = [mesh.data.group_vertices(g) for g in groups] if mesh.comm.rank == 0 else None
@@ -143,7 +130,7 @@ def _group_ids(mesh: SimMesh, groups) -> np.ndarray:
 def laplace_potential(mesh: SimMesh, origin, insertion) -> tuple[fem.Function, np.ndarray]:
     """φ with Δφ = 0, φ = 0 on the `origin` group(s), 1 on the `insertion` group(s); returns φ
     and its P1 gradient per local cell (n_cells, 3)."""
-    Q, cd, dof_input, X = _scalar_p1(mesh)
+    Q, cd, dof_input, X = mesh.scalar_p1()
     o, i = _group_ids(mesh, origin), _group_ids(mesh, insertion)
     if len(np.intersect1d(o, i)):
         raise ValueError(f"{mesh.data.source}: fiber origin {origin!r} and insertion {insertion!r} "

@@ -14,9 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_skin.effects import Context, effect
-from fem_skin.output import boundary_triangles, gather_input_order
-from fem_skin.scene import Table, choice, of_type
+from fem_skin.output import boundary_triangles
 
 FORMATS = ("obj", "ply", "xdmf")
 
@@ -61,32 +59,3 @@ class SurfaceExporter:
             meshio.write(self.folder / f"{self.name}_{self.count:04d}.{self.fmt}",
                          meshio.Mesh(pts, [("triangle", self.faces)]))
         self.count += 1
-
-
-
-EXPORT = Table({"folder": of_type(str)}, {"format": choice(*FORMATS), "name": of_type(str)})
-
-
-@effect("export_surface", EXPORT)
-def build_export_surface(ctx: Context, cfg: dict):
-    """Writes the deformed boundary after every frame (last substep) for the next layer."""
-    mesh = ctx.mesh
-    root = mesh.comm.rank == 0
-    exporter = SurfaceExporter(mesh.data.cells, ctx.scene.resolve(cfg["folder"]),
-                               cfg.get("format", "obj"), cfg.get("name", ctx.scene.name)) if root else None
-    substeps = ctx.scene.time["substeps"]
-    calls = [0]
-
-    def export():
-        pts = gather_input_order(mesh, mesh.X + ctx.problem.u_blocks)
-        if root:
-            exporter.write(pts)
-
-    def after(t):
-        calls[0] += 1
-        if calls[0] % substeps == 0:
-            export()
-
-    export()
-    ctx.after_solve.append(after)
-    ctx.surface_exporter = exporter

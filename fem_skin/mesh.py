@@ -88,6 +88,21 @@ def read_meshio(path: str | Path) -> MeshData:
                     names, {k: np.asarray(v)[used] for k, v in mm.point_data.items()}, str(path))
 
 
+def p1_layout(msh, V):
+    """(cell dofs, input vertex of each local dof, position of each local dof) of a P1 space:
+    its dofs follow the cell vertex order of the geometry dofmap."""
+    cell_dofs = compat.cell_dofs(V)
+    geo = compat.cell_nodes(msh)
+    node_input = compat.input_node_index(msh)
+    imap = V.dofmap.index_map
+    n = imap.size_local + imap.num_ghosts
+    dof_input = np.empty(n, np.int64)
+    dof_input[cell_dofs.ravel()] = node_input[geo.ravel()]
+    X = np.empty((n, 3))
+    X[cell_dofs.ravel()] = msh.geometry.x[geo.ravel()]
+    return cell_dofs, dof_input, X
+
+
 class SimMesh:
     """The distributed dolfinx mesh of a MeshData, with its P1 displacement space."""
 
@@ -106,17 +121,18 @@ class SimMesh:
         tags = comm.bcast(np.asarray(data.cell_tags) if comm.rank == 0 else None, root=0)
         self.cell_tags = np.asarray(tags)[self.cell_input]
         self.names = comm.bcast(dict(data.names) if comm.rank == 0 else None, root=0)
-        # P1 vector dofs follow the cell vertex order of the geometry dofmap.
-        self.cell_dofs = compat.cell_dofs(self.V)
-        geo = compat.cell_nodes(self.msh)
-        node_input = compat.input_node_index(self.msh)
+        self.cell_dofs, self.dof_input, self.X = p1_layout(self.msh, self.V)
         imap = self.V.dofmap.index_map
         self.num_dofs_owned = imap.size_local
         self.num_dofs = imap.size_local + imap.num_ghosts
-        self.dof_input = np.empty(self.num_dofs, np.int64)
-        self.dof_input[self.cell_dofs.ravel()] = node_input[geo.ravel()]
-        self.X = np.empty((self.num_dofs, 3))
-        self.X[self.cell_dofs.ravel()] = self.msh.geometry.x[geo.ravel()]
+        self._scalar = None
+
+    def scalar_p1(self):
+        """(Q, cell dofs, input vertex per dof, positions per dof) of the scalar P1 space."""
+        if self._scalar is None:
+            Q = compat.function_space(self.msh, "Lagrange", 1)
+            self._scalar = (Q, *p1_layout(self.msh, Q))
+        return self._scalar
 
     def dofs_of_input_vertices(self, input_ids: np.ndarray) -> np.ndarray:
         """Local (block) dofs whose input vertex is in `input_ids`, ghosts included."""

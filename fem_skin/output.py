@@ -124,3 +124,16 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def write_surface_series(path: Path, rest: np.ndarray, faces: np.ndarray, frames, dt: float):
+    """A triangle surface's frames as an XDMF time series (meshio; call on one rank), with point
+    data ``position`` and ``displacement`` from ``rest``; frame k at time (k + 1) dt."""
+    import contextlib
+    import meshio
+    path = Path(path).resolve()
+    # meshio writes the series' HDF5 file into the working directory: write from the output folder
+    with contextlib.chdir(path.parent), meshio.xdmf.TimeSeriesWriter(path.name) as w:
+        w.write_points_cells(rest, [("triangle", faces)])
+        for k, X in enumerate(frames):
+            w.write_data((k + 1) * dt, point_data={"position": X, "displacement": X - rest})

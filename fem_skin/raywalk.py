@@ -43,6 +43,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from fem_skin.surface import anchor_points
+
 # --- tolerances (all relative, dimensionless) ----------------------------------------------------------------
 EPS_LEN = 1e-13       # a 2D step shorter than EPS_LEN * |e1| of the face is negligible -> INSIDE
 EPS_BARY = 1e-14      # barycentric slack of the inside test (beta + delta >= -EPS_BARY), then clamp
@@ -352,12 +354,15 @@ def vertex_face_incidence(faces: np.ndarray, nv: int) -> tuple[np.ndarray, np.nd
 
 
 def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_length: bool = True,
-         max_faces: int | None = None) -> WalkResult:
+         max_faces: int | None = None, incidence: tuple[np.ndarray, np.ndarray] | None = None
+         ) -> WalkResult:
     """Walk every anchor (start_face[a], start_bary[a]) over the mesh by the 3D displacement[a].
 
     X (nv, 3) positions of the current frame; faces (nf, 3); neighbors (nf, 3) from
     ``fem_skin.surface.face_neighbors`` (neighbors[f, i] across the edge opposite vertex i, -1 boundary).
-    ``max_faces``: edges one walk may cross (default 10 * nf).
+    ``max_faces``: edges one walk may cross (default 10 * nf). ``incidence``: the
+    ``vertex_face_incidence`` of ``faces``, for callers that walk the same topology every frame
+    (built here, only when some anchor starts on a vertex, if not given).
     """
     X = np.ascontiguousarray(X, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
@@ -376,7 +381,9 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
     at_vertex = np.count_nonzero(start_bary <= EPS_BARY, axis=1) >= 2
-    if np.any(at_vertex):
+    if incidence is not None:
+        vf_ptr, vf_idx = incidence
+    elif np.any(at_vertex):
         vf_ptr, vf_idx = vertex_face_incidence(faces, len(X))
     else:  # step 0 is only needed for vertex starts; skip building the incidence otherwise
         vf_ptr, vf_idx = np.zeros(1, np.int64), np.zeros(0, np.int64)
@@ -391,12 +398,6 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
         _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, bool(preserve_length),
                   int(max_faces), n_chunks, out_face, out_bary, out_stop, out_crossed, out_length)
     return WalkResult(out_face, out_bary, out_stop, out_crossed, out_length)
-
-
-def anchor_points(X, faces, anchor_faces, bary) -> np.ndarray:
-    """3D points S(f, beta) of anchors."""
-    tri = np.asarray(X)[np.asarray(faces)[np.asarray(anchor_faces)]]
-    return np.einsum("ni,nij->nj", np.asarray(bary, dtype=np.float64), tri)
 
 
 def walk_to(X, faces, neighbors, start_face, start_bary, targets, **kwargs) -> WalkResult:

@@ -20,13 +20,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from dolfinx.io import XDMFFile
 from mpi4py import MPI
 
-from fem_skin.output import gather_input_order, write_json
+from fem_skin.output import gather_input_order
 from fem_skin.scene import load_scene
 from fem_skin.simulation import Simulation
-from fem_skin.skin import write_kinematic_series
 from fem_skin.solver import SolverError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,62 +34,44 @@ METHODS = ("raywalk", "projection")
 
 def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, frames: int | None = None,
               keep_frames=(), progress: bool = True) -> dict:
-    """Run a skin scene frame by frame into ``out_dir``; a failed solve ends the run and is recorded.
+    """``Simulation.run`` of a skin scene with the given anchor update into ``out_dir`` (a failed
+    solve ends the run and is recorded in its stats.json), keeping the skin and kinematic points
+    of ``keep_frames`` for the renders.
 
     Returns {"frames": [stats records], "failure": None or {frame, reason, message},
-    "positions": {frame: (skin points, kinematic points)} for ``keep_frames`` (rank 0)}."""
+    "positions": {frame: (skin points, kinematic points)} (rank 0), "summary", "faces"}."""
     over = {"effects": {"skin": {"anchor_update": anchor_update}}}
     if frames is not None:
         over["time"] = {"frames": frames}
     sc = load_scene(scene_path, over)
-    out = Path(out_dir)
-    if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    comm.barrier()
     t0 = time.perf_counter()
     sim = Simulation(sc, comm)
     build = time.perf_counter() - t0
-    skin = sim.ctx.skin
-    nframes = sc.time["frames"]
-    xdmf = XDMFFile(comm, str(out / f"{sc.name}_skin.xdmf"), "w")
-    xdmf.write_mesh(sim.mesh.msh)
-    records, failure, kept = [], None, {}
-    for frame in range(nframes):
-        try:
-            rec = sim.step(frame)
-        except SolverError as e:
-            failure = {"frame": frame, "reason": e.reason, "message": str(e)[:2000]}
-            break
-        ti = time.perf_counter()
-        t = float(sim.ctx.time.value)
-        xdmf.write_function(sim.problem.u, t)
-        for f in sim.ctx.output_fields:
-            xdmf.write_function(f, t)
-        if frame in keep_frames:
+    skin = sim.effects["skin"]
+    kept = {}
+
+    def keep(res):
+        if res.ok and res.frame in keep_frames:
             pts = gather_input_order(sim.mesh, sim.mesh.X + sim.problem.u_blocks)
             if comm.rank == 0:
-                kept[frame] = (pts, skin.Kt.copy())
-        rec["time"]["io"] = time.perf_counter() - ti
-        records.append(rec)
-        if progress and comm.rank == 0:
-            a = rec["anchors"]
-            print(f"[{anchor_update}] frame {frame:3d}: newton {rec['newton_iterations']:3d}  "
-                  f"{rec['time']['total']:.2f} s  max_jump {a['max_jump']:.2f}  "
+                kept[res.frame] = (pts, skin.Kt.copy())
+        if res.ok and progress and comm.rank == 0:
+            a = res.record["anchors"]
+            print(f"[{anchor_update}] frame {res.frame:3d}: newton {res.record['newton_iterations']:3d}  "
+                  f"{res.record['time']['total']:.2f} s  max_jump {a['max_jump']:.2f}  "
                   f"wrong_segment {a['wrong_segment']}  nan {a['nan']}", flush=True)
-    xdmf.close()
-    write_kinematic_series(skin, out / f"{sc.name}_kinematic.xdmf", len(records) or 1,
-                           sc.time["dt"], comm)
+
+    try:
+        sim.run(out_dir, progress=False, on_frame=keep)
+        failure = None
+    except SolverError as e:
+        failure = {"frame": e.step, "reason": e.reason, "message": str(e)[:2000]}
     summary = {"scene": str(scene_path), "anchor_update": anchor_update, "ranks": comm.size,
-               "build_time": build, "frames_requested": nframes, "frames_completed": len(records),
-               "failure": failure, "frames": records,
-               "mean_edge": skin.h, "skin_triangles": int(len(sim.mesh.data.cells)) if comm.rank == 0 else None}
-    write_json(out / "stats.json", summary, comm)
-    if comm.rank == 0 and kept:
-        faces = sim.mesh.data.cells
-        np.savez_compressed(out / "frames.npz", faces=faces, kin_faces=skin.faces,
-                            **{f"skin_{k}": v[0] for k, v in kept.items()},
-                            **{f"kin_{k}": v[1] for k, v in kept.items()})
-    return {"frames": records, "failure": failure, "positions": kept, "summary": summary,
+               "build_time": build, "frames_requested": sc.time["frames"],
+               "frames_completed": len(sim.stats), "failure": failure, "frames": sim.stats,
+               "mean_edge": skin.h,
+               "skin_triangles": int(len(sim.mesh.data.cells)) if comm.rank == 0 else None}
+    return {"frames": sim.stats, "failure": failure, "positions": kept, "summary": summary,
             "faces": sim.mesh.data.cells if comm.rank == 0 else None}
 
 

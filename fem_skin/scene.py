@@ -153,9 +153,17 @@ OUTPUT = Table(required={}, optional={
     "xdmf": of_type(bool), "png_frames": list_of(number(integer=True)),
     "png_view": vector(2)})
 
-SCENE = Table(required={"mesh": MESH, "materials": ListOfTables(MATERIAL)},
-              optional={"name": of_type(str), "description": of_type(str), "solver": SOLVER,
-                        "time": TIME, "effects": None, "output": OUTPUT})
+def scene_schema(effect_names, file: str) -> Table:
+    """The schema of a scene that names ``effect_names``: built per scene from the effects
+    registry (only the named effects' modules are imported), never a mutated global."""
+    from fem_skin.effects.registry import EFFECTS, effect_class
+    for n in effect_names:
+        if n not in EFFECTS:
+            raise SceneError(f"{file}: unknown key 'effects.{n}' (known keys: {', '.join(sorted(EFFECTS))})")
+    effects = Table({}, {n: effect_class(n).SCHEMA for n in effect_names})
+    return Table(required={"mesh": MESH, "materials": ListOfTables(MATERIAL)},
+                 optional={"name": of_type(str), "description": of_type(str), "solver": SOLVER,
+                           "time": TIME, "effects": effects, "output": OUTPUT})
 
 
 @dataclass
@@ -197,7 +205,6 @@ class Scene:
 
 
 def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
-    from fem_skin import effects as effect_registry
     path = Path(path)
     if not path.exists():
         raise SceneError(f"scene file {path} does not exist")
@@ -207,9 +214,8 @@ def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
         raise SceneError(f"{path}: not valid TOML: {e}") from None
     _deep_update(raw, overrides or {})
     file = str(path)
-    SCENE.optional["effects"] = Table({}, {name: eff.schema for name, eff in
-                                           effect_registry.EFFECTS.items()})
-    clean = SCENE(raw, "", file)
+    names = list(raw.get("effects", {})) if isinstance(raw.get("effects"), dict) else []
+    clean = scene_schema(names, file)(raw, "", file)
     scene = Scene(path, clean.get("name", path.stem), clean)
     _check_consistency(scene, file)
     return scene
@@ -230,10 +236,10 @@ def _check_consistency(scene: Scene, file: str):
     if "file" in mesh and not scene.resolve(mesh["file"]).exists():
         raise SceneError(f"{file}: key 'mesh.file': file {scene.resolve(mesh['file'])} does not exist")
     if "generator" in mesh:
-        from fem_skin.meshing import GENERATORS
-        if mesh["generator"] not in GENERATORS:
+        from fem_skin.meshing import generator_names, is_generator
+        if not is_generator(mesh["generator"]):
             raise SceneError(f"{file}: key 'mesh.generator': unknown generator {mesh['generator']!r} "
-                             f"(known: {', '.join(sorted(GENERATORS))})")
+                             f"(known: {', '.join(generator_names())})")
     for i, m in enumerate(scene.materials):
         if m["model"] == "biphasic":
             for key in ("stiff_youngs_modulus", "stretch_threshold"):
@@ -245,6 +251,6 @@ def _check_consistency(scene: Scene, file: str):
         raise SceneError(f"{file}: time.mode = 'dynamic' needs [effects.inertia]")
     if "elasticity" not in scene.effects:
         raise SceneError(f"{file}: [effects] must list 'elasticity' (the scene has materials)")
-    from fem_skin import effects as effect_registry
+    from fem_skin.effects.registry import effect_class
     for name, cfg in scene.effects.items():
-        effect_registry.EFFECTS[name].check(scene, cfg, file)
+        effect_class(name).check(scene, cfg, file)

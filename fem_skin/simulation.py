@@ -1,53 +1,81 @@
-"""Run a scene: build the problem from the effects it names, step through its frames, write
-XDMF + stats.json + PNG renders."""
+"""Run a scene: build the effects it names (and only those), step through its frames, write
+XDMF + stats.json + PNG renders.
+
+``Simulation.frames()`` is the one frame loop: ``run``, the demo report, the studies and the
+tests consume it. It yields a ``FrameResult`` per frame; a frame whose solve fails is yielded with
+its ``failure`` and ends the iteration (the state is the one before that frame).
+"""
 from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
-import numpy as np
 from dolfinx import fem
 from dolfinx.io import XDMFFile
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem_skin import compat, effects
-from fem_skin.meshing import mesh_from_scene
+from fem_skin import compat
+from fem_skin.effects.base import Effect
+from fem_skin.effects.context import BuildContext
+from fem_skin.effects.registry import build_order, effect_class
 from fem_skin.mesh import SimMesh
+from fem_skin.meshing import mesh_from_scene
 from fem_skin.output import StagedOutput, boundary_triangles, gather_input_order, render_png, write_json
 from fem_skin.problem import Material, Problem
 from fem_skin.scene import Scene, SceneError, load_scene
-from fem_skin.solver import Solver, SolverOptions
+from fem_skin.solver import Solver, SolverError, SolverOptions
 
-# Effects are built in this order whatever order the scene lists them in: the rest maps first
-# (retargeting, then activation along the retargeted fibers), so elasticity can wrap its energy
-# in them; skin before elasticity (it provides the membrane reference normal that signs J);
-# then elasticity, so later effects can see the materials.
-BUILD_ORDER = ["retarget", "activation", "skin", "elasticity"]
+
+@dataclass
+class FrameResult:
+    frame: int
+    record: dict | None          # the frame's stats (None when it failed)
+    failure: dict | None = None  # {"frame", "reason", "message"} of a failed solve
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
 
 
 class Simulation:
+    """Handles: ``effects`` (name → Effect, in build order), ``problem``, ``solver``, ``mesh``,
+    ``materials``, ``build`` (what was built and how long it took)."""
+
     def __init__(self, scene: Scene | str | Path, comm: MPI.Comm = MPI.COMM_WORLD):
-        self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
+        t_start = time.perf_counter()
+        self.scene = sc = scene if isinstance(scene, Scene) else load_scene(scene)
         self.comm = comm
-        sc = self.scene
         self.mesh = SimMesh(mesh_from_scene(sc, comm), comm)
         self.materials = self._materials()
         solver_cfg = dict(sc.solver)
-        q = solver_cfg.pop("quadrature_degree", 2)
-        self.problem = Problem(self.mesh, quadrature_degree=q)
+        self.problem = Problem(self.mesh, quadrature_degree=solver_cfg.pop("quadrature_degree", 2))
         t = sc.time
-        self.ctx = effects.Context(sc, self.problem, self.mesh, self.materials,
-                                   dt=fem.Constant(self.mesh.msh, PETSc.ScalarType(t["dt"] / t["substeps"])),
-                                   time=fem.Constant(self.mesh.msh, PETSc.ScalarType(0.0)),
-                                   density=self._density_field())
-        order = {n: i for i, n in enumerate(BUILD_ORDER)}
-        names = sorted(sc.effects, key=lambda n: (order.get(n, len(order)), list(sc.effects).index(n)))
-        for name in names:
-            effects.EFFECTS[name].build(self.ctx, sc.effects[name])
+        self.ctx = BuildContext(sc, self.mesh, self.problem, self.materials,
+                                dt=fem.Constant(self.mesh.msh, PETSc.ScalarType(t["dt"] / t["substeps"])),
+                                time=fem.Constant(self.mesh.msh, PETSc.ScalarType(0.0)),
+                                density=self._density_field())
+        self.effects: dict[str, Effect] = self.ctx.effects
+        built = []
+        for name in build_order(sc.effects):
+            t0 = time.perf_counter()
+            self.effects[name] = effect_class(name)(self.ctx, sc.effects[name])
+            built.append({"name": name, "build_s": time.perf_counter() - t0})
+        t0 = time.perf_counter()
         self.problem.compile(projected_newton=solver_cfg.get("projected_newton", "adaptive"))
+        compile_s = time.perf_counter() - t0
         self.solver = Solver(self.problem, SolverOptions(**solver_cfg))
+        for eff in self.effects.values():
+            for f in eff.line_search_filters():
+                self.solver.add_line_search_filter(f)
+        self.build = {"effects": built,
+                      "forms": {"energies": list(self.problem.energies),
+                                "python_terms": [term.name for term in self.problem.python_terms],
+                                "compile_s": compile_s},
+                      "total_s": time.perf_counter() - t_start}
         self.stats: list[dict] = []
 
     def _materials(self) -> list[Material]:
@@ -59,6 +87,9 @@ class Simulation:
                     raise SceneError(f"{self.scene.path}: key 'materials[{i}].region': the mesh has no "
                                      f"region {region!r} (regions: {sorted(self.mesh.names)})")
                 region = self.mesh.names[region]
+            if region is not None and self.comm.allreduce(len(self.mesh.region_cells(region))) == 0:
+                raise SceneError(f"{self.scene.path}: key 'materials[{i}].region': region {m['region']!r} "
+                                 f"has no cells in the mesh")
             extra = {k: v for k, v in m.items() if k not in
                      ("model", "youngs_modulus", "poisson_ratio", "density", "region")}
             out.append(Material(m["model"], m["youngs_modulus"], m["poisson_ratio"],
@@ -72,83 +103,130 @@ class Simulation:
         rho = fem.Function(Q, name="density")
         cd = compat.cell_dofs(Q)[:, 0]
         for mat in self.materials:
-            cells = self.mesh.region_cells(mat.region)
-            rho.x.array[cd[cells]] = mat.density
+            rho.x.array[cd[self.mesh.region_cells(mat.region)]] = mat.density
         return rho
 
+    def output_fields(self) -> list:
+        return [f for eff in self.effects.values() for f in eff.output_fields()]
+
     # -- stepping ------------------------------------------------------------------------------
-    def step(self, frame: int) -> dict:
+    def load_parameter(self, step: int) -> float:
+        """Physical time (dynamic) or a load parameter in (0, 1] reaching 1 at the end (static)."""
         t_cfg = self.scene.time
         sub = t_cfg["substeps"]
-        dt = t_cfg["dt"] / sub
+        if t_cfg["mode"] == "dynamic":
+            return step * t_cfg["dt"] / sub
+        return step / (t_cfg["frames"] * sub)
+
+    def step(self, frame: int) -> dict:
+        """One whole frame: every substep solved, the effects' frame hooks run, its record kept
+        in ``stats``. Raises SolverError (the state before the failed substep restored)."""
+        sub = self.scene.time["substeps"]
         iters, agg = 0, {"assembly": 0.0, "linear_solve": 0.0, "springs": 0.0}
         t0 = time.perf_counter()
         hook_time = 0.0
+        effects = list(self.effects.values())
         for s in range(sub):
-            step = frame * sub + s + 1
-            # Dynamic: physical time. Static: a load parameter in (0, 1], reaching 1 at the end.
-            t = step * dt if t_cfg["mode"] == "dynamic" else step / (t_cfg["frames"] * sub)
+            t = self.load_parameter(frame * sub + s + 1)
             self.ctx.time.value = t
             th = time.perf_counter()
-            for hook in self.ctx.before_solve:
-                hook(t)
+            for eff in effects:
+                eff.before_solve(t)
             hook_time += time.perf_counter() - th
-            self.problem.apply_bcs_to_state()
-            st = self.solver.solve(step=f"frame {frame} substep {s}")
+            if not getattr(self.solver, "owns_boundary_increment", False):
+                self.problem.apply_bcs_to_state()
+            try:
+                st = self.solver.solve(step=f"frame {frame} substep {s}")
+            except SolverError as e:
+                e.args = (f"{self.scene.path}: {e.args[0]}",)
+                raise
             iters += st.iterations
             agg["assembly"] += st.time_assembly
             agg["linear_solve"] += st.time_linear_solve
             agg["springs"] += st.time_springs
             th = time.perf_counter()
-            for hook in self.ctx.after_solve:
-                hook(t)
+            for eff in effects:
+                eff.after_solve(t)
             hook_time += time.perf_counter() - th
         rec = {"frame": frame, "newton_iterations": iters, "converged": True,
                "residual": st.residual, "energy": st.energy,
                "time": {**agg, "hooks": hook_time, "total": time.perf_counter() - t0}}
-        for extra in self.ctx.frame_stats:
-            _merge(rec, extra())
+        for eff in effects:
+            _merge(rec, eff.frame_stats())
+        for eff in effects:
+            eff.after_frame(frame)
+        self.stats.append(rec)
         return rec
 
-    def run(self, out_dir: str | Path, progress: bool = True) -> list[dict]:
+    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[FrameResult]:
+        """Step frames start … stop−1, yielding each as it completes; a failed frame is yielded
+        with its failure and ends the loop."""
+        stop = self.scene.time["frames"] if stop is None else stop
+        for frame in range(start, stop):
+            try:
+                rec = self.step(frame)
+            except SolverError as e:
+                yield FrameResult(frame, None, {"frame": frame, "reason": e.reason, "message": str(e)})
+                return
+            yield FrameResult(frame, rec)
+
+    # -- a whole run ---------------------------------------------------------------------------
+    def run(self, out_dir: str | Path, progress: bool = True, on_frame=None) -> list[Path]:
+        """Every frame into ``out_dir``: XDMF, stats.json (with the failure record of a failed
+        solve), PNG renders. ``on_frame(FrameResult)`` is called after each frame is written.
+        A failed solve keeps the frames before it and raises SolverError after writing."""
         sc = self.scene
         out = StagedOutput(out_dir, self.comm)
         frames = sc.time["frames"]
+        failure = None
+        xdmf = None
         try:
-            xdmf = None
             if sc.output["xdmf"]:
                 xdmf = XDMFFile(self.comm, str(out.path(f"{sc.name}.xdmf")), "w")
                 xdmf.write_mesh(self.mesh.msh)
-            bar = _progress(frames, sc.name, progress and self.comm.rank == 0)
+            if self.comm.rank == 0 and progress:
+                print(_build_summary(self.build), file=sys.stderr)
             png = {f % frames for f in sc.output["png_frames"]}
-            self._write_frame(xdmf, out, -1, 0.0, png_title=None)
-            for frame in range(frames):
-                rec = self.step(frame)
-                ti = time.perf_counter()
-                self._write_frame(xdmf, out, frame, float(self.ctx.time.value),
-                                  png_title=f"{sc.name}: frame {frame}" if frame in png else None)
-                rec["time"]["io"] = time.perf_counter() - ti
-                self.stats.append(rec)
-                bar.update(1)
-                bar.set_postfix(newton=rec["newton_iterations"], res=f"{rec['residual']:.1e}")
-            bar.close()
+            from tqdm import tqdm
+            with tqdm(total=frames, desc=sc.name, unit="frame", file=sys.stderr, dynamic_ncols=True,
+                      disable=not (progress and self.comm.rank == 0)) as bar:
+                for res in self.frames():
+                    if not res.ok:
+                        failure = res.failure
+                        if on_frame is not None:
+                            on_frame(res)
+                        break
+                    ti = time.perf_counter()
+                    self._write_frame(xdmf, out, res.frame, float(self.ctx.time.value),
+                                      png_title=f"{sc.name}: frame {res.frame}" if res.frame in png else None)
+                    res.record["time"]["io"] = time.perf_counter() - ti
+                    bar.update(1)
+                    if on_frame is not None:
+                        on_frame(res)
+                    bar.set_postfix(newton=res.record["newton_iterations"], res=f"{res.record['residual']:.1e}")
             if xdmf is not None:
                 xdmf.close()
-            for finish in self.ctx.finish:
-                finish(out, len(self.stats))
-            write_json(out.path("stats.json"), {"scene": str(sc.path), "frames": self.stats,
-                                                "ranks": self.comm.size}, self.comm)
+                xdmf = None
+            for eff in self.effects.values():
+                eff.finish(out.stage, len(self.stats))
+            write_json(out.path("stats.json"), {"scene": str(sc.path), "ranks": self.comm.size,
+                                                "build": self.build, "frames_requested": frames,
+                                                "frames_completed": len(self.stats),
+                                                "failure": failure, "frames": self.stats}, self.comm)
         except BaseException:
             if xdmf is not None:
                 xdmf.close()
             out.abort()
             raise
-        return out.commit()
+        files = out.commit()
+        if failure is not None:
+            raise SolverError(failure["message"], failure["reason"], failure["frame"], [])
+        return files
 
     def _write_frame(self, xdmf, out, frame, t, png_title):
-        if xdmf is not None and frame >= 0:
+        if xdmf is not None:
             xdmf.write_function(self.problem.u, t)
-            for f in self.ctx.output_fields:
+            for f in self.output_fields():
                 xdmf.write_function(f, t)
         if png_title:
             pts = gather_input_order(self.mesh, self.mesh.X + self.problem.u_blocks)
@@ -161,22 +239,16 @@ class Simulation:
         return gather_input_order(self.mesh, self.problem.u_blocks)
 
 
+def _build_summary(build: dict) -> str:
+    effects = ", ".join(f"{e['name']} ({e['build_s']:.2f} s)" for e in build["effects"])
+    forms = build["forms"]
+    terms = ", ".join(forms["energies"] + forms["python_terms"])
+    return f"built effects: {effects}; energies: {terms} (compiled in {forms['compile_s']:.2f} s)"
+
+
 def _merge(rec, extra):
     for k, v in extra.items():
         if isinstance(v, dict) and isinstance(rec.get(k), dict):
             rec[k].update(v)
         else:
             rec[k] = v
-
-
-class _NoBar:
-    def update(self, n): pass
-    def set_postfix(self, **k): pass
-    def close(self): pass
-
-
-def _progress(total, name, enabled):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-    return tqdm(total=total, desc=name, unit="frame", file=sys.stderr, dynamic_ncols=True)

@@ -284,7 +284,7 @@ class KinematicSurface:
 
     def point(self, faces, bary, X) -> np.ndarray:
         """3D points of anchors (face, barycentric); ``X`` is a positions array or a frame index."""
-        return evaluate_anchors(self._X(X), self.faces, faces, bary)
+        return anchor_points(self._X(X), self.faces, faces, bary)
 
     def face_normals(self, X) -> np.ndarray:
         """Unit face normals (nf, 3) for positions ``X`` (array or frame index); zero for zero-area faces."""
@@ -297,9 +297,9 @@ class KinematicSurface:
 
 # --- geometry helpers ---------------------------------------------------------------------------------------
 
-def evaluate_anchors(X, faces, anchor_faces, bary) -> np.ndarray:
+def anchor_points(X, faces, anchor_faces, bary) -> np.ndarray:
     """S(f, beta) = sum_i beta_i X[faces[f, i]], vectorised over anchors."""
-    tri = X[faces[np.asarray(anchor_faces)]]  # (n, 3, 3)
+    tri = np.asarray(X)[np.asarray(faces)[np.asarray(anchor_faces)]]  # (n, 3, 3)
     return np.einsum("ni,nij->nj", np.asarray(bary, dtype=np.float64), tri)
 
 

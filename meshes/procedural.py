@@ -91,7 +91,7 @@ def _rotations_about_z(angles: np.ndarray) -> np.ndarray:
     return R
 
 
-def _smoothstep(t):
+def smoothstep(t):
     t = np.clip(t, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
@@ -315,7 +315,7 @@ def _capsule_profile(torso_length, leg_length, torso_radius, leg_radius, blend):
     psi0 = np.linspace(np.pi, np.pi / 2, 400)
     psi1 = np.linspace(np.pi / 2, 0.0, 400)
     xm = np.linspace(xa, xb, 4000)
-    rm = leg_radius + (torso_radius - leg_radius) * (1 - _smoothstep((xm + blend) / (2 * blend)))
+    rm = leg_radius + (torso_radius - leg_radius) * (1 - smoothstep((xm + blend) / (2 * blend)))
     x = np.concatenate([xa + torso_radius * np.cos(psi0), xm[1:-1], xb + leg_radius * np.cos(psi1)])
     r = np.concatenate([torso_radius * np.sin(psi0), rm[1:-1], leg_radius * np.sin(psi1)])
     return x, r
@@ -371,7 +371,7 @@ def raccoon_limb(n_triangles: int = 19000, nframes: int = 181, bend_deg: float =
 
     u = np.arange(nframes) / max(nframes - 1, 1)
     bend = bend_deg * np.sin(kicks * np.pi * u) ** 2
-    weight = _smoothstep((rest[:, 0] + joint_blend) / (2 * joint_blend))
+    weight = smoothstep((rest[:, 0] + joint_blend) / (2 * joint_blend))
 
     e = unique_edges(faces)
     mean_edge = float(np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1).mean())

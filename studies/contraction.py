@@ -54,7 +54,7 @@ def solve_case(name: str, spec: dict, out: Path) -> dict:
 
     sim = Simulation(load_scene(SCENES / spec["scene"], spec.get("overrides")), MPI.COMM_SELF)
     mesh, p = sim.mesh, sim.problem
-    term = sim.ctx.muscle
+    term = sim.effects["activation"]
     cells = mesh.data.cells
     X_in = gather_input_order(mesh, mesh.X)
     X_cells = X_in[cells]
@@ -91,7 +91,7 @@ def _activated_rest_energy(sim):
     import ufl
     from dolfinx import fem
     from fem_skin import compat
-    from fem_skin.muscle import compose_rest_maps
+    from fem_skin.effects.elasticity import compose_rest_maps
     from forms import Kinematics, models
 
     p = sim.problem

@@ -32,9 +32,9 @@ CASES = {
 def solve_case(name: str, spec: dict, out: Path) -> dict:
     from fem_skin import fibers
     from fem_skin.mesh import SimMesh
-    from fem_skin.meshing import GENERATORS
+    from fem_skin.meshing import generate
 
-    data = GENERATORS[spec["generator"]](comm=MPI.COMM_SELF, **spec["params"])
+    data = generate(spec["generator"], spec["params"], f"study fiber_fields case {name}", comm=MPI.COMM_SELF)
     mesh = SimMesh(data, MPI.COMM_SELF)
     d_local = fibers.laplace_fibers(mesh, spec["origin"], spec["insertion"])
     d = np.zeros((len(data.cells), 3))

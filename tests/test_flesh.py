@@ -232,7 +232,7 @@ def test_exported_boundary_surface_reads_back_as_a_kinematic_surface(tmp_path, f
     for f in range(2):
         sim.step(f)
         frames.append(gather_input_order(sim.mesh, sim.mesh.X + sim.problem.u_blocks))
-    exporter = sim.ctx.surface_exporter
+    exporter = sim.effects["export_surface"].exporter
     ks = (KinematicSurface.from_xdmf(exporter.path) if fmt == "xdmf"
           else KinematicSurface.from_folder(exporter.path))
     faces, ids = boundary_surface(sim.mesh.data.cells)

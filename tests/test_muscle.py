@@ -14,7 +14,7 @@ import pytest
 
 from fem_skin import fibers
 from fem_skin.mesh import SimMesh
-from fem_skin.meshing import GENERATORS
+from fem_skin.meshing import generate
 from fem_skin.scene import SceneError, load_scene
 from fem_skin.simulation import Simulation
 
@@ -121,7 +121,7 @@ def test_activation_without_lateral_expansion_shrinks_volume_to_one_minus_a(tmp_
 
 
 def test_laplace_fibers_on_box_are_exactly_axial_and_flip_with_the_ends():
-    data = GENERATORS["box"](lx=1.0, ly=0.3, lz=0.2, h=0.1)
+    data = generate("box", dict(lx=1.0, ly=0.3, lz=0.2, h=0.1), "test")
     mesh = SimMesh(data)
     d = fibers.laplace_fibers(mesh, "x0", "x1")
     assert np.abs(d - [1.0, 0.0, 0.0]).max() < 1e-10
@@ -130,7 +130,7 @@ def test_laplace_fibers_on_box_are_exactly_axial_and_flip_with_the_ends():
 
 
 def test_bipennate_sheet_gives_a_mirror_symmetric_chevron():
-    data = GENERATORS["bipennate"](length=1.0, width=0.4, height=0.2, h=0.05)
+    data = generate("bipennate", dict(length=1.0, width=0.4, height=0.2, h=0.05), "test")
     mesh = SimMesh(data)
     _, g = fibers.laplace_potential(mesh, "origin", "sheet")
     d = g / np.linalg.norm(g, axis=1, keepdims=True)
@@ -146,7 +146,7 @@ def test_bipennate_sheet_gives_a_mirror_symmetric_chevron():
 
 
 def test_painted_directions_are_sign_agnostic_and_reproduce_a_uniform_field():
-    data = GENERATORS["grid_box"](n=[6, 3, 3], size=[1.0, 0.5, 0.5])
+    data = generate("grid_box", dict(n=[6, 3, 3], size=[1.0, 0.5, 0.5]), "test")
     rng = np.random.default_rng(1)
     pos = rng.uniform([0, 0, 0], [1, 0.5, 0.5], (12, 3))
     axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
@@ -184,7 +184,8 @@ def test_submesh_activation_leaves_far_cells_nearly_undeformed(tmp_path):
 def test_scene_without_activation_builds_no_activation_term(tmp_path):
     sim = Simulation(scene(tmp_path, ROLLERS))
     assert sim.ctx.rest_maps == []
-    assert not any(f.name in ("activation", "fiber") for f in sim.ctx.output_fields)
+    assert "activation" not in sim.effects
+    assert not any(f.name in ("activation", "fiber") for f in sim.output_fields())
 
 
 def test_activation_per_region_sets_only_that_region(tmp_path):
@@ -196,7 +197,7 @@ def test_activation_per_region_sets_only_that_region(tmp_path):
         [[effects.attachments]]
         group = "origin"
         """, mesh='generator = "bicep"\nparams = { h = 0.05 }'))
-    term = sim.ctx.muscle
+    term = sim.effects["activation"]
     belly = sim.mesh.cell_tags == sim.mesh.names["belly"]
     from fem_skin import compat
     a = term.a.x.array[compat.cell_dofs(term.a.function_space)[:, 0]]

@@ -75,13 +75,17 @@ def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
         assert s["time"]["total"] >= s["time"]["assembly"] >= 0
 
 
-def test_failed_run_leaves_no_partial_output_and_exits_nonzero(tmp_path, capsys):
+def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, capsys):
     path = _write(tmp_path, GOOD.replace("[time]", "[solver]\nmax_iterations = 1\n[time]"))
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "frame 0" in err and "did not converge" in err and "residual history" in err
-    assert list(out.iterdir()) == []
+    assert str(path) in err                                   # the solver error names the scene
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["frames_completed"] == 0 and stats["frames"] == []
+    assert stats["failure"]["frame"] == 0 and stats["failure"]["reason"] == "DIVERGED_MAX_IT"
+    assert not any(p.name.startswith(".partial") for p in out.iterdir())
 
 
 def test_cli_refuses_bad_scene_before_work(tmp_path, capsys):

@@ -78,7 +78,7 @@ def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
         tangent_stiffness = 10.0
         """ % method, frames=6)
     sim = Simulation(sc)
-    skin = sim.ctx.skin
+    skin = sim.effects["skin"]
     v0 = rest_points(skin, skin.va.face, skin.va.bary)
     f_face0, f_bary0 = skin.fa.face.copy(), skin.fa.bary.copy()
     for frame in range(6):
@@ -119,7 +119,7 @@ def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(tmp_path, m
     length equals the tangential drive 1.2 / h̄ exactly."""
     sc = scene(tmp_path, FAST % method, frames=3)
     sim = Simulation(sc)
-    skin = sim.ctx.skin
+    skin = sim.effects["skin"]
     assert 1.2 / skin.h > 10
     for frame in range(3):
         rec = sim.step(frame)
@@ -155,7 +155,7 @@ def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_pat
         tangent_stiffness = "expr:10.0 + x[1]"
         """, frames=1)
     sim = Simulation(sc)
-    skin, p = sim.ctx.skin, sim.problem
+    skin, p = sim.effects["skin"], sim.problem
     term = skin.springs
     rng = np.random.default_rng(3)
     n = p.mesh.num_dofs

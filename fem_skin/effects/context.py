@@ -1,0 +1,35 @@
+"""What effects share while they are built: the typed context.
+
+Every field is declared here; effects do not hang attributes on it. Products that one effect makes
+for another are the two fields at the end: rest-state maps (retargeting, activation) that the
+elasticity effect composes, and the membrane reference normal the skin provides.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from dolfinx import fem
+    from fem_skin.effects.base import Effect
+    from fem_skin.mesh import SimMesh
+    from fem_skin.problem import Material, Problem
+    from fem_skin.scene import Scene
+
+
+@dataclass
+class BuildContext:
+    scene: "Scene"
+    mesh: "SimMesh"
+    problem: "Problem"
+    materials: list["Material"]
+    dt: "fem.Constant"                       # substep length
+    time: "fem.Constant"                     # time (dynamic) or load parameter (static)
+    density: "fem.Function"                  # DG0 material density
+    effects: dict[str, "Effect"] = field(default_factory=dict)   # those built so far
+    rest_maps: list = field(default_factory=list)     # 3×3 UFL rest maps, in build order
+    reference_normal: Any = None             # membranes: UFL normal that signs J
+
+    def where(self, key: str) -> str:
+        """'scene.toml: key <key>' for error messages."""
+        return f"{self.scene.path}: key '{key}'"

@@ -1,0 +1,403 @@
+"""The skin: a membrane sliding on an animated kinematic surface (I2 skin sliding).
+
+A triangle skin (the scene's membrane mesh) is held on a kinematic surface S_t by projection
+springs (``fem_skin.springs``) to anchors stored as (kinematic face, barycentrics), so they ride
+with the animation; after each solve an anchor updater (``fem_skin.sliding.updaters``: the I2 2D
+ray walk by default, or closest-point projection) moves the anchors to follow the skin
+(skin-sliding reference §3, §5, §11).
+
+Per solve (``Simulation.step`` calls the hooks around every substep):
+
+1. before: the kinematic positions at this substep (frame f is reached at the END of simulation
+   frame f; substeps interpolate linearly between frames f−1 and f, frame −1 being frame 0);
+   every anchor's point S_t(f, β) and its face normal, held fixed during the solve; the skin
+   membrane's reference normal (sign of J) per cell, the normal of the cell's face anchor;
+2. the solve (backward Euler: elasticity + inertia + springs + optional gravity);
+3. after: the anchor update from the converged skin positions, the anchor metrics, and the
+   inversion-aware relaxation for the next solve: each skin triangle's phi = signed area ratio
+   (sign from its anchor normal); phi below ``relax_phi`` scales the normal springs of its anchors
+   by smoothstep(phi / relax_phi), 0 for phi ≤ 0, so an inverted element can leave the surface to
+   un-invert (I2 talk: "the spring force lightens up"). A walk only follows the tangential part
+   of the skin's motion, so a relaxed skin point that left its anchor's face along the normal (a
+   triangle righting itself off a wall of a concave crease) would be yanked back once its spring
+   stiffens again; the anchors that were relaxed in the solve and whose skin point is more than a
+   face off the updated anchor are therefore re-seated to the closest point among the faces near
+   it (a few face rings, never a global search), when that point lies within the skin point's own
+   offset plus one face of the updated anchor on the rest surface.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import dolfinx.la as dla
+from dolfinx import fem
+from mpi4py import MPI
+
+from fem_skin import compat
+from fem_skin.closest_point import ClosestPointIndex, closest_among
+from fem_skin.effects.base import Effect
+from fem_skin.scene import SceneError
+from fem_skin.sliding import metrics as M
+from fem_skin.sliding.sources import load_surface, surface_config
+from fem_skin.sliding.stiffness import stiffness_map
+from fem_skin.sliding.updaters import make_updater
+from fem_skin.springs import ProjectionSprings, SpringState
+from fem_skin.surface import anchor_points, unit_face_normals
+from meshes.procedural import smoothstep
+
+# A skin cell's reference normal falls back to its own rest normal below this kinematic area.
+NORMAL_EPS = 1e-300
+# Hop counts (dual-graph BFS) are computed for this many of the largest jumps per update.
+HOP_SAMPLES = 8
+# An anchor counts as on the wrong body segment only farther than this (in h̄, rest surface) from
+# the seam between segments.
+SEAM_BAND = 3.0
+# Re-seating searches at most this many face rings around the updated anchor: a relaxed skin
+# point that is farther off than that was not righting itself next to its anchor.
+RESEAT_MAX_RINGS = 8
+# Stop codes of walks, reported per frame (fem_skin.raywalk).
+WALK_STOPS = {2: "crease_stops", 1: "boundary_stops", 3: "degenerate_stops", 4: "max_iters_stops"}
+
+
+@dataclass
+class Anchors:
+    """(kinematic face, barycentrics) per anchor, with the face at rest for segment checks."""
+    face: np.ndarray
+    bary: np.ndarray
+    rest_face: np.ndarray
+    owned: np.ndarray
+
+    def copy(self):
+        return Anchors(self.face.copy(), self.bary.copy(), self.rest_face, self.owned)
+
+
+class Skin(Effect):
+    """Handles: ``surface`` (KinematicSurface), ``faces``, ``K0`` (rest positions), ``Kt``
+    (current kinematic positions), ``h`` (rest mean edge), ``va``/``fa`` (vertex and face
+    Anchors), ``springs``, ``phi`` (signed area ratio per local cell), ``relax_v``, ``labels``,
+    ``method`` (anchor update name), ``updater``."""
+
+    def __init__(self, ctx, cfg: dict):
+        super().__init__(ctx, cfg)
+        p, mesh, scene = ctx.problem, ctx.mesh, ctx.scene
+        if mesh.kind != "membrane":
+            raise SceneError(f"{scene.path}: [effects.skin] needs a triangle (membrane) [mesh]")
+        self.problem, self.mesh, self.scene = p, mesh, scene
+        self.comm = mesh.comm
+        loaded = load_surface(surface_config(scene, cfg), scene, "effects.skin.surface")
+        self.surface, self.labels = loaded.surface, loaded.labels
+        S = self.surface
+        self.faces, self.neighbors = S.faces, S.neighbors
+        self.K0 = self.Kt = S.positions(0)
+        self.h = S.rest_mean_edge
+        t = scene.time
+        self.substeps = t["substeps"]
+        if t["frames"] > S.frame_count:
+            raise SceneError(f"{scene.path}: key 'time.frames': {t['frames']} frames, but the kinematic "
+                             f"surface {loaded.source} has only {S.frame_count}")
+        self.method = cfg.get("anchor_update", "raywalk")
+        self.relax_phi = cfg.get("relax_phi", 0.2)
+        self.relaxation = cfg.get("relaxation", True)
+        self.face_anchors = cfg.get("face_anchors", True)
+        self.solves = 0
+        self.frame = 0
+        self.adjacency = M.face_adjacency(self.neighbors)
+        self.segments = (None if self.labels is None else
+                         M.SegmentCheck(self.K0, self.faces, self.neighbors, self.labels, SEAM_BAND * self.h))
+
+        # Skin points: every local vertex, and every local cell's barycenter (ghosts included).
+        nd, nc = mesh.num_dofs, mesh.num_cells
+        self.vblocks = np.arange(nd, dtype=np.int64)
+        self.cdofs = mesh.cell_dofs[:nc].astype(np.int64)
+        Xc = mesh.X[self.cdofs]
+        a0 = 0.5 * np.cross(Xc[:, 1] - Xc[:, 0], Xc[:, 2] - Xc[:, 0])
+        self.rest_area = np.linalg.norm(a0, axis=1)
+        self.rest_normal = a0 / np.maximum(self.rest_area, NORMAL_EPS)[:, None]
+        self.cell_owned = np.arange(nc) < mesh.num_cells_owned
+        self._vec = dla.vector(mesh.V.dofmap.index_map, 1)
+
+        # Area weights (lumped): a vertex gets a third of its cells' areas; with face anchors the
+        # area is split half/half between vertex and face anchors, so k is per unit rest area.
+        share = 0.5 if self.face_anchors else 1.0
+        self.vertex_area = self._sum_cells_to_vertices(np.repeat(self.rest_area[:, None] / 3, 3, 1))
+        self.kn_map = stiffness_map(cfg.get("normal_stiffness", 1e5), mesh, scene, "effects.skin.normal_stiffness")
+        self.kt_map = stiffness_map(cfg.get("tangent_stiffness", 10.0), mesh, scene, "effects.skin.tangent_stiffness")
+        self.kn_v = self.kn_map * self.vertex_area * share
+        self.kt_v = self.kt_map * self.vertex_area * share
+        self.kn_f = self.kn_map[self.cdofs].mean(1) * self.rest_area * (1 - share)
+        self.kt_f = self.kt_map[self.cdofs].mean(1) * self.rest_area * (1 - share)
+
+        # Initial anchors: closest point of each rest skin point on kinematic frame 0 (exact for
+        # the default skin = kinematic rest mesh: every point lies on its own face).
+        idx = ClosestPointIndex(self.K0, self.faces)
+        rv, rf = idx.query(mesh.X), idx.query(Xc.mean(1))
+        self.va = Anchors(rv.face, rv.bary, rv.face.copy(), self.vblocks < mesh.num_dofs_owned)
+        self.fa = Anchors(rf.face, rf.bary, rf.face.copy(), self.cell_owned)
+        self.updater = make_updater(self.method, self.faces, self.neighbors, len(self.K0), cfg)
+
+        # Springs, reference normals, output fields.
+        self.springs = ProjectionSprings(mesh, self.vblocks, np.arange(nc) if self.face_anchors else None)
+        p.add_python_term(self.springs)
+        W = compat.function_space(mesh.msh, "DG", 0, (3,))
+        self.ref_normal = fem.Function(W, name="reference_normal")
+        self._w_dofs = compat.cell_dofs(W)[:, 0]
+        ctx.reference_normal = self.ref_normal
+        Q1 = compat.function_space(mesh.msh, "Lagrange", 1)
+        Q0 = compat.function_space(mesh.msh, "DG", 0)
+        self._q1_dofs = np.empty(nd, np.int64)
+        self._q1_dofs[self.cdofs.ravel()] = compat.cell_dofs(Q1)[:nc].ravel()
+        self._q0_dofs = compat.cell_dofs(Q0)[:nc, 0]
+        self.out = {n: fem.Function(Q1, name=n) for n in
+                    ("normal_offset", "tangent_offset", "normal_stiffness", "tangent_stiffness",
+                     "relaxation")}
+        self.out["phi"] = fem.Function(Q0, name="phi")
+        self._set_p1("normal_stiffness", self.kn_map)
+        self._set_p1("tangent_stiffness", self.kt_map)
+
+        self.relax_v = np.ones(nd)
+        self.relax_f = np.ones(nc)
+        self.phi = np.ones(nc)
+        self.metrics = M.FrameMetrics()
+        self._prepare_springs()
+        self._update_relaxation(self.problem.u_blocks)
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _sum_cells_to_vertices(self, cell_vals: np.ndarray) -> np.ndarray:
+        """Σ over OWNED cells of per-(cell, vertex) values into local vertices, summed across
+        ranks (reverse scatter) and copied to ghosts: identical to the serial sum."""
+        arr = self._vec.array
+        arr[:] = 0.0
+        own = self.cell_owned
+        np.add.at(arr, self.cdofs[own].ravel(), cell_vals[own].ravel())
+        compat.scatter_reverse_add(self._vec)
+        self._vec.scatter_forward()
+        return arr.copy()
+
+    def _set_p1(self, name, vals):
+        self.out[name].x.array[self._q1_dofs] = vals
+
+    def kinematic_positions(self, solve_index: int) -> tuple[np.ndarray, int, float]:
+        """Positions at solve ``solve_index`` (frame f reached at the end of simulation frame f)."""
+        frame, s = divmod(solve_index, self.substeps)
+        alpha = (s + 1) / self.substeps
+        if frame >= self.surface.frame_count:
+            raise SceneError(f"{self.scene.path}: simulation frame {frame} is past the last kinematic "
+                             f"frame {self.surface.frame_count - 1} of {self.surface.source}")
+        K1 = self.surface.positions(frame)
+        if frame == 0 or alpha == 1.0:
+            return K1, frame, alpha
+        K0 = self.surface.positions(frame - 1)
+        return (1 - alpha) * K0 + alpha * K1, frame, alpha
+
+    def _prepare_springs(self):
+        """Anchor points and normals on the current kinematic positions, fixed for the solve."""
+        self.face_normals = unit_face_normals(self.Kt, self.faces)
+        self.pv = anchor_points(self.Kt, self.faces, self.va.face, self.va.bary)
+        self.pf = anchor_points(self.Kt, self.faces, self.fa.face, self.fa.bary)
+        self.nv_, nf = self.face_normals[self.va.face], self.face_normals[self.fa.face]
+        self.nf_ = nf
+        self.springs.vertex_state = SpringState(self.pv, self.nv_, self.kn_v * self.relax_v, self.kt_v)
+        if self.face_anchors:
+            self.springs.face_state = SpringState(self.pf, nf, self.kn_f * self.relax_f, self.kt_f)
+        # Reference normal of each skin cell: its face anchor's kinematic normal (rest normal of
+        # the skin cell where the kinematic face is degenerate).
+        ref = self._reference_normals()
+        self.ref_normal.x.array.reshape(-1, 3)[self._w_dofs] = ref
+        self.ref_normal.x.scatter_forward()
+        self.problem.reference_normals = ref
+
+    def _reference_normals(self) -> np.ndarray:
+        nf = self.face_normals[self.fa.face]
+        return np.where(np.linalg.norm(nf, axis=1, keepdims=True) > 0, nf, self.rest_normal)
+
+    def _update_relaxation(self, u: np.ndarray):
+        """phi per skin cell against its reference normal; smooth relaxation of normal springs."""
+        x = self.mesh.X[self.cdofs] + u[self.cdofs]
+        a = 0.5 * np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
+        self.phi = np.einsum("ij,ij->i", a, self.problem.reference_normals) / self.rest_area
+        if self.relaxation:
+            self.relax_f = smoothstep(self.phi / self.relax_phi)
+            lack = self._sum_cells_to_vertices(np.repeat((1 - self.relax_f)[:, None], 3, 1))
+            self.relax_v = np.clip(1.0 - lack, 0.0, 1.0)
+        self.out["phi"].x.array[self._q0_dofs] = self.phi
+        self._set_p1("relaxation", self.relax_v)
+
+    # -- hooks ---------------------------------------------------------------------------------
+    def before_solve(self, t):
+        self.Kt, self.frame, _ = self.kinematic_positions(self.solves)
+        self.solves += 1
+        self._prepare_springs()
+
+    def after_solve(self, t):
+        t0 = time.perf_counter()
+        u = self.problem.u_blocks
+        m = self.metrics
+        xv = self.mesh.X + u
+        xf = xv[self.cdofs].mean(1)
+        old_v, old_f = self.va.copy(), self.fa.copy()
+        res_v, res_f, nan_v, nan_f = self._update_anchors(xv, xf)
+        reseat_v = reseat_f = None
+        if self.relaxation:
+            reseat_v = self._reseat_relaxed(self.va, xv, self.relax_v < 1.0)
+            reseat_f = self._reseat_relaxed(self.fa, xf, self.relax_f < 1.0)
+        m.anchor_update += time.perf_counter() - t0
+        # metrics (not part of the timed update)
+        self._metrics(old_v, self.va, res_v, xv, self.pv, self.nv_, nan_v, reseat_v)
+        self._metrics(old_f, self.fa, res_f, xf, self.pf, self.nf_, nan_f, reseat_f)
+        dv, _ = self.springs.offsets(u)
+        m.spring_energy = self.comm.allreduce(self.springs.energy(u), op=MPI.SUM)
+        dn = np.einsum("ij,ij->i", self.nv_, dv)
+        dt = np.linalg.norm(dv - dn[:, None] * self.nv_, axis=1)
+        m.max_normal_offset = max(m.max_normal_offset,
+                                  self.comm.allreduce(float(np.abs(dn).max(initial=0.0)), op=MPI.MAX) / self.h)
+        self._set_p1("normal_offset", dn)
+        self._set_p1("tangent_offset", dt)
+        # relaxation for the next solve, against the updated anchors' normals on this frame
+        self.face_normals = unit_face_normals(self.Kt, self.faces)
+        self.problem.reference_normals = self._reference_normals()
+        self._update_relaxation(u)
+        own = self.cell_owned
+        m.min_phi = min(m.min_phi, self.comm.allreduce(float(self.phi[own].min(initial=1.0)), op=MPI.MIN))
+        m.inverted = max(m.inverted, self.comm.allreduce(int(np.count_nonzero(self.phi[own] <= 0)),
+                                                         op=MPI.SUM))
+        m.relaxed = max(m.relaxed, self.comm.allreduce(
+            int(np.count_nonzero(self.relax_v[self.va.owned] < 1)), op=MPI.SUM))
+        m.updates += 1
+
+    def _update_anchors(self, xv: np.ndarray, xf: np.ndarray):
+        """Vertex and face anchors in one updater call; anchors whose update failed (non-finite
+        barycentrics) keep their old place and are counted."""
+        nv = len(self.va.face)
+        r = self.updater.update(self.Kt, np.concatenate([self.va.face, self.fa.face]),
+                                np.concatenate([self.va.bary, self.fa.bary]),
+                                np.concatenate([self.pv, self.pf]), np.concatenate([xv, xf]))
+        out = []
+        for a, sl in ((self.va, slice(0, nv)), (self.fa, slice(nv, None))):
+            part = type(r)(*(None if v is None else v[sl] for v in
+                             (r.face, r.bary, r.stop, r.faces_crossed, r.length)))
+            ok = np.isfinite(part.bary).all(axis=1)
+            if ok.all():                 # the usual case: plain copies, no masked scatter
+                a.face[:], a.bary[:] = part.face, part.bary
+            else:
+                a.face[ok], a.bary[ok] = part.face[ok], part.bary[ok]
+            out.append((part, int(np.count_nonzero(~ok & a.owned))))
+        (res_v, nan_v), (res_f, nan_f) = out
+        return res_v, res_f, nan_v, nan_f
+
+    def _reseat_relaxed(self, a: Anchors, x: np.ndarray, relaxed: np.ndarray) -> np.ndarray:
+        """Anchors whose normal spring was relaxed in the solve: closest point among the faces
+        within a few rings of the updated anchor, accepted if it is within the skin point's
+        offset plus one face (rest surface) of it. Returns the re-seated anchor indices."""
+        idx = np.flatnonzero(relaxed)
+        p = anchor_points(self.Kt, self.faces, a.face[idx], a.bary[idx])
+        off = np.linalg.norm(x[idx] - p, axis=1)
+        # Only skin points that really left the surface (by more than a face; springs at full
+        # stiffness hold the normal offset far below that) are re-seated.
+        far = off > self.h
+        idx, off = idx[far], off[far]
+        if len(idx) == 0:
+            return idx
+        rings = np.minimum(np.ceil(off / self.h).astype(int) + 1, RESEAT_MAX_RINGS)
+        ptr, cand = M.face_rings(self.adjacency, a.face[idx], rings)
+        q = closest_among(self.Kt, self.faces, x[idx], ptr, cand)
+        rest_jump = np.linalg.norm(anchor_points(self.K0, self.faces, q.face, q.bary)
+                                   - anchor_points(self.K0, self.faces, a.face[idx], a.bary[idx]), axis=1)
+        ok = (rest_jump <= off + self.h) & np.isfinite(q.bary).all(axis=1)
+        a.face[idx[ok]], a.bary[idx[ok]] = q.face[ok], q.bary[ok]
+        return idx[ok]
+
+    def _metrics(self, old: Anchors, new: Anchors, res, x, p, n, nan: int, reseated):
+        m, h, comm, own = self.metrics, self.h, self.comm, new.owned
+        rest = np.linalg.norm(anchor_points(self.K0, self.faces, new.face, new.bary)
+                              - anchor_points(self.K0, self.faces, old.face, old.bary), axis=1) / h
+        d3 = np.linalg.norm(anchor_points(self.Kt, self.faces, new.face, new.bary) - p, axis=1) / h
+        dvec = x - p
+        tang = dvec - np.einsum("ij,ij->i", n, dvec)[:, None] * n
+        drive = np.linalg.norm(tang, axis=1) / h
+        drive_rest = M.rest_length(self.Kt, self.K0, self.faces, old.face, tang) / h
+        jump = res.length / h if res.length is not None else rest.copy()
+        mx = lambda v: comm.allreduce(float(v[own].max(initial=0.0)), op=MPI.MAX)   # noqa: E731
+        sm = lambda v: comm.allreduce(int(np.count_nonzero(v[own])), op=MPI.SUM)    # noqa: E731
+        was_reseated = np.zeros(len(own), bool)
+        if reseated is not None:
+            was_reseated[reseated] = True
+            jump[reseated] = np.maximum(jump[reseated], rest[reseated])
+        m.reseated += sm(was_reseated)
+        m.max_jump = max(m.max_jump, mx(jump))
+        m.max_jump_rest = max(m.max_jump_rest, mx(rest))
+        m.max_jump_3d = max(m.max_jump_3d, mx(d3))
+        m.max_drive = max(m.max_drive, mx(drive))
+        m.max_drive_rest = max(m.max_drive_rest, mx(drive_rest))
+        m.excess_jumps += sm(rest > drive_rest + 1.0)
+        if res.faces_crossed is not None:
+            m.faces_crossed += comm.allreduce(int(res.faces_crossed[own].sum()), op=MPI.SUM)
+            m.faces_crossed_max = max(m.faces_crossed_max, mx(res.faces_crossed.astype(float)))
+        else:
+            m.faces_crossed += sm(new.face != old.face)
+        if res.stop is not None:
+            for code, name in WALK_STOPS.items():
+                setattr(m, name, getattr(m, name) + sm(res.stop == code))
+        m.nan += comm.allreduce(nan, op=MPI.SUM)
+        hops = M.max_hops(self.adjacency, old.face[own], new.face[own], rest[own], HOP_SAMPLES)
+        m.max_hops = max(m.max_hops, comm.allreduce(hops, op=MPI.MAX))
+
+    def wrong_segment(self) -> int:
+        """Owned anchors on another body segment than at rest, past the seam band (all ranks)."""
+        if self.segments is None:
+            return 0
+        n = sum(self.segments.count(a.face[a.owned], a.bary[a.owned], a.rest_face[a.owned])
+                for a in (self.va, self.fa))
+        return self.comm.allreduce(n, op=MPI.SUM)
+
+    def frame_stats(self) -> dict:
+        m = self.metrics
+        self.metrics = M.FrameMetrics()
+        anchors = {k: getattr(m, k) for k in
+                   ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "max_drive_rest",
+                    "excess_jumps", "reseated", "max_hops", "faces_crossed", "faces_crossed_max",
+                    "crease_stops", "boundary_stops", "degenerate_stops", "max_iters_stops", "nan")}
+        anchors["wrong_segment"] = self.wrong_segment()
+        anchors["method"] = self.method
+        anchors["kinematic_frame"] = int(self.frame)
+        skin = {"spring_energy": m.spring_energy, "max_normal_offset": m.max_normal_offset,
+                "min_phi": m.min_phi, "inverted": m.inverted, "relaxed_vertices": m.relaxed}
+        return {"time": {"anchor_update": m.anchor_update}, "anchors": anchors, "skin": skin}
+
+    def output_fields(self):
+        return list(self.out.values())
+
+    def finish(self, out_dir, frames_done: int):
+        # The kinematic surface the skin slid on goes next to the skin's XDMF (ParaView opens both).
+        from fem_skin.output import write_surface_series
+        if self.comm.rank == 0:
+            n = max(frames_done, 1)
+            write_surface_series(out_dir / f"{self.scene.name}_kinematic.xdmf", self.K0, self.faces,
+                                 [self.surface.positions(k) for k in range(n)], self.scene.time["dt"])
+
+    def checkpoint(self) -> dict:
+        return {"va_face": self.va.face.copy(), "va_bary": self.va.bary.copy(),
+                "fa_face": self.fa.face.copy(), "fa_bary": self.fa.bary.copy(),
+                "relax_v": self.relax_v.copy(), "relax_f": self.relax_f.copy(),
+                "phi": self.phi.copy(), "solves": self.solves, "frame": self.frame}
+
+    def restore(self, state: dict) -> None:
+        self.va.face[:], self.va.bary[:] = state["va_face"], state["va_bary"]
+        self.fa.face[:], self.fa.bary[:] = state["fa_face"], state["fa_bary"]
+        self.relax_v[:], self.relax_f[:], self.phi[:] = state["relax_v"], state["relax_f"], state["phi"]
+        self.solves, self.frame = int(state["solves"]), int(state["frame"])
+        self.Kt = self.kinematic_positions(self.solves - 1)[0] if self.solves else self.K0
+        self._prepare_springs()
+
+    def rebind(self):
+        """Re-anchor every skin point to its closest point on the current kinematic positions and
+        refresh springs, reference normals and relaxation from the current skin state (a restart
+        from a given skin configuration, or a test that places the skin by hand)."""
+        u = self.problem.u_blocks
+        xv = self.mesh.X + u
+        idx = ClosestPointIndex(self.Kt, self.faces)
+        for a, q in ((self.va, idx.query(xv)), (self.fa, idx.query(xv[self.cdofs].mean(1)))):
+            a.face[:], a.bary[:] = q.face, q.bary
+        self._prepare_springs()
+        self._update_relaxation(u)

@@ -1,0 +1,45 @@
+"""Anchor updates: how an anchor (kinematic face, barycentrics) follows its skin point after a
+solve. Every method implements ``AnchorUpdater``; adding one is a module in this package defining
+``UPDATER`` and one line in ``UPDATERS``. Modules are imported when a scene names them (the ray
+walk loads numba).
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+# name → module in this package that defines UPDATER
+UPDATERS: dict[str, str] = {
+    "raywalk": "raywalk",
+    "projection": "projection",
+}
+
+
+@dataclass
+class UpdateResult:
+    face: np.ndarray                  # (n,) new anchor faces
+    bary: np.ndarray                  # (n, 3) new barycentrics (NaN rows: update failed, keep old)
+    stop: np.ndarray | None = None    # walk stop codes (fem_skin.raywalk), None for non-walks
+    faces_crossed: np.ndarray | None = None
+    length: np.ndarray | None = None  # surface path length travelled (None: not a walk)
+
+
+class AnchorUpdater(Protocol):
+    """Built once per skin with the kinematic topology; called once per solve for all anchors."""
+    name: str
+
+    def __init__(self, faces: np.ndarray, neighbors: np.ndarray, n_vertices: int, cfg: dict): ...
+
+    def update(self, X: np.ndarray, face: np.ndarray, bary: np.ndarray, points: np.ndarray,
+               targets: np.ndarray) -> UpdateResult:
+        """Anchors (face, bary) at ``points`` on the surface positions X move toward ``targets``
+        (the skin points, off the surface)."""
+        ...
+
+
+def make_updater(name: str, faces, neighbors, n_vertices: int, cfg: dict) -> AnchorUpdater:
+    module = importlib.import_module(f"{__package__}.{UPDATERS[name]}")
+    return module.UPDATER(faces, neighbors, n_vertices, cfg)
