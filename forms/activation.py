@@ -37,23 +37,6 @@ def activation_rest_map(d, s, mode="volume_preserving"):
     return s * D + transverse_stretch(s, mode) * (ufl.Identity(3) - D)
 
 
-def activation_rest_map_inverse(d, s, mode="volume_preserving"):
-    """F_a⁻¹ = s⁻¹ d⊗d + t⁻¹ (I − d⊗d): d⊗d and I − d⊗d are complementary projectors."""
-    D = ufl.outer(d, d)
-    return (1 / s) * D + (1 / transverse_stretch(s, mode)) * (ufl.Identity(3) - D)
-
-
-def activation_volume_ratio(s, mode="volume_preserving"):
-    """J_a = det F_a = s t²: 1 when volume preserving, s without lateral expansion."""
-    return s * transverse_stretch(s, mode) ** 2
-
-
-# §2.2: W(F) = J_a Ψ(F F_a⁻¹); Ψ is any model of forms/ taking Kinematics.
-def rest_mapped_density(model, kinematics, params, F_r):
-    """J_r Ψ(F F_r⁻¹) for a general rest map F_r (activation, retargeting, or their product)."""
-    return ufl.det(F_r) * model.psi(kinematics.with_F(kinematics.F * ufl.inv(F_r)), params)
-
-
 def push_forward_fiber(F_r, d):
     """Unit fiber in a rest state mapped by F_r: F_r d / |F_r d| (fibers are material lines)."""
     w = F_r * d
