@@ -78,6 +78,9 @@ def cmd_models(args):
     from forms import models
     for name, m in sorted(models.MODELS.items()):
         print(f"{name:12s} {m.CITATION}")
+        for key, spec in models.extra_parameters(name).items():
+            need = "required" if spec.required else f"default {spec.default!r}"
+            print(f"{'':14s}{key}: {spec.doc} ({need})")
 
 
 def main(argv=None):

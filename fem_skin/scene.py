@@ -128,10 +128,9 @@ MATERIAL = Table(
     required={"model": choice(*sorted(model_registry.MODELS)),
               "youngs_modulus": number(0, lo_open=True),
               "poisson_ratio": number(-1, 0.5, lo_open=True, hi_open=True)},
-    optional={"region": of_type(str, int), "density": number(0, lo_open=True),
-              "stiff_youngs_modulus": number(0, lo_open=True),
-              "stretch_threshold": number(1, lo_open=True), "transition": choice("C1", "C2"),
-              "ramp_width": number(0, lo_open=True), "base": choice("snh", "corotated")})
+    optional={"region": of_type(str, int), "density": number(0, lo_open=True)},
+    # A model's own keys (biphasic's stiff phase …) are declared by the model: _check_material.
+    open_keys=lambda where, v: v)
 
 SOLVER = Table(required={}, optional={
     "method": choice("newtonls", "newtontr"), "line_search": choice("backtracking", "bt", "l2", "cp", "basic"),
@@ -241,12 +240,7 @@ def _check_consistency(scene: Scene, file: str):
             raise SceneError(f"{file}: key 'mesh.generator': unknown generator {mesh['generator']!r} "
                              f"(known: {', '.join(generator_names())})")
     for i, m in enumerate(scene.materials):
-        if m["model"] == "biphasic":
-            for key in ("stiff_youngs_modulus", "stretch_threshold"):
-                if key not in m:
-                    raise SceneError(f"{file}: missing required key 'materials[{i}].{key}' for the biphasic model")
-            if m["stiff_youngs_modulus"] < m["youngs_modulus"]:
-                raise SceneError(f"{file}: key 'materials[{i}].stiff_youngs_modulus' must be >= youngs_modulus")
+        _check_material(m, f"materials[{i}]", file)
     if scene.time["mode"] == "dynamic" and "inertia" not in scene.effects:
         raise SceneError(f"{file}: time.mode = 'dynamic' needs [effects.inertia]")
     if "elasticity" not in scene.effects:
@@ -254,3 +248,30 @@ def _check_consistency(scene: Scene, file: str):
     from fem_skin.effects.registry import effect_class
     for name, cfg in scene.effects.items():
         effect_class(name).check(scene, cfg, file)
+
+
+def _check_material(m: dict, where: str, file: str):
+    """The model's own keys (forms/models.py PARAMETERS): known, typed, required ones present,
+    and accepted by the model's parameter map."""
+    declared = model_registry.extra_parameters(m["model"])
+    for key, val in m.items():
+        if key in MATERIAL.required or key in MATERIAL.optional:
+            continue
+        spec = declared.get(key)
+        if spec is None:
+            known = ", ".join(sorted({*MATERIAL.required, *MATERIAL.optional, *declared}))
+            raise SceneError(f"{file}: unknown key '{where}.{key}' for model {m['model']!r} "
+                             f"(known keys: {known})")
+        check = choice(*spec.choices) if spec.choices else number(
+            spec.low if spec.low is not None else -math.inf, lo_open=spec.low is not None)
+        m[key] = _apply(check, val, f"{where}.{key}", file)
+    for key, spec in declared.items():
+        if spec.required and key not in m:
+            raise SceneError(f"{file}: missing required key '{where}.{key}' for the {m['model']} model "
+                             f"({spec.doc})")
+    extra = {k: v for k, v in m.items() if k in declared}
+    try:
+        model_registry.get(m["model"]).parameters(m["youngs_modulus"], m["poisson_ratio"], 3, **extra)
+    except ValueError as e:
+        raise SceneError(f"{file}: [{where}]: {e}") from None
+

@@ -14,11 +14,22 @@ threshold); the formula below is the reference's proposal, not Pixar's:
 import ufl
 
 from forms import corotated, snh
+from forms.parameters import Parameter
 
 NAME = "biphasic"
 CITATION = "Kautzman, Chong, Coleman 2012 (Brave); US 9,251,618 B2 claims 1-2; reconstruction"
 BASES = {"snh": snh, "corotated": corotated}
 TRANSITIONS = ("C1", "C2")
+PARAMETERS = {
+    "stiff_youngs_modulus": Parameter("Young's modulus E₂ of the stiff phase (≥ youngs_modulus)",
+                                      required=True, low=0.0),
+    "stretch_threshold": Parameter("principal stretch s* where the stiff phase starts (> 1)",
+                                   required=True, low=1.0),
+    "transition": Parameter("C1 hinge or C2 ramp between the phases", choices=TRANSITIONS,
+                            default="C2"),
+    "ramp_width": Parameter("width w of the C2 ramp in stretch", low=0.0, default=0.05),
+    "base": Parameter("the soft phase's model", choices=tuple(BASES), default="snh"),
+}
 
 
 def needs_svd(dim: int) -> bool:
