@@ -12,8 +12,11 @@ from fem_skin.compat import fpetsc
 from fem_skin.mesh import SimMesh, grid_box, grid_sheet
 from fem_skin.problem import Material, Problem
 from fem_skin.solver import Solver, SolverOptions
+from forms import models
 
-MODELS = ["snh", "snh_log", "neohookean", "corotated", "arap", "stvk", "biphasic"]
+# Every registered model gets every patch and derivative test; a model without a closed form
+# in psi_sigma below fails them loudly (KeyError) instead of going untested.
+MODELS = sorted(models.MODELS)
 KINDS = ["tet", "membrane"]
 BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2, transition="C1")
 

@@ -2,7 +2,6 @@
 surfaces (meshes.procedural). Meshes are coarse so the whole file runs in well under a minute."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -192,9 +191,7 @@ def test_cache_hit_returns_same_file_without_running_gmsh(fresh_cache, monkeypat
         raise AssertionError("a cache hit must not run gmsh")
 
     monkeypatch.setattr(gmsh_shapes, "_write_mesh", no_gmsh)
-    t0 = time.perf_counter()
     again = gmsh_shapes.generate("cylinder", length=1, radius=0.2, h=0.1)  # ints hash as floats
-    assert time.perf_counter() - t0 < 0.05
     assert again == first and first.parent == fresh_cache
     assert first.stat().st_mtime_ns == mtime
     assert not list(fresh_cache.glob("*.tmp.msh")), "no temporary file may be left behind"

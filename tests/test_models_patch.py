@@ -72,12 +72,14 @@ VOLUME_TABLE = [
 @pytest.mark.parametrize("nu,s,expected", VOLUME_TABLE)
 def test_volume_preservation_table(nu, s, expected):
     E = 2 * (1 + nu)           # μ = 1
+    measured = {}
     for model, J_ref in expected.items():
-        _, J, _ = solve_uniaxial(model, "tet", s, E=E, nu=nu)
-        assert J == pytest.approx(J_ref, abs=6e-5), model
-    # SNH and NH converge to |J − 1| → 0 as ν → ½; co-rotated does not.
+        _, measured[model], _ = solve_uniaxial(model, "tet", s, E=E, nu=nu)
+        assert measured[model] == pytest.approx(J_ref, abs=6e-5), model
+    # SNH and NH converge to |J − 1| → 0 as ν → ½; co-rotated does not (measured, not the table).
     if nu >= 0.49:
-        assert abs(expected["snh"] - 1) < 0.01 and abs(expected["corotated"] - 1) > 0.07
+        assert abs(measured["snh"] - 1) < 0.01 and abs(measured["neohookean"] - 1) < 0.01
+        assert abs(measured["corotated"] - 1) > 0.07
 
 
 @pytest.mark.parametrize("kind", KINDS)
