@@ -53,7 +53,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from fem_skin.scene import SceneError
+from fem_skin.schema import SceneError
 
 MAX_LENGTH = 2000
 MAX_DEPTH = 50

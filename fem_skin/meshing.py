@@ -1,18 +1,41 @@
 """Scene mesh sources: structured grids, the gmsh generators of ``meshes/``, the rest frame of a
-kinematic surface generator (skin meshes), or a file."""
+kinematic surface generator (skin meshes), or a file. Every mesh is checked (``check_mesh``)
+before it is distributed, and every failure is a SceneError naming the scene key."""
 from __future__ import annotations
 
-from fem_skin.mesh import MeshData, grid_box, grid_sheet, read_meshio
+import math
+
+from fem_skin.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
 
 GMSH_SHAPES = ("box", "cylinder", "sphere", "bicep", "bipennate")
+# Cells per grid, at most: a typo such as n = [1000, 1000, 1000] would exhaust memory.
+MAX_GRID_CELLS = 50_000_000
+
+
+def _counts(n, dim: int) -> tuple:
+    if (not isinstance(n, (list, tuple)) or len(n) != dim
+            or any(isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in n)):
+        raise ValueError(f"parameter 'n' must be a list of {dim} positive integers, got {n!r}")
+    if math.prod(n) * (6 if dim == 3 else 2) > MAX_GRID_CELLS:
+        raise ValueError(f"parameter 'n' = {list(n)} makes more than {MAX_GRID_CELLS} cells")
+    return tuple(n)
+
+
+def _reals(v, dim: int, name: str, positive: bool) -> tuple:
+    if (not isinstance(v, (list, tuple)) or len(v) != dim
+            or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                   or (positive and x <= 0) for x in v)):
+        what = "positive numbers" if positive else "finite numbers"
+        raise ValueError(f"parameter {name!r} must be a list of {dim} {what}, got {v!r}")
+    return tuple(float(x) for x in v)
 
 
 def _grid_box(n=(4, 4, 4), size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0)):
-    return grid_box(tuple(n), tuple(size), tuple(origin))
+    return grid_box(_counts(n, 3), _reals(size, 3, "size", True), _reals(origin, 3, "origin", False))
 
 
 def _grid_sheet(n=(8, 8), size=(1.0, 1.0), origin=(0.0, 0.0)):
-    return grid_sheet(tuple(n), tuple(size), tuple(origin))
+    return grid_sheet(_counts(n, 2), _reals(size, 2, "size", True), _reals(origin, 2, "origin", False))
 
 
 GRIDS = {"grid_box": _grid_box, "grid_sheet": _grid_sheet}
@@ -33,7 +56,8 @@ def generator_names() -> list[str]:
 
 
 def generate(name: str, params: dict, where: str, comm=None) -> MeshData:
-    """The MeshData of a named generator; gmsh generators synchronise the ranks of ``comm``."""
+    """The MeshData of a named generator; gmsh generators synchronise the ranks of ``comm``.
+    Parameters are validated before any meshing (gmsh aborts the process on some)."""
     from fem_skin.scene import SceneError
     try:
         if name in GRIDS:
@@ -42,17 +66,27 @@ def generate(name: str, params: dict, where: str, comm=None) -> MeshData:
             from meshes import gmsh_shapes
             arr = gmsh_shapes.load(gmsh_shapes.generate(name, comm=comm, **params))
             return MeshData(arr.points, arr.tets, arr.cell_tags, arr.facets, arr.facet_tags,
-                            dict(arr.names), source=f"generator {name}({params})")
+                            dict(arr.names), source=f"generator {name}({params})",
+                            reoriented=arr.reoriented)
         if name in surface_generators():
             from fem_skin.sliding.sources import rest_mesh
             return rest_mesh(name, params)
-    except TypeError as e:
+    except (TypeError, ValueError, RuntimeError) as e:
         raise SceneError(f"{where}: {e}") from None
     raise SceneError(f"{where}: unknown generator {name!r} (known: {', '.join(generator_names())})")
 
 
 def mesh_from_scene(scene, comm=None) -> MeshData:
+    from fem_skin.scene import SceneError
     m = scene.mesh
-    if "file" in m:
-        return read_meshio(scene.resolve(m["file"]))
-    return generate(m["generator"], m.get("params", {}), f"{scene.path}: key 'mesh.params'", comm)
+    try:
+        if "file" in m:
+            data = read_meshio(scene.resolve(m["file"]))
+            where = f"{scene.path}: key 'mesh.file'"
+        else:
+            where = f"{scene.path}: key 'mesh.params'"
+            data = generate(m["generator"], m.get("params", {}), where, comm)
+        check_mesh(data.points, data.cells, data.source)
+    except MeshError as e:
+        raise SceneError(f"{where}: {e}") from None
+    return data

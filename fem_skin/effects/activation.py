@@ -13,7 +13,7 @@ from fem_skin import compat, fibers
 from fem_skin.effects import fields
 from fem_skin.effects.base import Effect
 from fem_skin.effects.elasticity import compose_rest_maps
-from fem_skin.scene import SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.schema import SceneError, Table, choice, list_of, number, of_type, vector
 from forms import activation as act
 
 

@@ -17,7 +17,7 @@ from fem_skin.compat import fpetsc
 from fem_skin.effects import fields
 from fem_skin.effects.base import Effect
 from fem_skin.output import boundary_triangles
-from fem_skin.scene import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
 from forms.penalties import target_spring
 from meshes.procedural import rotation_matrix
 

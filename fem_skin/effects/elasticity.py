@@ -6,7 +6,7 @@ J_r Ψ(F F_r⁻¹), and after the skin, whose anchor normals sign J on membranes
 from __future__ import annotations
 
 from fem_skin.effects.base import Effect
-from fem_skin.scene import Table
+from fem_skin.schema import Table
 
 
 def compose_rest_maps(maps):

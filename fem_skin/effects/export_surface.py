@@ -5,7 +5,7 @@ from __future__ import annotations
 from fem_skin.effects.base import Effect
 from fem_skin.layering import FORMATS, SurfaceExporter
 from fem_skin.output import gather_input_order
-from fem_skin.scene import Table, choice, of_type
+from fem_skin.schema import Table, choice, of_type
 
 
 class ExportSurface(Effect):

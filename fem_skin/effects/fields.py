@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fem_skin import expressions
-from fem_skin.scene import SceneError
+from fem_skin.schema import SceneError
 
 # The names an expression of a field may use: rest positions x (x[0] = X …) and time t.
 OF_X = {"x": "vector"}

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dolfinx import fem
 
 from fem_skin.effects.base import Effect
-from fem_skin.scene import Table, choice
+from fem_skin.schema import Table, choice
 from forms import inertia as inertia_forms
 
 

@@ -8,7 +8,7 @@ from dolfinx import fem
 from fem_skin import compat
 from fem_skin.effects import fields
 from fem_skin.effects.base import Effect
-from fem_skin.scene import SceneError, Table, list_of, number, of_type
+from fem_skin.schema import SceneError, Table, list_of, number, of_type
 
 
 def target_points(ctx, cfg: dict, where: str) -> np.ndarray:

@@ -38,7 +38,7 @@ from mpi4py import MPI
 from fem_skin import compat
 from fem_skin.closest_point import ClosestPointIndex, closest_among
 from fem_skin.effects.base import Effect
-from fem_skin.scene import SceneError
+from fem_skin.schema import SceneError
 from fem_skin.sliding import metrics as M
 from fem_skin.sliding.sources import load_surface, surface_config
 from fem_skin.sliding.stiffness import stiffness_map

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fem_skin.mesh import MeshData
-from fem_skin.scene import SceneError
+from fem_skin.schema import SceneError
 from fem_skin.surface import KinematicSurface, SurfaceError
 
 SURFACE_GENERATORS = ("raccoon_limb", "folded_sheet", "bent_tube", "rigid_sheet")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fem_skin.effects import fields
-from fem_skin.scene import SceneError
+from fem_skin.schema import SceneError
 
 KINDS = ("expr", "point_data", "file")
 

@@ -3,7 +3,7 @@ surface (the Brave/Hank baseline; ambiguous on self-intersecting or creased surf
 from __future__ import annotations
 
 from fem_skin.closest_point import ClosestPointIndex
-from fem_skin.sliding.updaters import UpdateResult
+from fem_skin.sliding.updaters.base import UpdateResult
 
 
 class ProjectionUpdater:

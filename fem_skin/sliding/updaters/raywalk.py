@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fem_skin import raywalk
-from fem_skin.sliding.updaters import UpdateResult
+from fem_skin.sliding.updaters.base import UpdateResult
 
 
 class RayWalkUpdater:

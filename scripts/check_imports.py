@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""Fails (exit 1) when the project's modules import each other in a circle.
+
+Every import counts, at module level or inside a function (a lazy import is still a dependency
+that a reader follows). Edges go from a module to the project modules it names; ``from pkg import
+name`` counts as importing ``pkg.name`` when that is a module, else ``pkg``. A package's
+``__init__`` is not an edge from its submodules (Python loads it first, but it depends on
+nothing of theirs here). Run from the repository root: ``python scripts/check_imports.py``.
+"""
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+PACKAGES = ("fem_skin", "forms", "meshes", "studies")
+
+
+def modules(root: Path) -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((root / pkg).rglob("*.py")):
+            parts = path.relative_to(root).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path
+    return out
+
+
+def imports(name: str, path: Path, known: dict) -> set[str]:
+    is_pkg = path.name == "__init__.py"
+    here = name if is_pkg else name.rpartition(".")[0]
+    found = set()
+    tree = ast.parse(path.read_text(), str(path))
+    type_only = {id(n) for node in ast.walk(tree) if _is_type_checking_block(node)
+                 for n in ast.walk(node)}
+    for node in ast.walk(tree):
+        if id(node) in type_only:
+            continue                      # annotations only, not a runtime dependency
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and _is_registry(node):
+            # EFFECTS = {"name": "module", …}: lazily imported modules of this package
+            for v in node.value.values:
+                target = f"{here}.{v.value}"
+                if target in known and target != name:
+                    found.add(target)
+            continue
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = here.split(".")[: len(here.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
+        else:
+            continue
+        for t in targets:
+            while t and t not in known:
+                t = t.rpartition(".")[0]
+            if t and t != name:
+                found.add(t)
+    return found
+
+
+def _is_type_checking_block(node) -> bool:
+    return isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+
+
+def _is_registry(node) -> bool:
+    """An upper-case module-level dict of string → string: a registry of lazily loaded modules."""
+    t = node.targets[0] if isinstance(node, ast.Assign) else node.target
+    return (isinstance(t, ast.Name) and t.id.isupper() and isinstance(node.value, ast.Dict)
+            and isinstance(node.value, ast.Dict) and node.value.values and all(isinstance(v, ast.Constant) and isinstance(v.value, str)
+                                          for v in node.value.values))
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    sys.setrecursionlimit(10000)
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def main(root=Path(".")) -> int:
+    known = modules(Path(root))
+    graph = {n: imports(n, p, known) for n, p in known.items()}
+    found = cycles(graph)
+    for comp in found:
+        print("import circle: " + " ↔ ".join(comp))
+        for a in comp:
+            print(f"  {a} → " + ", ".join(sorted(graph[a] & set(comp))))
+    if not found:
+        print(f"no import circle among {len(known)} modules")
+    return 1 if found else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
