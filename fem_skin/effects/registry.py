@@ -19,6 +19,7 @@ EFFECTS: dict[str, str] = {
     "retarget": "retarget",
     "skin": "skin",
     "export_surface": "export_surface",
+    "contact": "contact",
 }
 
 

@@ -1,0 +1,207 @@
+"""The IPC barrier as a Python-layer term of the Problem (contact.md §1–§6).
+
+One ipctk CollisionMesh holds the flesh (or skin) collision vertices first, in the order of
+``blocks`` (local displacement blocks), then the vertices of every bone at their current pose:
+
+    E(u) = κ Σ_pairs b(d², d̂²) + [μ > 0] D(x − x_lag),     b(s, ŝ) = −(s − ŝ)² ln(s / ŝ)
+
+ipctk evaluates b on squared distances; its gradient and Hessian are row-major (x0, y0, z0, x1 …)
+like the P1 blocks, so rows 3i … 3i+2 of collision vertex i < n_flesh go to block ``blocks[i]``.
+Bone rows are dropped: a bone is kinematic (fixed during a solve), so the flesh block is the exact
+partial derivative. The Hessian is projected per pair to PSD (ipctk's CLAMP by default).
+
+Which pairs exist is a CollisionFilter: bone–bone never; flesh–flesh only with self-collision;
+start-state exclusions (vertex patches) on top.
+
+Stiffness: κ_min of ipctk's ``initial_barrier_stiffness`` for a nodal stiffness scale m̄ (E·h̄ of
+the stiffest material: the quasi-static analogue of IPC's nodal mass), doubled by
+``update_barrier_stiffness`` (up to κ_max = 100 κ_min) when the minimum distance keeps shrinking
+below 1e-9·bbox; or a fixed κ from the scene.
+
+Friction (μ > 0) is IPC's lagged smoothed Coulomb potential with the displacement increment of
+the step as "velocity" (h = 1): the normal forces and tangent bases are frozen at the start of the
+step (``begin_step``), ε is a slip length in scene units below which friction is static-like.
+"""
+from __future__ import annotations
+
+import time
+
+import ipctk
+import numpy as np
+import scipy.sparse as sp
+from petsc4py import PETSc
+
+PROJECTIONS = {"clamp": ipctk.PSDProjectionMethod.CLAMP, "abs": ipctk.PSDProjectionMethod.ABS,
+               "none": ipctk.PSDProjectionMethod.NONE}
+
+
+def boundary_faces(cells: np.ndarray) -> np.ndarray:
+    """Faces used by exactly one tet (outer boundary and cavity walls), outward oriented."""
+    F = np.vstack([cells[:, [1, 2, 3]], cells[:, [0, 3, 2]], cells[:, [0, 1, 3]], cells[:, [0, 2, 1]]])
+    _, inv, cnt = np.unique(np.sort(F, 1), axis=0, return_inverse=True, return_counts=True)
+    return F[cnt[inv.ravel()] == 1]
+
+
+class ContactTerm:
+    """The barrier (+ friction) energy with its gradient and PSD Hessian; see the module text.
+
+    ``blocks``: local dof block of each flesh collision vertex; ``faces``: flesh triangles in
+    collision-vertex indices (edges follow from them); ``bone_faces``: each bone's triangles in its
+    own vertex indices; ``bone_vertices``: their positions at the start pose."""
+
+    name = "contact"
+
+    def __init__(self, problem, blocks, faces, bone_vertices: list, bone_faces: list, dhat: float,
+                 self_collision: bool, stiffness_scale: float, stiffness: float | None = None,
+                 projection: str = "clamp", friction: float = 0.0, friction_eps: float = 1e-4):
+        self.problem, self.mesh = problem, problem.mesh
+        self.blocks = np.asarray(blocks, np.int64)
+        self.n_flesh = n = len(self.blocks)
+        self.bone_slices = []
+        F = [np.asarray(faces, np.int64).reshape(-1, 3)]
+        off = n
+        for bv, bf in zip(bone_vertices, bone_faces):
+            self.bone_slices.append(slice(off, off + len(bv)))
+            F.append(np.asarray(bf, np.int64) + off)
+            off += len(bv)
+        self.faces = np.vstack(F).astype(np.int32)
+        self.edges = ipctk.edges(self.faces) if len(self.faces) else np.zeros((0, 2), np.int32)
+        self.x_bones = np.vstack([np.zeros((0, 3))] + [np.asarray(b, float) for b in bone_vertices])
+        rest = np.vstack([self.mesh.X[self.blocks], self.x_bones])
+        self.cm = ipctk.CollisionMesh(rest, self.edges, self.faces)
+        self.groups = np.r_[np.zeros(n, np.int32), np.ones(len(self.x_bones), np.int32)]
+        self.self_collision = self_collision
+        self.set_exclusions(None)
+        self.dhat = float(dhat)
+        self.barrier = ipctk.BarrierPotential(self.dhat, 1.0)
+        self.projection = PROJECTIONS[projection]
+        self.bbox = ipctk.world_bbox_diagonal_length(rest)
+        self.fixed_stiffness = stiffness
+        if stiffness is None:
+            zero = np.zeros(rest.size)
+            self.kappa, self.kappa_max = ipctk.initial_barrier_stiffness(
+                self.bbox, self.barrier.barrier, self.dhat, stiffness_scale, zero, zero)
+        else:
+            self.kappa = self.kappa_max = float(stiffness)
+        self.mu, self.friction_eps = float(friction), float(friction_eps)
+        self.friction = ipctk.FrictionPotential(self.friction_eps) if self.mu > 0 else None
+        self.tangential = None
+        self.x_lag = None
+        self.d2_prev = np.inf
+        self.time = 0.0                      # seconds spent in this term (energy, derivatives)
+        self._cache_key, self._cache = None, None
+
+    # -- geometry --------------------------------------------------------------------------------
+    def set_exclusions(self, patches: np.ndarray | None):
+        """Pairs the collision set may hold: bone–bone never, flesh–flesh with self-collision only,
+        and no pair between two vertices of one start-state exclusion patch."""
+        n = self.n_flesh
+        base = (ipctk.make_static_obstacle_filter(n) if self.self_collision
+                else ipctk.make_vertex_patches_filter(self.groups))
+        self._filter = base if patches is None else base & ipctk.make_vertex_patches_filter(
+            np.asarray(patches, np.int32))
+        self.cm.can_collide = self._filter
+        self._cache_key = None
+
+    def allowed(self, i: int, j: int) -> bool:
+        return bool(self._filter(int(i), int(j)))
+
+    def set_bones(self, x_bones: np.ndarray):
+        self.x_bones = np.asarray(x_bones, float)
+        self._cache_key = None
+
+    def positions(self, u: np.ndarray) -> np.ndarray:
+        """Collision-mesh vertex positions for displacement blocks u (n_local, 3)."""
+        b = self.blocks
+        return np.vstack([self.mesh.X[b] + u[b], self.x_bones])
+
+    def collisions(self, X: np.ndarray) -> ipctk.NormalCollisions:
+        key = X.tobytes()
+        if key != self._cache_key:
+            C = ipctk.NormalCollisions()
+            C.build(self.cm, X, self.dhat)
+            self._cache_key, self._cache = key, C
+        return self._cache
+
+    # -- the lagged state of one step ------------------------------------------------------------
+    def begin_step(self, u: np.ndarray):
+        """Before a solve: adapt κ to the closest approach, freeze the friction lag state."""
+        X = self.positions(u)
+        d2 = self.collisions(X).compute_minimum_distance(self.cm, X)
+        if self.fixed_stiffness is None and np.isfinite(d2) and np.isfinite(self.d2_prev):
+            self.kappa = ipctk.update_barrier_stiffness(self.d2_prev, d2, self.kappa_max, self.kappa,
+                                                        self.bbox)
+        self.d2_prev = d2
+        if self.friction is not None:
+            self.x_lag = X
+            self.tangential = ipctk.TangentialCollisions()
+            self.tangential.build(self.cm, X, self.collisions(X),
+                                  ipctk.BarrierPotential(self.dhat, self.kappa), self.mu)
+
+    def end_step(self, u: np.ndarray):
+        X = self.positions(u)
+        self.d2_prev = self.collisions(X).compute_minimum_distance(self.cm, X)
+
+    # -- energy, gradient, Hessian (the PythonTerm protocol) -------------------------------------
+    def energy(self, u: np.ndarray) -> float:
+        t0 = time.perf_counter()
+        X = self.positions(u)
+        e = self.kappa * self.barrier(self.collisions(X), self.cm, X)
+        if self.tangential is not None:
+            e += self.friction(self.tangential, self.cm, X - self.x_lag)
+        self.time += time.perf_counter() - t0
+        return float(e)
+
+    def barrier_energy(self, u: np.ndarray) -> float:
+        X = self.positions(u)
+        return float(self.kappa * self.barrier(self.collisions(X), self.cm, X))
+
+    def gradient(self, u: np.ndarray) -> np.ndarray:
+        """∂E/∂x of the flesh collision vertices, (n_flesh, 3)."""
+        X = self.positions(u)
+        g = self.kappa * self.barrier.gradient(self.collisions(X), self.cm, X)
+        if self.tangential is not None:
+            g = g + self.friction.gradient(self.tangential, self.cm, X - self.x_lag)
+        return g.reshape(-1, 3)[: self.n_flesh]
+
+    def hessian(self, u: np.ndarray) -> sp.csr_matrix:
+        """∂²E/∂x² of the flesh collision vertices (3 n_flesh square), PSD-projected per pair."""
+        X = self.positions(u)
+        H = self.kappa * self.barrier.hessian(self.collisions(X), self.cm, X, self.projection)
+        if self.tangential is not None:
+            H = H + self.friction.hessian(self.tangential, self.cm, X - self.x_lag, self.projection)
+        m = 3 * self.n_flesh
+        return sp.csr_matrix(H)[:m, :m]
+
+    def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        problem.add_residual_blocks(b, self.blocks, self.gradient(u))
+        self.time += time.perf_counter() - t0
+
+    def add_jacobian(self, problem, u: np.ndarray, A: PETSc.Mat) -> None:
+        t0 = time.perf_counter()
+        H = sp.bsr_matrix(self.hessian(u), blocksize=(3, 3))
+        H.eliminate_zeros()
+        if H.nnz:
+            rows = np.repeat(np.arange(self.n_flesh), np.diff(H.indptr))
+            rb, cb = self.blocks[rows], self.blocks[H.indices]
+            keep = problem.owned(rb)
+            rb, cb, K = rb[keep], cb[keep], H.data[keep]
+            K = K * ~problem.bc_mask[rb][:, :, None] * ~problem.bc_mask[cb][:, None, :]
+            # Contact pairs couple vertices outside the FE sparsity; the pattern changes per step.
+            A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+            A.setValuesBlockedLocalRCV(rb.reshape(-1, 1).astype(np.int32), cb.reshape(-1, 1).astype(np.int32),
+                                       K.reshape(-1, 9), addv=PETSc.InsertMode.ADD_VALUES)
+        self.time += time.perf_counter() - t0
+
+    # -- diagnostics -----------------------------------------------------------------------------
+    def state_report(self, u: np.ndarray) -> dict:
+        X = self.positions(u)
+        C = self.collisions(X)
+        d2 = C.compute_minimum_distance(self.cm, X)
+        return {"active_pairs": len(C), "min_distance": float(np.sqrt(d2)) if np.isfinite(d2) else None,
+                "barrier_energy": float(self.kappa * self.barrier(C, self.cm, X)),
+                "stiffness": float(self.kappa)}
+
+    def has_intersections(self, u: np.ndarray) -> bool:
+        return bool(ipctk.has_intersections(self.cm, self.positions(u)))

@@ -1,0 +1,224 @@
+"""``contact``: IPC contact (fem_skin.contact) between the simulated mesh and rigid animated bones,
+and optionally of the mesh with itself (skin folding in a crease, two muscles, flesh on flesh).
+
+Collision vertices are the mesh boundary (tets: outer surface and cavity walls; membranes: the
+whole sheet), plus every interior vertex with ``surface = "all"`` (a bone overlapping the flesh
+rather than sitting in a cavity: then each vertex, not only the boundary, is kept out of it).
+
+Each solve: the bones move to their pose at t and carry nearby flesh with them (so Newton starts
+intersection free), κ adapts, the friction lag state is frozen; during Newton every step is
+shortened by CCD to its collision-free fraction. One rank only for now.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from dolfinx import fem
+
+from fem_skin.effects import fields
+from fem_skin.effects.base import Effect
+from fem_skin.scene import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
+
+KEYFRAME = Table({"t": number()}, {"angle": number(), "translation": vector(3)})
+BONE = Table({}, {
+    "name": of_type(str),
+    "capsule": Table({"length": number(0), "radius": number(0, lo_open=True)},
+                     {"h": number(0, lo_open=True), "center": vector(3), "axis": vector(3)}),
+    "file": of_type(str), "scale": number(0, lo_open=True),
+    "motion": Table({}, {"axis": vector(3), "center": vector(3), "angle": of_type(str, int, float),
+                         "translation": list_of(of_type(str, int, float)),
+                         "keyframes": ListOfTables(KEYFRAME)})})
+CONTACT = Table({"dhat": number(0, lo_open=True)}, {
+    "bones": ListOfTables(BONE),
+    "self_collision": of_type(bool),
+    "surface": choice("boundary", "all"),
+    "stiffness": number(0, lo_open=True),
+    "hessian_projection": choice("clamp", "abs", "none"),
+    "friction": number(0),
+    "friction_eps": number(0, lo_open=True),
+    "start_intersections": choice("refuse", "exclude"),
+    "ccd_tolerance": number(0, lo_open=True)})
+
+
+class Contact(Effect):
+    """Handles: ``term`` (the ContactTerm), ``ccd`` (the line-search filter), ``bones`` (Bone
+    list), ``force`` (P1 vector Function: per-vertex contact force −∂E/∂x, written each frame),
+    ``excluded_pairs`` (start-state crossings switched off), ``history`` (per-solve records)."""
+    NAME = "contact"
+    SCHEMA = CONTACT
+    ORDER = 150
+
+    @classmethod
+    def check(cls, scene, cfg, file):
+        if not cfg.get("bones") and not cfg.get("self_collision", False):
+            raise SceneError(f"{file}: [effects.contact] needs 'bones' or self_collision = true")
+        for i, b in enumerate(cfg.get("bones", [])):
+            where = f"{file}: effects.contact.bones[{i}]"
+            if ("capsule" in b) == ("file" in b):
+                raise SceneError(f"{where}: needs exactly one of 'capsule' or 'file'")
+            if "file" in b and not scene.resolve(b["file"]).exists():
+                raise SceneError(f"{where}.file: {scene.resolve(b['file'])} does not exist")
+            m = b.get("motion", {})
+            if "keyframes" in m and ("angle" in m or "translation" in m):
+                raise SceneError(f"{where}.motion: give 'keyframes' or 'angle'/'translation', not both")
+            if "translation" in m and len(m["translation"]) != 3:
+                raise SceneError(f"{where}.motion.translation: needs three expressions of t")
+            if np.linalg.norm(m.get("axis", [0.0, 0.0, 1.0])) == 0:
+                raise SceneError(f"{where}.motion.axis: must be non-zero")
+            for e in ([m["angle"]] if "angle" in m else []) + m.get("translation", []):
+                fields.check(e, f"{where}.motion", fields.OF_T)
+            if "capsule" in b and np.linalg.norm(b["capsule"].get("axis", [1.0, 0, 0])) == 0:
+                raise SceneError(f"{where}.capsule.axis: must be non-zero")
+
+    def __init__(self, ctx, cfg):
+        super().__init__(ctx, cfg)
+        mesh, p = ctx.mesh, ctx.problem
+        file = ctx.scene.path
+        if mesh.comm.size > 1:
+            raise SceneError(f"{file}: [effects.contact]: contact runs on one rank for now "
+                             f"(this run has {mesh.comm.size}); run it without mpirun")
+        from fem_skin.contact.barrier import ContactTerm, boundary_faces
+        from fem_skin.contact.bones import bone_from_config
+        from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
+        self.problem, self.mesh, self.file = p, mesh, file
+        self.dhat = cfg["dhat"]
+        self.tolerance = cfg.get("ccd_tolerance", min(1e-6, 1e-3 * self.dhat))
+        self.bones = [bone_from_config(b, f"{file}: effects.contact.bones[{i}]", ctx.scene)
+                      for i, b in enumerate(cfg.get("bones", []))]
+        cells = mesh.cell_dofs[: mesh.num_cells]
+        faces_dofs = boundary_faces(cells) if mesh.dim == 3 else cells
+        used = np.unique(faces_dofs) if cfg.get("surface", "boundary") == "boundary" \
+            else np.arange(mesh.num_dofs)
+        index = np.full(mesh.num_dofs, -1, np.int64)
+        index[used] = np.arange(len(used))
+        self.h = h = _mean_edge(mesh.X, faces_dofs)
+        E_max = max(m.youngs_modulus for m in ctx.materials)
+        self.t = 0.0
+        self.term = ContactTerm(p, used, index[faces_dofs], [b.vertices(0.0) for b in self.bones],
+                                [b.faces for b in self.bones], self.dhat,
+                                cfg.get("self_collision", False), stiffness_scale=E_max * h,
+                                stiffness=cfg.get("stiffness"),
+                                projection=cfg.get("hessian_projection", "clamp"),
+                                friction=cfg.get("friction", 0.0),
+                                friction_eps=cfg.get("friction_eps", 1e-3 * h))
+        # -- the start state (frame 0): CCD must never start from a crossing state -------------
+        u = p.u_blocks
+        X = self.term.positions(u)
+        pairs = crossing_pairs(self.term, X)
+        self.excluded_pairs = len(pairs)
+        if pairs:
+            names = [b.name for b in self.bones]
+            text = describe_pairs(self.term, pairs, names, mesh.dof_input)
+            if cfg.get("start_intersections", "refuse") == "refuse":
+                raise SceneError(f"{file}: [effects.contact]: the start state (frame 0) intersects: "
+                                 f"{text}. Move the bones apart or set "
+                                 f"effects.contact.start_intersections = \"exclude\"")
+            self.term.set_exclusions(exclusion_patches(self.term, X, pairs, [b.faces for b in self.bones]))
+            print(f"[contact] {file}: frame 0 starts with {len(pairs)} crossing edge-triangle pairs; "
+                  f"excluded from contact (those vertices may pass through each other): {text}",
+                  file=sys.stderr)
+        d2 = self.term.collisions(X).compute_minimum_distance(self.term.cm, X)
+        if np.isfinite(d2) and d2 <= 0:
+            raise SceneError(f"{file}: [effects.contact]: the start state (frame 0) has touching "
+                             f"elements (distance 0); move them apart")
+        self.ccd = CCDFilter(self.term, self.tolerance)
+        p.add_python_term(self.term)
+        self.force = fem.Function(p.V, name="contact_force")
+        self.history: list[dict] = []
+        self._frame = _FrameTimer()
+
+    # -- around each solve -----------------------------------------------------------------------
+    def before_solve(self, t):
+        from fem_skin.contact.ccd import carry_with_bones, step_is_free
+        t0 = time.perf_counter()
+        self._frame.start(t0)
+        p, term = self.problem, self.term
+        u = p.u_blocks
+        if self.bones and t != self.t:
+            old = [(b.vertices(self.t), lambda x, b=b, t0=self.t: b.carry(x, t0, t)) for b in self.bones]
+            new = [b.vertices(t) for b in self.bones]
+            X0 = term.positions(u)
+            largest = max(np.linalg.norm(n - o, axis=1).max() for (o, _), n in zip(old, new))
+            free = ~p.bc_mask
+            # Widen the carried region until the kinematic jump is collision free.
+            for extra in (0.0, 1.0, 3.0):
+                du = carry_with_bones(self.mesh.X + u, old, new, self.dhat + self.h + extra * largest)
+                u_new = u + du * free
+                term.set_bones(np.vstack(new))
+                if step_is_free(term, X0, term.positions(u_new), self.tolerance):
+                    break
+            else:
+                term.set_bones(X0[term.n_flesh:])
+                raise RuntimeError(f"{self.file}: contact: the bones' motion to t = {t:g} cannot be "
+                                   f"made collision free by carrying the flesh along; use more "
+                                   f"time.substeps")
+            p.u.x.array[:] = u_new.ravel()
+            p.u.x.scatter_forward()
+            self.t = t
+        term.begin_step(p.u_blocks)
+        self.ccd.min_step = 1.0
+        self._frame.add(time.perf_counter() - t0)
+
+    def after_solve(self, t):
+        t0 = time.perf_counter()
+        u = self.problem.u_blocks
+        self.term.end_step(u)
+        rep = self.term.state_report(u)
+        rep["ccd_step_min"] = self.ccd.min_step
+        rep["intersecting"] = self.term.has_intersections(u)
+        self.history.append({"t": t, **rep})
+        F = np.zeros_like(u)
+        F[self.term.blocks] = -self.term.gradient(u)
+        self.force.x.array[:] = F.ravel()
+        self._frame.add(time.perf_counter() - t0)
+
+    def line_search_filters(self):
+        return [self.ccd]
+
+    # -- reports ---------------------------------------------------------------------------------
+    def output_fields(self):
+        return [self.force]
+
+    def frame_stats(self):
+        solves = self.history[self._frame.first_solve:]
+        self._frame.first_solve = len(self.history)
+        last = solves[-1] if solves else self.term.state_report(self.problem.u_blocks)
+        contact_s = self._frame.hook_s + self.term.time + self.ccd.time
+        wall = time.perf_counter() - self._frame.t_start
+        self.term.time = self.ccd.time = 0.0
+        self._frame.reset()
+        return {"contact": {"active_pairs": last["active_pairs"], "min_distance": last["min_distance"],
+                            "barrier_energy": last["barrier_energy"], "stiffness": last["stiffness"],
+                            "ccd_step_min": min((s["ccd_step_min"] for s in solves), default=1.0),
+                            "intersecting": any(s["intersecting"] for s in solves),
+                            "time_s": contact_s, "time_share": contact_s / wall if wall > 0 else 0.0}}
+
+
+class _FrameTimer:
+    """Wall time of a frame (first before_solve → frame_stats) and the time spent in the hooks."""
+
+    def __init__(self):
+        self.first_solve = 0
+        self.reset()
+
+    def reset(self):
+        self.t_start, self.hook_s = None, 0.0
+
+    def start(self, now):
+        if self.t_start is None:
+            self.t_start = now
+
+    def add(self, seconds):
+        self.hook_s += seconds
+
+
+def _mean_edge(X: np.ndarray, faces: np.ndarray) -> float:
+    if len(faces) == 0:
+        return 1.0
+    e = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return float(np.linalg.norm(X[e[:, 0]] - X[e[:, 1]], axis=1).mean())
+
+
+EFFECT = Contact
