@@ -11,8 +11,9 @@ from fem_skin.simulation import Simulation
 
 def main(scene, out):
     sim = Simulation(scene, MPI.COMM_WORLD)
-    for frame in range(sim.scene.time["frames"]):
-        sim.step(frame)
+    for res in sim.frames():
+        if not res.ok:
+            raise SystemExit(res.failure["message"])
     U = sim.displacement_input_order()
     if MPI.COMM_WORLD.rank == 0:
         np.save(out, U)
