@@ -1,6 +1,6 @@
 """fem-skin command line: run scenes, the default demo, studies and benchmarks.
 
-    fem-skin run SCENE --out DIR [--anchor-update raywalk|projection] [--set key=value ...]
+    fem-skin run SCENE --out DIR [--resume] [--anchor-update raywalk|projection] [--set key=value ...]
     fem-skin demo --out DIR
     fem-skin study NAME --out DIR
     fem-skin bench --out DIR
@@ -12,44 +12,85 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 import tomllib
+from pathlib import Path
+
+
+_SET_PART = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*(\[\d+\])?")
 
 
 def _parse_set(items):
-    """--set solver.linear_solver=cg-gamg → nested dict (values parsed as TOML)."""
+    """--set solver.linear_solver=cg-gamg → nested dict (values parsed as TOML);
+    ``materials[0].model=...`` addresses one element of an array of tables."""
+    from fem_skin.scene import SceneError
     out = {}
     for item in items or []:
         if "=" not in item:
-            raise SystemExit(f"--set needs KEY=VALUE, got {item!r}")
+            raise SceneError(f"--set needs KEY=VALUE, got {item!r}")
         key, val = item.split("=", 1)
+        parts = key.strip().split(".")
+        bad = next((p for p in parts if not _SET_PART.fullmatch(p)), None)
+        if bad is not None:
+            raise SceneError(f"--set {item!r}: {bad!r} is not a key (keys are dotted names, "
+                             f"an array element as name[i], e.g. materials[0].model)")
         try:
             value = tomllib.loads(f"v = {val}")["v"]
         except tomllib.TOMLDecodeError:
             value = val
         d = out
-        parts = key.split(".")
         for p in parts[:-1]:
             d = d.setdefault(p, {})
+            if not isinstance(d, dict):
+                raise SceneError(f"--set {item!r}: {p!r} is also set to a value by another --set")
         d[parts[-1]] = value
     return out
 
 
+def _check_out_dir(out) -> None:
+    """--out must be a folder we can write, known before any work: created here (with its
+    parents), and a probe file written and removed."""
+    from fem_skin.scene import SceneError
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise SceneError(f"--out {out}: is a file, not a folder")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise SceneError(f"--out {out}: {parent} is a file, not a folder")
+            break
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise SceneError(f"--out {out}: cannot write there ({e.strerror or e})") from None
+
+
 def cmd_run(args):
-    from fem_skin.scene import load_scene
+    from fem_skin.scene import SceneError, load_scene
     from fem_skin.simulation import Simulation
     overrides = _parse_set(args.set)
     if args.anchor_update:
         overrides.setdefault("effects", {}).setdefault("skin", {})["anchor_update"] = args.anchor_update
     scene = load_scene(args.scene, overrides)
     if args.anchor_update and "skin" not in scene.effects:
-        raise SystemExit(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
+        raise SceneError(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
+    _check_out_dir(args.out)
     sim = Simulation(scene)
-    files = sim.run(args.out, progress=not args.quiet)
+    files = sim.run(args.out, progress=not args.quiet, resume=args.resume)
     if sim.comm.rank == 0:
-        print(f"wrote {len(files)} files to {args.out}:")
+        print(f"{args.out}: {len(sim.stats)} frames; files:")
         for f in files:
             print(f"  {f}")
+
+
+def _terminate(signum, frame):
+    from fem_skin.simulation import Interrupted
+    raise Interrupted(signal.Signals(signum).name)
 
 
 def cmd_demo(args):
@@ -89,7 +130,10 @@ def main(argv=None):
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scene file and write XDMF, stats.json and PNGs to --out")
     r.add_argument("scene", help="scene TOML file")
-    r.add_argument("--out", required=True, help="output folder (created; files appear when complete)")
+    r.add_argument("--out", required=True,
+                   help="output folder (created; every completed frame is written before the next starts)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last completed frame (same scene and --set)")
     from fem_skin.sliding.updaters import UPDATERS
     r.add_argument("--anchor-update", choices=sorted(UPDATERS),
                    help="override effects.skin.anchor_update")
@@ -100,8 +144,10 @@ def main(argv=None):
     d = sub.add_parser("demo", help="the default scene (raccoon skin, ray-walk vs projection) and its report")
     d.add_argument("--out", default="out/demo")
     d.set_defaults(func=cmd_demo)
+    import studies
     s = sub.add_parser("study", help="run a study from studies/ (CSV + plots)")
-    s.add_argument("name")
+    s.add_argument("name", choices=sorted(studies.STUDIES), metavar="NAME",
+                   help=f"one of: {', '.join(sorted(studies.STUDIES))}")
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_study)
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
@@ -115,6 +161,9 @@ def main(argv=None):
     try:
         args.func(args)
     except (SceneError, SolverError, FileNotFoundError) as e:
+        print(f"fem-skin: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:   # output folder gone, disk full … mid-run: one line, no traceback
         print(f"fem-skin: error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -1,50 +1,14 @@
-"""Outputs: XDMF time series, stats.json and PNG renders, written so that an interrupted run
-leaves no half-written file (everything goes to a hidden staging folder first and is moved into
-place when complete)."""
+"""Outputs: stats.json, PNG renders, surface series, and helpers that bring distributed fields
+into input order. Every file is written to a temporary name and moved into place (``os.replace``),
+so a reader never sees half a file; the per-frame run folder lives in ``fem_skin.run_folder``."""
 from __future__ import annotations
 
 import json
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
-
-
-class StagedOutput:
-    """Files are written under DIR/.partial-<pid>/ and moved into DIR by `commit()`."""
-
-    def __init__(self, out_dir: str | Path, comm: MPI.Comm):
-        self.comm = comm
-        self.final = Path(out_dir)
-        tag = comm.bcast(os.getpid() if comm.rank == 0 else None, root=0)
-        self.stage = self.final / f".partial-{tag}"
-        if comm.rank == 0:
-            self.stage.mkdir(parents=True, exist_ok=True)
-        comm.barrier()
-
-    def path(self, name: str) -> Path:
-        return self.stage / name
-
-    def commit(self) -> list[Path]:
-        self.comm.barrier()
-        moved = []
-        if self.comm.rank == 0:
-            for f in sorted(self.stage.iterdir()):
-                dest = self.final / f.name
-                if dest.is_dir():
-                    shutil.rmtree(dest)
-                os.replace(f, dest)
-                moved.append(dest)
-            self.stage.rmdir()
-        self.comm.barrier()
-        return self.comm.bcast(moved, root=0)
-
-    def abort(self):
-        self.comm.barrier()
-        if self.comm.rank == 0:
-            shutil.rmtree(self.stage, ignore_errors=True)
 
 
 def write_json(path: Path, data, comm: MPI.Comm):

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
+
 from dolfinx import fem
-from dolfinx.io import XDMFFile
 from mpi4py import MPI
 from petsc4py import PETSc
 
@@ -24,8 +25,9 @@ from fem_skin.effects.context import BuildContext
 from fem_skin.effects.registry import build_order, effect_class
 from fem_skin.mesh import SimMesh
 from fem_skin.meshing import mesh_from_scene
-from fem_skin.output import StagedOutput, boundary_triangles, gather_input_order, render_png, write_json
+from fem_skin.output import boundary_triangles, gather_input_order, render_png, write_json
 from fem_skin.problem import Material, Problem
+from fem_skin.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
 from fem_skin.scene import Scene, SceneError, load_scene
 from fem_skin.solver import Solver, SolverError, SolverOptions
 
@@ -39,6 +41,15 @@ class FrameResult:
     @property
     def ok(self) -> bool:
         return self.failure is None
+
+
+class Interrupted(BaseException):
+    """A termination signal (SIGTERM) turned into an exception so a run records it (the CLI
+    installs the handler); SIGINT arrives as KeyboardInterrupt."""
+
+    def __init__(self, signal_name: str):
+        super().__init__(signal_name)
+        self.signal_name = signal_name
 
 
 class Simulation:
@@ -171,69 +182,166 @@ class Simulation:
             yield FrameResult(frame, rec)
 
     # -- a whole run ---------------------------------------------------------------------------
-    def run(self, out_dir: str | Path, progress: bool = True, on_frame=None) -> list[Path]:
-        """Every frame into ``out_dir``: XDMF, stats.json (with the failure record of a failed
-        solve), PNG renders. ``on_frame(FrameResult)`` is called after each frame is written.
-        A failed solve keeps the frames before it and raises SolverError after writing."""
+    def run(self, out_dir: str | Path, progress: bool = True, on_frame=None,
+            resume: bool = False) -> list[Path]:
+        """Every frame into ``out_dir`` (layout: fem_skin.run_folder), each completed frame
+        durable before the next starts: its HDF5 file, a checkpoint, the XDMF index and
+        stats.json. ``on_frame(FrameResult)`` is called after each frame is written.
+        ``resume``: continue the run in ``out_dir`` from its last completed frame (the scene must
+        be the same; a completed run is left as it is).
+
+        A failed solve keeps the frames before it, records the failure in stats.json and raises
+        SolverError; an interrupt (KeyboardInterrupt, ``Interrupted``) records it likewise and
+        is re-raised. Returns the top-level files of ``out_dir``."""
         sc = self.scene
-        out = StagedOutput(out_dir, self.comm)
         frames = sc.time["frames"]
+        folder = RunFolder(out_dir, sc.name, self.comm)
+        key = scene_hash(sc)
+        prev = folder.open(resume)
+        if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:
+            self.stats = list(prev["frames"])
+            if self.comm.rank == 0:
+                print(f"{folder.dir}: all {frames} frames were completed already; nothing to do",
+                      file=sys.stderr)
+            return folder.listing()
+        start = self._resume(folder, prev, key) if prev is not None else 0
+        self._run_info = {"scene_hash": key, "resumed_from": start if resume else None}
+        layouts = self._output_layouts() if sc.output["xdmf"] else []
+        if layouts and self.comm.rank == 0:
+            folder.write_mesh(self.mesh.data.points, self.mesh.data.cells)
+        if self.comm.rank == 0 and progress:
+            print(_build_summary(self.build), file=sys.stderr)
+        if start == 0:
+            write_json(folder.stats_path, self._stats_record("running", None), self.comm)
+        png = {f % frames for f in sc.output["png_frames"]}
         failure = None
-        xdmf = None
+        from tqdm import tqdm
         try:
-            if sc.output["xdmf"]:
-                xdmf = XDMFFile(self.comm, str(out.path(f"{sc.name}.xdmf")), "w")
-                xdmf.write_mesh(self.mesh.msh)
-            if self.comm.rank == 0 and progress:
-                print(_build_summary(self.build), file=sys.stderr)
-            png = {f % frames for f in sc.output["png_frames"]}
-            from tqdm import tqdm
-            with tqdm(total=frames, desc=sc.name, unit="frame", file=sys.stderr, dynamic_ncols=True,
-                      disable=not (progress and self.comm.rank == 0)) as bar:
-                for res in self.frames():
+            with tqdm(total=frames, initial=start, desc=sc.name, unit="frame", file=sys.stderr,
+                      dynamic_ncols=True, disable=not (progress and self.comm.rank == 0)) as bar:
+                for res in self.frames(start):
                     if not res.ok:
                         failure = res.failure
                         if on_frame is not None:
                             on_frame(res)
                         break
                     ti = time.perf_counter()
-                    self._write_frame(xdmf, out, res.frame, float(self.ctx.time.value),
+                    t = float(self.ctx.time.value)
+                    res.record["sim_time"] = t
+                    self._write_frame(folder, layouts, res.frame, t,
                                       png_title=f"{sc.name}: frame {res.frame}" if res.frame in png else None)
+                    folder.save_checkpoint(res.frame, self.checkpoint())
                     res.record["time"]["io"] = time.perf_counter() - ti
+                    folder.commit(self._stats_record("running", None),
+                                  self._index_args(layouts))
                     bar.update(1)
                     if on_frame is not None:
                         on_frame(res)
                     bar.set_postfix(newton=res.record["newton_iterations"], res=f"{res.record['residual']:.1e}")
-            if xdmf is not None:
-                xdmf.close()
-                xdmf = None
-            for eff in self.effects.values():
-                eff.finish(out.stage, len(self.stats))
-            write_json(out.path("stats.json"), {"scene": str(sc.path), "ranks": self.comm.size,
-                                                "build": self.build, "frames_requested": frames,
-                                                "frames_completed": len(self.stats),
-                                                "failure": failure, "frames": self.stats}, self.comm)
-        except BaseException:
-            if xdmf is not None:
-                xdmf.close()
-            out.abort()
+        except (KeyboardInterrupt, Interrupted) as e:
+            # No collective calls here: the ranks may be anywhere. stats.json on disk names the
+            # frames whose files and checkpoints are complete; only the failure is added.
+            name = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
+            folder.record_interrupt(name, sc.path, {**self._stats_record("running", None),
+                                                    "frames_completed": 0, "frames": []})
             raise
-        files = out.commit()
+        for eff in self.effects.values():
+            eff.finish(folder.dir, len(self.stats))
+        complete = failure is None
+        write_json(folder.stats_path, self._stats_record("complete" if complete else "failed", failure),
+                   self.comm)
+        if complete:
+            folder.drop_checkpoints()
+        files = folder.listing()
         if failure is not None:
             raise SolverError(failure["message"], failure["reason"], failure["frame"], [])
         return files
 
-    def _write_frame(self, xdmf, out, frame, t, png_title):
-        if xdmf is not None:
-            xdmf.write_function(self.problem.u, t)
-            for f in self.output_fields():
-                xdmf.write_function(f, t)
+    def _resume(self, folder: RunFolder, prev: dict, key: str) -> int:
+        """Check that ``prev`` (the folder's stats.json) is this scene's run and restore the
+        state after its last completed frame; returns the frame to continue from."""
+        where = f"{folder.dir}: --resume"
+        if prev.get("scene_hash") != key:
+            raise ResumeError(f"{where}: the folder holds a run of another scene or other --set "
+                              f"overrides ({prev.get('scene')}, scene hash "
+                              f"{str(prev.get('scene_hash'))[:12]}; now {self.scene.path}, {key[:12]}); "
+                              f"run without --resume to start over, or choose another --out")
+        if prev.get("ranks") != self.comm.size:
+            raise ResumeError(f"{where}: the run was made on {prev.get('ranks')} ranks and its "
+                              f"checkpoints are per rank; resume it with mpirun -n {prev.get('ranks')}")
+        done = int(prev["frames_completed"])
+        if done > 0:
+            self.restore(folder.load_checkpoint(done - 1))
+        self.stats = list(prev["frames"][:done])
+        return done
+
+    def _stats_record(self, status: str, failure) -> dict:
+        return {"scene": str(self.scene.path), **self._run_info, "ranks": self.comm.size,
+                "build": self.build, "frames_requested": self.scene.time["frames"],
+                "frames_completed": len(self.stats), "status": status, "failure": failure,
+                "frames": self.stats}
+
+    def _output_layouts(self) -> list:
+        """(Function, FieldLayout) of the displacement and every effect's output field."""
+        out, names = [], set()
+        for f in [self.problem.u, *self.output_fields()]:
+            name = "displacement" if f is self.problem.u else f.name
+            while name in names:
+                name += "_"
+            names.add(name)
+            out.append((f, field_layout(self.mesh, f, name)))
+        return out
+
+    def _index_args(self, layouts):
+        data = self.mesh.data
+        frames = [(r["frame"], r["sim_time"]) for r in self.stats]
+        return data.cells.shape, len(data.points), [fl for _, fl in layouts], frames
+
+    def _write_frame(self, folder: RunFolder, layouts, frame: int, t: float, png_title):
+        if layouts:
+            data = self.mesh.data
+            counts = {"Node": len(data.points), "Cell": len(data.cells)}
+            arrays = {fl.name: gather_field(fl, f, self.comm, counts[fl.center]) for f, fl in layouts}
+            if self.comm.rank == 0:
+                folder.write_frame(frame, t, arrays)
         if png_title:
             pts = gather_input_order(self.mesh, self.mesh.X + self.problem.u_blocks)
             if self.comm.rank == 0:
                 tris = boundary_triangles(self.mesh.data.cells)
-                render_png(out.path(f"{self.scene.name}_frame{frame:04d}.png"), pts, tris, png_title,
+                render_png(folder.dir / f"{self.scene.name}_frame{frame:04d}.png", pts, tris, png_title,
                            view=tuple(self.scene.output.get("png_view", (25.0, -60.0))))
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """This rank's state after a completed frame: everything the next frame reads (the
+        displacement, each effect's checkpoint, the solver's force scale), plus the partition it
+        belongs to (local arrays are only meaningful on the same one)."""
+        state = {"u": self.problem.u.x.array.copy(), "time": float(self.ctx.time.value),
+                 "layout.dof_input": self.mesh.dof_input, "layout.cell_input": self.mesh.cell_input}
+        # The solver fixes its absolute-tolerance unit at its first solve; a resumed run must
+        # converge against the same one to repeat the uninterrupted run.
+        force_scale = getattr(self.solver, "_force_scale", None)
+        if force_scale is not None:
+            state["solver.force_scale"] = force_scale
+        for name, eff in self.effects.items():
+            for k, v in eff.checkpoint().items():
+                state[f"effect.{name}.{k}"] = v
+        return state
+
+    def restore(self, state: dict) -> None:
+        """Inverse of ``checkpoint`` (on the same partition: refused otherwise)."""
+        for key in ("dof_input", "cell_input"):
+            if not np.array_equal(state[f"layout.{key}"], getattr(self.mesh, key)):
+                raise ResumeError(f"{self.scene.path}: the checkpoint was written for another mesh "
+                                  f"partition on rank {self.comm.rank} (mesh or rank layout changed)")
+        self.problem.u.x.array[:] = state["u"]
+        self.problem.u.x.scatter_forward()
+        self.ctx.time.value = float(state["time"])
+        if "solver.force_scale" in state:
+            self.solver._force_scale = float(state["solver.force_scale"])
+        for name, eff in self.effects.items():
+            prefix = f"effect.{name}."
+            eff.restore({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
 
     def displacement_input_order(self):
         return gather_input_order(self.mesh, self.problem.u_blocks)
@@ -252,3 +360,4 @@ def _merge(rec, extra):
             rec[k].update(v)
         else:
             rec[k] = v
+

@@ -1,5 +1,5 @@
 """Scenes: bad input is refused before any work with a message naming file and key; a run writes
-XDMF, stats.json and PNGs; a failed run leaves no partial output."""
+XDMF, stats.json and PNGs; a failed run records its failure (tests/test_durable.py: kill/resume)."""
 import json
 from pathlib import Path
 
@@ -66,7 +66,7 @@ def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
     names = sorted(f.name for f in out.iterdir())
-    assert names == ["stats.json", "t.h5", "t.xdmf", "t_frame0000.png", "t_frame0001.png"]
+    assert names == ["frames", "stats.json", "t.h5", "t.xdmf", "t_frame0000.png", "t_frame0001.png"]
     stats = json.loads((out / "stats.json").read_text())["frames"]
     assert [s["frame"] for s in stats] == [0, 1]
     for s in stats:
