@@ -144,10 +144,14 @@ def main(argv=None):
     d = sub.add_parser("demo", help="the default scene (raccoon skin, ray-walk vs projection) and its report")
     d.add_argument("--out", default="out/demo")
     d.set_defaults(func=cmd_demo)
-    import studies
     s = sub.add_parser("study", help="run a study from studies/ (CSV + plots)")
-    s.add_argument("name", choices=sorted(studies.STUDIES), metavar="NAME",
-                   help=f"one of: {', '.join(sorted(studies.STUDIES))}")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["study"]:        # other commands never import the studies
+        import studies
+        s.add_argument("name", choices=sorted(studies.STUDIES), metavar="NAME",
+                       help=f"one of: {', '.join(sorted(studies.STUDIES))}")
+    else:
+        s.add_argument("name")
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_study)
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")

@@ -7,6 +7,9 @@ painted vertex data and attachment sets are kept in input order and mapped throu
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +19,15 @@ from mpi4py import MPI
 from fem_skin import compat
 
 CELL_NAMES = {4: "tetrahedron", 3: "triangle"}
+# A cell is degenerate when its volume (area) is below this fraction of its longest edge cubed
+# (squared): far below any usable sliver, far above round-off of a genuine element.
+DEGENERATE_RTOL = 1e-12
+log = logging.getLogger(__name__)
+
+
+class MeshError(ValueError):
+    """A mesh that cannot be simulated: unreadable file, bad connectivity or coordinates.
+    The message names the source and the first offending vertex or element."""
 
 
 @dataclass
@@ -29,6 +41,7 @@ class MeshData:
     names: dict = field(default_factory=dict)       # region / group name -> tag
     point_data: dict = field(default_factory=dict)  # name -> (npoints,) or (npoints, k)
     source: str = "<arrays>"
+    reoriented: int = 0                             # inverted tets of the source, flipped on reading
 
     @property
     def kind(self) -> str:
@@ -43,28 +56,115 @@ class MeshData:
         return np.unique(np.concatenate([s.ravel() for s in sel]).astype(np.int64))
 
 
-def orient(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Tets with positive volume (vertex order swapped where det < 0)."""
+def orient(points: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(tets with positive volume, indices of the tets that were flipped): vertices 1 and 2 are
+    swapped where det[p1-p0, p2-p0, p3-p0] < 0. Triangles are returned as they are (their order
+    is the surface orientation, which only the mesh's author knows)."""
     cells = cells.copy()
+    if cells.shape[1] != 4 or len(cells) == 0:
+        return cells, np.zeros(0, np.int64)
+    d = points[cells[:, 1:]] - points[cells[:, :1]]
+    neg = np.flatnonzero(np.linalg.det(d) < 0)
+    cells[neg] = cells[neg][:, [0, 2, 1, 3]]
+    return cells, neg
+
+
+def _first(ids, limit=5) -> str:
+    ids = np.asarray(ids)
+    more = f" (and {len(ids) - limit} more)" if len(ids) > limit else ""
+    return ", ".join(str(int(i)) for i in ids[:limit]) + more
+
+
+_EDGES = {4: [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)], 3: [(0, 1), (0, 2), (1, 2)]}
+
+
+def check_mesh(points: np.ndarray, cells: np.ndarray, source: str) -> None:
+    """Refuse what no solve can use, naming the first vertices or elements: non-finite
+    coordinates, cells that index past the points or repeat a vertex, and zero-volume (zero-area)
+    cells. Inverted tets pass: readers flip them (``orient``) and say so."""
+    points, cells = np.asarray(points), np.asarray(cells)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise MeshError(f"{source}: no vertices (points of shape {points.shape})")
+    if cells.ndim != 2 or cells.shape[1] not in CELL_NAMES or len(cells) == 0:
+        raise MeshError(f"{source}: no tetrahedra or triangles (cells of shape {cells.shape})")
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if len(bad):
+        raise MeshError(f"{source}: non-finite coordinates at vertex {_first(bad)} "
+                        f"(vertex {bad[0]} is at {points[bad[0]].tolist()})")
+    out = np.flatnonzero((cells < 0).any(axis=1) | (cells >= len(points)).any(axis=1))
+    if len(out):
+        raise MeshError(f"{source}: element {_first(out)} refers to a vertex outside 0..{len(points) - 1} "
+                        f"(element {out[0]}: {cells[out[0]].tolist()})")
+    srt = np.sort(cells, axis=1)
+    rep = np.flatnonzero((srt[:, 1:] == srt[:, :-1]).any(axis=1))
+    if len(rep):
+        raise MeshError(f"{source}: element {_first(rep)} repeats a vertex (element {rep[0]}: "
+                        f"{cells[rep[0]].tolist()})")
+    p = points[cells]
+    longest = np.max([np.linalg.norm(p[:, j] - p[:, i], axis=1) for i, j in _EDGES[cells.shape[1]]], axis=0)
     if cells.shape[1] == 4:
-        d = points[cells[:, 1:]] - points[cells[:, :1]]
-        neg = np.linalg.det(d) < 0
-        cells[neg] = cells[neg][:, [0, 2, 1, 3]]
-    return cells
+        size = np.abs(np.linalg.det(p[:, 1:] - p[:, :1])) / 6.0
+        flat, what = size <= DEGENERATE_RTOL * longest ** 3, "zero volume"
+    else:
+        size = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        flat, what = size <= DEGENERATE_RTOL * longest ** 2, "zero area"
+    flat = np.flatnonzero(flat)
+    if len(flat):
+        raise MeshError(f"{source}: element {_first(flat)} has {what} (element {flat[0]}: "
+                        f"vertices {cells[flat[0]].tolist()})")
+
+
+
+def oriented(points: np.ndarray, cells: np.ndarray, source: str) -> tuple[np.ndarray, int]:
+    """``orient`` for a reader: the flipped count, and a warning naming the first flipped tets
+    (a mesh file with inverted tets is repaired, never silently)."""
+    cells, flipped = orient(points, cells)
+    if len(flipped):
+        log.warning("%s: %d inverted tetrahedra re-oriented (elements %s)", source, len(flipped),
+                    _first(flipped))
+    return cells, len(flipped)
+
+
+def _read_file(path: Path):
+    """meshio.read, every failure a MeshError naming the file. meshio raises many kinds on a
+    garbage or truncated file (ReadError, ValueError, IndexError, struct errors …), prints as it
+    tries each format of an extension, and calls sys.exit when none reads: so each format is
+    tried on its own, quietly, and the last reason is reported."""
+    import meshio
+    if not path.exists():
+        raise MeshError(f"mesh file {path} does not exist")
+    if path.is_dir():
+        raise MeshError(f"mesh file {path} is a folder, not a mesh file")
+    formats = meshio.extension_to_filetypes.get(path.suffix.lower())
+    if not formats:
+        raise MeshError(f"mesh file {path}: unknown mesh format {path.suffix!r} "
+                        f"(meshio reads {', '.join(sorted(meshio.extension_to_filetypes))})")
+    reason = ""
+    for fmt in formats:
+        try:
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                return meshio.read(path, file_format=fmt)
+        except (Exception, SystemExit) as e:  # noqa: BLE001 - any reader failure is a bad file
+            text = str(e).strip().splitlines()
+            reason = f"{fmt}: {text[0] if text and not isinstance(e, SystemExit) else type(e).__name__}"
+    raise MeshError(f"mesh file {path}: not a readable mesh ({reason})")
 
 
 def read_meshio(path: str | Path) -> MeshData:
     """A meshio-readable file: the highest-dimensional cells, their tags (gmsh:physical, or any
-    integer cell data), boundary triangles with tags, and gmsh field names."""
-    import meshio
+    integer cell data), boundary triangles with tags, and gmsh field names. The mesh is checked
+    (``check_mesh``) and inverted tets are re-oriented with a warning (``MeshData.reoriented``)."""
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"mesh file {path} does not exist")
-    mm = meshio.read(path)
+    mm = _read_file(path)
     kind = "tetra" if "tetra" in mm.cells_dict else "triangle"
-    if kind not in mm.cells_dict:
-        raise ValueError(f"{path}: has neither tetra nor triangle cells")
+    if kind not in mm.cells_dict or len(mm.cells_dict[kind]) == 0:
+        raise MeshError(f"mesh file {path}: has neither tetra nor triangle cells")
     cells = mm.cells_dict[kind].astype(np.int64)
+    raw_points = np.asarray(mm.points, np.float64)
+    if raw_points.ndim != 2 or raw_points.shape[1] not in (2, 3):
+        raise MeshError(f"mesh file {path}: points of shape {raw_points.shape}, expected (n, 2) or (n, 3)")
+    check_mesh(np.column_stack([raw_points, np.zeros((len(raw_points), 3 - raw_points.shape[1]))]),
+               cells, f"mesh file {path}")
     tags = np.zeros(len(cells), np.int32)
     for key, data in mm.cell_data_dict.items():
         if kind in data and np.issubdtype(np.asarray(data[kind]).dtype, np.integer):
@@ -78,14 +178,15 @@ def read_meshio(path: str | Path) -> MeshData:
                                                                            np.zeros(len(facets))), np.int32)
     names = {name: int(tag) for name, (tag, _dim) in getattr(mm, "field_data", {}).items()}
     used = np.unique(cells)
-    remap = -np.ones(len(mm.points), np.int64)
+    remap = -np.ones(len(raw_points), np.int64)
     remap[used] = np.arange(len(used))
     keep = np.all(remap[facets] >= 0, axis=1) if len(facets) else np.zeros(0, bool)
-    points = np.asarray(mm.points, np.float64)[used]
+    points = raw_points[used]
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])
-    return MeshData(points, orient(points, remap[cells]), tags, remap[facets[keep]], ftags[keep],
-                    names, {k: np.asarray(v)[used] for k, v in mm.point_data.items()}, str(path))
+    cells, flipped = oriented(points, remap[cells], f"mesh file {path}")
+    return MeshData(points, cells, tags, remap[facets[keep]], ftags[keep], names,
+                    {k: np.asarray(v)[used] for k, v in mm.point_data.items()}, str(path), flipped)
 
 
 def p1_layout(msh, V):
@@ -165,7 +266,7 @@ def grid_box(n: tuple[int, int, int], size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.
     tets = []
     for a, b in paths:
         tets.append(np.stack([c[:, 0], c[:, a], c[:, a + b], c[:, 7]], 1))
-    tets = orient(P, np.concatenate(tets))
+    tets, _ = orient(P, np.concatenate(tets))
     return MeshData(P, tets, np.ones(len(tets), np.int32), names={"body": 1}, source="grid_box")
 
 

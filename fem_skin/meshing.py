@@ -81,8 +81,8 @@ def mesh_from_scene(scene, comm=None) -> MeshData:
     m = scene.mesh
     try:
         if "file" in m:
-            data = read_meshio(scene.resolve(m["file"]))
             where = f"{scene.path}: key 'mesh.file'"
+            data = read_meshio(scene.resolve(m["file"]))
         else:
             where = f"{scene.path}: key 'mesh.params'"
             data = generate(m["generator"], m.get("params", {}), where, comm)

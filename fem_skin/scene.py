@@ -8,6 +8,7 @@ names the file and the dotted key.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,29 @@ from forms import models as model_registry
 
 
 # -- the scene schema ------------------------------------------------------------------------------
+
+# Upper bounds that catch typos (frames = 1e9 would run for ever before anyone noticed).
+MAX_FRAMES = 100_000
+MAX_SUBSTEPS = 1_000
+_PETSC_NAME = re.compile(r"-?[A-Za-z][A-Za-z0-9_]*")
+
+
+def petsc_options(v):
+    """A flat table of PETSc options: name → string, number or boolean (PETSc has no nesting)."""
+    if not isinstance(v, dict):
+        raise ValueError(f"expected a table of PETSc options, got {v!r}")
+    for name, val in v.items():
+        if not _PETSC_NAME.fullmatch(name):
+            raise ValueError(f"option {name!r} is not a PETSc option name")
+        if isinstance(val, dict) or isinstance(val, list):
+            raise ValueError(f"option {name!r} is a {'table' if isinstance(val, dict) else 'list'}; "
+                             f"values must be strings, numbers or booleans (write {name}_sub_option = ...)")
+        if not isinstance(val, (str, int, float, bool)):
+            raise ValueError(f"option {name!r}: expected a string, number or boolean, got {val!r}")
+        if isinstance(val, float) and not math.isfinite(val):
+            raise ValueError(f"option {name!r} must be finite, got {val!r}")
+    return dict(v)
+
 
 MATERIAL = Table(
     required={"model": choice(*sorted(model_registry.MODELS)),
@@ -34,11 +58,11 @@ SOLVER = Table(required={}, optional={
     "max_iterations": number(1, integer=True),
     "projected_newton": choice(True, False, "adaptive"),
     "hessian_projection": choice("clamp", "abs"),
-    "petsc_options": of_type(dict), "quadrature_degree": number(1, 8, integer=True)})
+    "petsc_options": petsc_options, "quadrature_degree": number(1, 8, integer=True)})
 
 TIME = Table(required={}, optional={
-    "mode": choice("static", "dynamic"), "frames": number(1, integer=True),
-    "dt": number(0, lo_open=True), "substeps": number(1, integer=True)})
+    "mode": choice("static", "dynamic"), "frames": number(1, MAX_FRAMES, integer=True),
+    "dt": number(0, lo_open=True), "substeps": number(1, MAX_SUBSTEPS, integer=True)})
 
 MESH = Table(required={}, optional={
     "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
@@ -99,14 +123,11 @@ class Scene:
 
 
 def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
+    """Read, override (``overrides``: nested keys, ``name[i]`` picks an array element) and
+    validate a scene file; every problem is a SceneError naming the file and the key."""
     path = Path(path)
-    if not path.exists():
-        raise SceneError(f"scene file {path} does not exist")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(f"{path}: not valid TOML: {e}") from None
-    _deep_update(raw, overrides or {})
+    raw = _read_toml(path)
+    apply_overrides(raw, overrides or {}, str(path))
     file = str(path)
     names = list(raw.get("effects", {})) if isinstance(raw.get("effects"), dict) else []
     clean = scene_schema(names, file)(raw, "", file)
@@ -115,12 +136,55 @@ def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
     return scene
 
 
-def _deep_update(d, u):
-    for k, v in u.items():
-        if isinstance(v, dict) and isinstance(d.get(k), dict):
-            _deep_update(d[k], v)
+def _read_toml(path: Path) -> dict:
+    if not path.exists():
+        raise SceneError(f"scene file {path} does not exist")
+    if path.is_dir():
+        raise SceneError(f"scene file {path} is a folder, not a TOML file")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = path.read_bytes()[:e.start].count(b"\n") + 1
+        raise SceneError(f"{path}: not UTF-8 text (byte {e.start}, line {line}); TOML files are UTF-8") from None
+    except OSError as e:
+        raise SceneError(f"scene file {path}: cannot read: {e.strerror}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"{path}: not valid TOML: {e}") from None
+
+
+_INDEXED = re.compile(r"(?P<key>[^\[\]]+)\[(?P<index>\d+)\]")
+
+
+def apply_overrides(raw: dict, overrides: dict, file: str, where: str = "") -> None:
+    """Deep-merge ``overrides`` into ``raw``. A key ``name[i]`` merges into element i of the
+    array of tables ``name``; a table merged onto an array of tables without an index is
+    refused (it would silently replace every element)."""
+    for key, value in overrides.items():
+        m = _INDEXED.fullmatch(key)
+        name = m["key"] if m else key
+        dotted = f"{where}.{key}" if where else key
+        target = raw.get(name)
+        if m:
+            i = int(m["index"])
+            if not isinstance(target, list):
+                raise SceneError(f"{file}: override '{dotted}': '{name}' is not an array in the scene")
+            if i >= len(target):
+                raise SceneError(f"{file}: override '{dotted}': '{name}' has {len(target)} element(s), "
+                                 f"indices 0..{len(target) - 1}")
+            if isinstance(value, dict) and isinstance(target[i], dict):
+                apply_overrides(target[i], value, file, dotted)
+            else:
+                target[i] = value
+        elif isinstance(value, dict) and isinstance(target, list) and all(isinstance(t, dict) for t in target):
+            sub = next(iter(value), "KEY")
+            raise SceneError(f"{file}: override '{dotted}.{sub}': '{dotted}' is an array of "
+                             f"{len(target)} tables; name one, e.g. '{dotted}[0].{sub}'")
+        elif isinstance(value, dict) and isinstance(target, dict):
+            apply_overrides(target, value, file, dotted)
         else:
-            d[k] = v
+            raw[name] = value
 
 
 def _check_consistency(scene: Scene, file: str):

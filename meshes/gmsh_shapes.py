@@ -37,6 +37,12 @@ GENERATOR_VERSION = 1
 # Tolerance for classifying OCC entities by their bounding box / centre of mass, relative to the
 # shape's size. The coordinates come from exact construction, so this only absorbs round-off.
 _CLASSIFY_RTOL = 1e-6
+# Parameters that are not lengths, with their open ranges; every other number must be a
+# positive length. gmsh aborts the whole process on h <= 0, so nothing reaches it unchecked.
+_RANGES = {"cap_angle": (0.0, 90.0), "sheet_start": (0.0, 1.0)}
+_COUNTS = {"n_sections": 2}
+# The smallest element size relative to the shape: below it gmsh would run for hours.
+_MIN_H_FRACTION = 1e-3
 
 CELL_TAG0 = 1
 FACET_TAG0 = 11
@@ -63,6 +69,7 @@ class MeshArrays:
     facet_tags: np.ndarray
     names: dict[str, int]
     dims: dict[str, int] = field(default_factory=dict)
+    reoriented: int = 0  # negatively oriented tets of the file, flipped by load()
 
     @property
     def cell_names(self) -> dict[str, int]:
@@ -107,9 +114,12 @@ def load(path) -> MeshArrays:
     """Read a ``.msh`` written by :func:`generate` into :class:`MeshArrays`.
 
     Points are compacted to those used by the elements, and any negatively oriented tet is
-    flipped (swap of its last two vertices) so that every determinant is positive.
+    flipped by ``fem_skin.mesh.orient`` (the one orientation rule of every reader, which warns)
+    so that every determinant is positive.
     """
     import meshio
+
+    from fem_skin.mesh import oriented
 
     # meshio 5.0's msh reader prints a blank line per file; keep callers' output clean.
     with contextlib.redirect_stdout(io.StringIO()):
@@ -124,13 +134,11 @@ def load(path) -> MeshArrays:
     tets = remap[tets]
     facets = remap[facets]
 
-    p = points[tets]
-    negative = np.linalg.det(p[:, 1:] - p[:, :1]) < 0
-    tets[negative] = tets[negative][:, [0, 1, 3, 2]]
+    tets, flipped = oriented(points, tets, str(path))
 
     names = {name: int(v[0]) for name, v in mesh.field_data.items()}
     dims = {name: int(v[1]) for name, v in mesh.field_data.items()}
-    return MeshArrays(points, tets, cell_tags, facets, facet_tags, names, dims)
+    return MeshArrays(points, tets, cell_tags, facets, facet_tags, names, dims, flipped)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -155,6 +163,36 @@ def _normalise(value):
     if isinstance(value, (list, tuple)):
         return [_normalise(v) for v in value]
     raise TypeError(f"mesh parameter of unsupported type {type(value).__name__}: {value!r}")
+
+
+def check_params(shape: str, params: dict) -> None:
+    """Refuse parameters gmsh cannot mesh (ValueError naming the parameter), before gmsh runs:
+    unknown names, non-numbers, non-finite values, lengths <= 0 (h included), ranges of the
+    non-length parameters, and an h so small against the shape that meshing would not end."""
+    builder = _builder(shape)
+    sig = inspect.signature(builder)
+    unknown = sorted(set(params) - set(sig.parameters))
+    if unknown:
+        raise ValueError(f"{shape}: unknown parameter {unknown[0]!r} (known: {', '.join(sig.parameters)})")
+    values = {k: p.default for k, p in sig.parameters.items()} | dict(params)
+    for name, v in values.items():
+        if v is None and name in _RANGES:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"{shape}: parameter {name!r} must be a finite number, got {v!r}")
+        if name in _COUNTS:
+            if not isinstance(v, int) or v < _COUNTS[name]:
+                raise ValueError(f"{shape}: parameter {name!r} must be an integer >= {_COUNTS[name]}, got {v!r}")
+        elif name in _RANGES:
+            lo, hi = _RANGES[name]
+            if not lo < v < hi:
+                raise ValueError(f"{shape}: parameter {name!r} must lie in ({lo}, {hi}), got {v!r}")
+        elif v <= 0:
+            raise ValueError(f"{shape}: parameter {name!r} must be a positive length, got {v!r}")
+    size = max(v for k, v in values.items() if k not in _RANGES and k not in _COUNTS and k != "h")
+    if values["h"] < _MIN_H_FRACTION * size:
+        raise ValueError(f"{shape}: parameter 'h' = {values['h']!r} is below {_MIN_H_FRACTION:g} of the "
+                         f"shape size {size!r} (the mesh would not finish)")
 
 
 def cache_path(shape: str, **params) -> pathlib.Path:
@@ -193,6 +231,7 @@ def generate(shape: str, comm=None, **params) -> pathlib.Path:
     wait at a barrier and get the same path (or the same error). A one-rank solve inside a
     parallel study passes ``MPI.COMM_SELF`` so it never waits for the other ranks.
     """
+    check_params(shape, params)
     path = cache_path(shape, **params)
     comm = _mpi_comm() if comm is None else (comm if comm.size > 1 else None)
     if comm is None:
