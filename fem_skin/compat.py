@@ -158,3 +158,10 @@ def input_node_index(msh) -> np.ndarray:
 
 def original_cell_index(msh) -> np.ndarray:
     return np.asarray(msh.topology.original_cell_index, dtype=np.int64)
+
+
+def bc_dofs(bc) -> np.ndarray:
+    """Local (unrolled) dof indices of a DirichletBC, owned and ghost: a method returning
+    (indices, first ghost) in 0.5.2 and 0.9, an attribute in some releases between."""
+    idx = bc.dof_indices() if callable(bc.dof_indices) else bc.dof_indices
+    return np.asarray(idx[0] if isinstance(idx, tuple) else idx)

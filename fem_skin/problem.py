@@ -3,10 +3,11 @@
 The total energy Π(u) = Σ (UFL energies) + Σ (Python-layer terms). Residual and Jacobian of the
 UFL part come from ``ufl.derivative`` and are compiled once per problem; Python-layer terms
 (projection springs, anchors, contact later) add their own energy, gradient and Hessian blocks
-through ``add_residual_blocks`` / ``add_jacobian_blocks``, which keep Dirichlet rows intact and
-only touch owned rows. Per-cell fields that depend on the state (signed-SVD frames) are refreshed
-by updaters every time the solver moves to a new state, so the residual is always the exact
-gradient of the energy the line search measures.
+through ``add_stencil_forces`` / ``add_element_matrices`` (``add_residual_blocks`` /
+``add_jacobian_blocks`` for single vertices), which keep Dirichlet rows intact. Per-cell fields
+that depend on the state (signed-SVD frames) are refreshed by updaters every time the solver
+moves to a new state, so the residual is always the exact gradient of the energy the line search
+measures. Element Hessians (exact or projected) live in ``fem_skin.element_hessians``.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from petsc4py import PETSc
 from fem_skin import compat
 from fem_skin.cellkin import CellKinematics
 from fem_skin.compat import fpetsc
+from fem_skin.element_hessians import ElasticHessians
 from fem_skin.mesh import SimMesh
 from forms import Kinematics, models
 
@@ -75,23 +77,30 @@ class Problem:
         # Always set the degree: UFL's estimate explodes through sqrt/det (ffcx issue #288).
         self.dx = ufl.Measure("dx", domain=msh, subdomain_data=tags,
                               metadata={"quadrature_degree": quadrature_degree})
+        # P1 elasticity without a rest map has a cellwise-constant integrand (F is constant on an
+        # affine cell), which one quadrature point integrates exactly: a quarter of the work of
+        # degree 2 on tets, the same numbers.
+        self.dx_cellwise = ufl.Measure("dx", domain=msh, subdomain_data=tags,
+                                       metadata={"quadrature_degree": 0})
         self.dx_vertex = ufl.Measure("dx", domain=msh,
                                      metadata={"quadrature_rule": "vertex", "quadrature_degree": 1})
         self.energies: dict[str, ufl.Form] = {}
         self.python_terms: list[PythonTerm] = []
         self.updaters: list[Callable[[np.ndarray], None]] = []
         self.bcs: list = []
-        self._elastic_hessians: list[tuple[np.ndarray, fem.Expression]] = []
         self._elastic_densities: list[tuple[np.ndarray, fem.Expression]] = []
-        self.projected_newton = False
-        self.hessian_projection = "abs"           # or "clamp" (see CellKinematics.clamp)
         self.timers = Timers()
         self._compiled = False
         x_cells = mesh.X[mesh.cell_dofs]
         self.cellkin = CellKinematics(x_cells, mesh.dim)
+        self.hessians = ElasticHessians(msh, mesh.cell_dofs, self.cellkin)
         self.reference_normals: Optional[np.ndarray] = None   # membranes: sign of J (per cell)
         self._frames = None
-        self.svd = None                                         # latest (U, V, σ) per local cell
+        # Σ E·|Ω| over the materials: the energy of a unit strain, the scale the solver's round-off
+        # test compares energy changes with (|Π| itself is ~0 at rest for co-rotated/ARAP).
+        self.energy_scale = 0.0
+        self.materials: list[Material] = []
+        self._jacobian_forms: dict[bool, object] = {}
 
     # -- building ------------------------------------------------------------------------------
     def add_energy(self, name: str, energy: ufl.Form):
@@ -118,7 +127,7 @@ class Problem:
 
             def update(x_cells):
                 Uc, Vc, sig = self.cellkin.signed_svd(x_cells, self.reference_normals)
-                self.svd = (Uc, Vc, sig)
+                self.hessians.svd = (Uc, Vc, sig)
                 U.x.array.reshape(-1, 9)[cdofs] = Uc.reshape(-1, 9)
                 Vf.x.array.reshape(-1, 9)[cdofs] = Vc.reshape(-1, 9)
 
@@ -132,6 +141,7 @@ class Problem:
         the energy J_r Ψ(F F_r⁻¹): the rest state is the image of the mesh under F_r."""
         total = None
         W0 = compat.function_space(self.mesh.msh, "DG", 0)
+        self.materials.extend(materials)
         for mat in materials:
             model = models.get(mat.model)
             needs_frames = model.needs_svd(self.mesh.dim)
@@ -142,7 +152,8 @@ class Problem:
             k = self.kinematics(needs_frames, reference_normal)
             p = mat.parameters(self.mesh.dim)
             density = _elastic_density(model, k, p, rest_map)
-            dx = self.dx if mat.region is None else self.dx(mat.region)
+            measure = self.dx_cellwise if rest_map is None else self.dx
+            dx = measure if mat.region is None else measure(mat.region)
             total = density * dx if total is None else total + density * dx
             # ∂²Ψ/∂F² of the same density (P1: constant per cell) for numpy element Hessians.
             Fv = ufl.variable(k.F)
@@ -159,8 +170,10 @@ class Problem:
                 sigma_channel = compat.expression(ufl.as_vector(dpsi + d2psi), W0)
             cells = self.mesh.region_cells(mat.region)
             cells = cells[cells < self.mesh.num_cells_owned]
-            self._elastic_hessians.append((cells, compat.expression(H, W0), sigma_channel))
+            self.hessians.add(cells, compat.expression(H, W0), sigma_channel)
             self._elastic_densities.append((cells, compat.expression(density, W0)))
+            volume = self.comm.allreduce(float(self.cellkin.measure[cells].sum()), op=MPI.SUM)
+            self.energy_scale += mat.youngs_modulus * volume
         self.add_energy(name, total)
 
     def add_dirichlet(self, dofs: np.ndarray, values: fem.Function | np.ndarray):
@@ -183,48 +196,57 @@ class Problem:
         return bc
 
     def apply_bcs_to_state(self):
-        """Move constrained dofs to their prescribed values so Newton starts feasible."""
+        """Move constrained dofs to their prescribed values. Not needed before a solve (the
+        solver carries boundary increments through its linearised first step); kept for callers
+        that want a feasible state without solving."""
         x = compat.petsc_vec(self.u)
         fpetsc.set_bc(x, self.bcs)
         self.u.x.scatter_forward()
 
     # -- compile -------------------------------------------------------------------------------
     def compile(self, projected_newton: bool | str = False):
-        """Residual and Jacobian by ufl.derivative, compiled once. With projected Newton (True
-        or "adaptive") the elastic tangent is assembled from numpy element Hessians, so the
-        solver can switch projection on and off between iterations without recompiling."""
-        self.projected_newton = bool(projected_newton)
+        """Residual and the exact Jacobian by ufl.derivative, compiled once. The elastic tangent
+        is assembled from numpy element Hessians where it must be projected (any iteration the
+        solver asks for it) or completed with the rotation terms UFL cannot see (SVD-frame
+        models); that variant's form (the tangent of the other terms) is compiled on first use,
+        at once when `projected_newton` says projection will be used."""
         if not self.energies:
             raise ValueError("the problem has no energy terms")
         Pi = _sum(self.energies.values())
         R = ufl.derivative(Pi, self.u, self.v)
         self.Pi_c = compat.form(Pi)
         self.R_c = compat.form(R)
-        # Elastic tangents come from numpy element Hessians when they must be clamped (projected
-        # Newton) or completed with the rotation terms UFL cannot see (SVD-frame models).
-        self.numpy_elastic_jacobian = projected_newton or any(
-            sc is not None for _, _, sc in self._elastic_hessians)
-        if self.numpy_elastic_jacobian:
-            rest = [e for n, e in self.energies.items() if n != "elasticity"]
-            # Keep the full sparsity even if no other term contributes.
-            zero = fem.Constant(self.mesh.msh, 0.0) * ufl.inner(self.du, self.v) * self.dx
-            Jrest = zero if not rest else ufl.derivative(ufl.derivative(_sum(rest), self.u, self.v),
-                                                          self.u, self.du) + zero
-            self.J_c = compat.form(Jrest)
-        else:
-            self.J_c = compat.form(ufl.derivative(R, self.u, self.du))
+        self._R_ufl = R
+        self.J_c = self._jacobian_form(numpy_elastic=self.hessians.needs_rotation_terms)
+        if projected_newton:
+            self._jacobian_form(numpy_elastic=True)
         self.b = fpetsc.create_vector(self.R_c)
         self.A = fpetsc.create_matrix(self.J_c)
         self._compiled = True
         self.refresh_bc_mask()
 
+    def _jacobian_form(self, numpy_elastic: bool):
+        """The compiled UFL tangent: of every term, or of the non-elastic terms only (the elastic
+        part then comes from element Hessians). Both have the sparsity of the P1 cell stencils."""
+        if numpy_elastic not in self._jacobian_forms:
+            if numpy_elastic:
+                rest = [e for n, e in self.energies.items() if n != "elasticity"]
+                # Keep the full sparsity even if no other term contributes.
+                zero = fem.Constant(self.mesh.msh, 0.0) * ufl.inner(self.du, self.v) * self.dx_cellwise
+                J = zero if not rest else ufl.derivative(
+                    ufl.derivative(_sum(rest), self.u, self.v), self.u, self.du) + zero
+            else:
+                J = ufl.derivative(self._R_ufl, self.u, self.du)
+            self._jacobian_forms[numpy_elastic] = compat.form(J)
+        return self._jacobian_forms[numpy_elastic]
+
     def refresh_bc_mask(self):
         """Unrolled (ndofs·3) mask of constrained dofs; Python terms never touch those rows."""
         mask = np.zeros(self.mesh.num_dofs * 3, bool)
         for bc in self.bcs:
-            idx = bc.dof_indices()[0] if hasattr(bc, "dof_indices") else bc.dof_indices
-            mask[np.asarray(idx)] = True
+            mask[compat.bc_dofs(bc)] = True
         self.bc_mask = mask.reshape(-1, 3)
+        self.free_owned = ~mask[: 3 * self.mesh.num_dofs_owned]
 
     # -- state ---------------------------------------------------------------------------------
     def set_state(self, x: PETSc.Vec):
@@ -261,17 +283,6 @@ class Problem:
         self.timers.springs += time.perf_counter() - t0
         return self.comm.allreduce(e, op=MPI.SUM)
 
-    def energy_by_term(self) -> dict:
-        """Energy of each term (diagnostics); each UFL term is compiled once, on first use."""
-        if not hasattr(self, "_term_forms"):
-            self._term_forms = {name: compat.form(e) for name, e in self.energies.items()}
-        out = {}
-        for name, form in self._term_forms.items():
-            out[name] = self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
-        for term in self.python_terms:
-            out[term.name] = self.comm.allreduce(term.energy(self.u_blocks), op=MPI.SUM)
-        return out
-
     def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec):
         t0 = time.perf_counter()
         with b.localForm() as bl:
@@ -290,15 +301,18 @@ class Problem:
         self.timers.assembly += (t1 - t0) + (time.perf_counter() - t2)
         self.timers.springs += t2 - t1
 
-    def assemble_jacobian(self, A: PETSc.Mat):
+    def assemble_jacobian(self, A: PETSc.Mat, projected: bool = False):
+        """The tangent at the current state: exact, or with every indefinite element Hessian
+        projected to positive semi-definite (``projected=True``; see element_hessians)."""
         t0 = time.perf_counter()
+        numpy_elastic = projected or self.hessians.needs_rotation_terms
         A.zeroEntries()
-        fpetsc.assemble_matrix(A, self.J_c, self.bcs)
+        fpetsc.assemble_matrix(A, self._jacobian_form(numpy_elastic), self.bcs)
         # FLUSH before ADD_VALUES on top of the INSERT of the BC diagonal.
         A.assemblyBegin(PETSc.Mat.AssemblyType.FLUSH)
         A.assemblyEnd(PETSc.Mat.AssemblyType.FLUSH)
-        if self.numpy_elastic_jacobian:
-            self._add_elastic_hessian(A)
+        if numpy_elastic:
+            self.hessians.add_to(self, A, project=projected)
         t1 = time.perf_counter()
         for term in self.python_terms:
             term.add_jacobian(self, self.u_blocks, A)
@@ -307,38 +321,44 @@ class Problem:
         self.timers.assembly += (t1 - t0) + (time.perf_counter() - t2)
         self.timers.springs += t2 - t1
 
-    def element_hessians(self, cells: np.ndarray, expr, sigma_channel=None, clamp=False) -> np.ndarray:
-        """Per-cell Hessian w.r.t. the tangent F, (n, 3·dim, 3·dim): UFL's ∂²Ψ/∂F², plus the
-        rotation terms of SVD models, optionally projected to positive semi-definite."""
-        ck = self.cellkin
-        vals = compat.eval_expression(expr, self.mesh.msh, cells)
-        H = vals.reshape(len(cells), -1, 81)[:, 0].reshape(-1, 3, 3, 3, 3)
-        Hr = ck.restrict(H, cells)
-        if sigma_channel is not None:
-            d = ck.dim
-            sc = compat.eval_expression(sigma_channel, self.mesh.msh, cells)
-            sc = sc.reshape(len(cells), -1, d + d * d)[:, 0]
-            U, V, sig = (a[cells] for a in self.svd)
-            Hr = Hr + ck.rotation_hessian(U, V, sig, sc[:, :d], sc[:, d:].reshape(-1, d, d), cells)
-        return ck.clamp(Hr, self.hessian_projection) if clamp else Hr
+    # The element-Hessian machinery, as tests and diagnostics reach it through the problem.
+    @property
+    def _elastic_hessians(self):
+        return self.hessians.blocks
 
-    def _add_elastic_hessian(self, A: PETSc.Mat):
-        ck = self.cellkin
-        for cells, expr, sigma_channel in self._elastic_hessians:
-            if len(cells) == 0:
-                continue
-            Hr = self.element_hessians(cells, expr, sigma_channel, clamp=self.projected_newton)
-            self.add_element_matrices(A, self.mesh.cell_dofs[cells], ck.element_matrices(Hr, cells))
+    @property
+    def hessian_projection(self) -> str:
+        return self.hessians.projection
+
+    @hessian_projection.setter
+    def hessian_projection(self, mode: str):
+        self.hessians.projection = mode
+
+    def element_hessians(self, cells, expr, sigma_channel=None, clamp=False) -> np.ndarray:
+        return self.hessians.element_hessians(cells, expr, sigma_channel, project=clamp)
 
     # -- helpers for Python-layer terms ---------------------------------------------------------
     def owned(self, blocks: np.ndarray) -> np.ndarray:
         return blocks < self.mesh.num_dofs_owned
 
+    def add_stencil_forces(self, b: np.ndarray, dofs: np.ndarray, forces: np.ndarray):
+        """b[dofs[e, i]] += forces[e] for every node i of every stencil e: ``dofs`` (n, m) local
+        blocks, ``forces`` (n, 3) (the same force on each node) or (n, m, 3). Pass the stencils
+        this rank owns only (each term once in total); rows of ghost nodes reach their owners in
+        the residual's reverse scatter. Dirichlet components are left untouched."""
+        n, m = dofs.shape
+        if n == 0:
+            return
+        forces = np.broadcast_to(forces.reshape(n, -1, 3), (n, m, 3))
+        rows = (3 * dofs[:, :, None] + np.arange(3)).ravel()
+        vals = forces.ravel() * ~self.bc_mask.ravel()[rows]
+        flat = b.reshape(-1)                 # a view: b is the contiguous local residual
+        flat += np.bincount(rows, weights=vals, minlength=flat.size)
+
     def add_residual_blocks(self, b: np.ndarray, blocks: np.ndarray, values: np.ndarray):
-        """b[blocks] += values for owned, unconstrained components (vectorised, repeats summed)."""
+        """b[blocks] += values for owned, unconstrained components (repeats summed)."""
         keep = self.owned(blocks)
-        blocks, values = blocks[keep], values[keep] * ~self.bc_mask[blocks[keep]]
-        np.add.at(b, blocks, values)
+        self.add_stencil_forces(b, blocks[keep].reshape(-1, 1), values[keep])
 
     def add_jacobian_blocks(self, A: PETSc.Mat, blocks: np.ndarray, values: np.ndarray):
         """3×3 diagonal blocks A[i, i] += values (n, 3, 3), owned and unconstrained only."""
