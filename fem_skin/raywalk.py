@@ -16,7 +16,17 @@ re-projection, so no drift). Stops:
               fold, step 6), or the next face was already visited (step 11); the anchor is on the edge;
               also when the drive is normal to a face reached mid-walk (a quarter turn, reference §5.3);
 - DEGENERATE  the current face is (numerically) zero-area: the anchor is returned unchanged, never NaN;
-- MAX_ITERS   the face budget was used up.
+- MAX_ITERS   the face budget was used up;
+- NONFINITE   the start barycentrics or the displacement hold NaN or inf: the anchor is returned
+              unchanged (the caller counts it; it is not a normal end).
+
+What counts as a crease (step 6). The drive re-projected into a face includes its component
+normal to the start face (the skin's normal offset); across a shallow convex edge that component
+alone can tilt a direction that grazes the edge back through it, although the skin's tangential
+motion crosses it. The walk therefore stops with CREASE only when the *tangential* part of the
+drive in the caller's start face, re-projected here, also points back (a fold that reverses the
+motion); otherwise the backward tilt is the normal offset seen over a ridge, and the step slides
+along the entry edge (the 1D projection onto the ridge edge, reference §5.3) and goes on.
 
 Two variants of mode D:
 
@@ -32,7 +42,10 @@ Two variants of mode D:
   step; on flat regions both variants are identical. The crease rule is unchanged (it depends on the
   direction only), so it is the default.
 
-Vertex starts (step 0) choose the incident face whose wedge contains the re-projected direction; edge
+Vertex starts (step 0) choose the incident face whose wedge contains the re-projected direction; when
+no wedge contains it (the normal offset tilts it out of every incident face: a ridge through the
+vertex), the walk slides along the incident edge most aligned with the drive, by the drive's component
+along it, so a vertex start never sticks at zero length. Edge
 starts and mid-walk vertex hits are handled by exiting at t = 0 (clamp-and-nudge, reference §5.3/§7).
 """
 
@@ -63,8 +76,9 @@ BOUNDARY = 1
 CREASE = 2
 DEGENERATE = 3
 MAX_ITERS = 4
+NONFINITE = 5
 STOP_NAMES = {INSIDE: "INSIDE", BOUNDARY: "BOUNDARY", CREASE: "CREASE", DEGENERATE: "DEGENERATE",
-              MAX_ITERS: "MAX_ITERS"}
+              MAX_ITERS: "MAX_ITERS", NONFINITE: "NONFINITE"}
 
 
 @dataclass
@@ -154,11 +168,36 @@ def clamp_renormalise(beta):
 
 
 @numba.njit(cache=True)
+def finite3(v):
+    return np.isfinite(v[0]) and np.isfinite(v[1]) and np.isfinite(v[2])
+
+
+@numba.njit(cache=True)
+def corner_2d(frame, k):
+    """2D position of local corner k in the face frame (v0 -> (0,0), v1 -> (R00,0), v2 -> (R01,R11))."""
+    if k == 0:
+        return 0.0, 0.0
+    if k == 1:
+        return frame[6], 0.0
+    return frame[7], frame[8]
+
+
+@numba.njit(cache=True)
+def edge_direction_2d(frame, i):
+    """Unit 2D direction of edge i (opposite corner i, from corner i+1 to corner i+2)."""
+    ax, ay = corner_2d(frame, (i + 1) % 3)
+    bx, by = corner_2d(frame, (i + 2) % 3)
+    ex, ey = bx - ax, by - ay
+    el = np.sqrt(ex * ex + ey * ey)
+    return ex / el, ey / el
+
+
+@numba.njit(cache=True)
 def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
     """Step 0: among faces incident to vertex v, the one whose wedge best contains the re-projected drive.
 
     Score = min over the two other corners of delta / max|delta| (>= 0 when the direction enters the face).
-    Returns (face, local index of v), or (-1, -1) when every incident face is degenerate.
+    Returns (face, local index of v, score), or (-1, -1, -inf) when every incident face is degenerate.
     """
     best_f, best_j, best = -1, -1, -np.inf
     for k in range(vf_ptr[v], vf_ptr[v + 1]):
@@ -177,15 +216,41 @@ def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
             score = min(delta[(j + 1) % 3], delta[(j + 2) % 3]) / scale
         if score > best:
             best, best_f, best_j = score, g, j
-    return best_f, best_j
+    return best_f, best_j, best
+
+
+@numba.njit(cache=True)
+def best_edge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame):
+    """Step 0 fallback: the incident face and edge v -> w most aligned with the 3D drive d.
+
+    Returns (face, local index of v, d . e_hat, e_hat (3,)) with e_hat the unit 3D edge direction;
+    face -1 when no incident face is usable."""
+    best_f, best_j, best_c = -1, -1, -np.inf
+    best_e = np.zeros(3)
+    for k in range(vf_ptr[v], vf_ptr[v + 1]):
+        g = vf_idx[k]
+        if not canonical_face_frame(X, faces, g, frame):
+            continue
+        j = 0
+        while faces[g, j] != v:
+            j += 1
+        for w in (faces[g, (j + 1) % 3], faces[g, (j + 2) % 3]):
+            ex, ey, ez = X[w, 0] - X[v, 0], X[w, 1] - X[v, 1], X[w, 2] - X[v, 2]
+            el = np.sqrt(ex * ex + ey * ey + ez * ez)
+            c = (d[0] * ex + d[1] * ey + d[2] * ez) / el
+            if c > best_c:
+                best_f, best_j, best_c = g, j, c
+                best_e[0], best_e[1], best_e[2] = ex / el, ey / el, ez / el
+    return best_f, best_j, best_c, best_e
 
 
 @numba.njit(cache=True)
 def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, max_faces,
-             stamp, tag, frame, delta, dhat, drem):
+             stamp, tag, frame, delta, dhat, drem, utan, tdelta):
     """Walk a single anchor in place (beta is modified). Returns (face, stop, faces_crossed, length).
 
-    dhat, drem: work arrays (3,) for the unit drive direction and the remaining displacement.
+    dhat, drem, utan, tdelta: work arrays (3,) for the unit drive direction, the remaining displacement,
+    the unit drive's tangential part in the start face and the crease test's barycentric step.
     """
     dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     if not (dn > 0.0):
@@ -193,14 +258,13 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
     for k in range(3):
         dhat[k] = d[k] / dn
         drem[k] = d[k]
-    L = -1.0
-    if preserve_length:
-        # the remaining length is the tangential length in the caller's start face (before step 0), so a
-        # start on a vertex or an edge travels the same distance whichever incident face it continues in
-        if not canonical_face_frame(X, faces, f, frame):
-            return f, DEGENERATE, 0, 0.0
-        p0, p1 = vector_into_face_plane(frame, dhat)
-        L = np.sqrt(p0 * p0 + p1 * p1) * dn
+    # the caller's start face: its tangential drive (crease test, vertex fallback) and length
+    if not canonical_face_frame(X, faces, f, frame):
+        return f, DEGENERATE, 0, 0.0
+    p0, p1 = vector_into_face_plane(frame, dhat)
+    for k in range(3):
+        utan[k] = p0 * frame[k] + p1 * frame[3 + k]
+    L = np.sqrt(p0 * p0 + p1 * p1) * dn if preserve_length else -1.0
     # step 0: start on a vertex -> pick the incident face whose wedge contains the direction
     nzero = 0
     vloc = -1
@@ -210,7 +274,21 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
         else:
             vloc = i
     if nzero >= 2 and vf_ptr.shape[0] > 1:
-        g, j = choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, faces[f, vloc], d, frame, delta)
+        v = faces[f, vloc]
+        g, j, score = choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame, delta)
+        if score < 0.0:
+            # no wedge contains the re-projected drive (the normal offset tilts it out of every
+            # face: a ridge through v); like the mid-walk ridge slide, move along the incident edge
+            # by the drive's component along it (the 1D projection onto that edge)
+            g, j, c, e3 = best_edge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame)
+            if g >= 0 and not (c > 0.0):
+                return f, INSIDE, 0, 0.0
+            if g >= 0:
+                for k in range(3):
+                    dhat[k] = e3[k]
+                    drem[k] = c * e3[k]
+                if preserve_length:
+                    L = c
         if g >= 0:
             f = g
             beta[0] = beta[1] = beta[2] = 0.0
@@ -246,7 +324,31 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
         # step 6: immediate crease test / grazing along the entry edge
         if ein >= 0:
             if delta[ein] < -EPS_GRAZE * scale:
-                return f, CREASE, crossed, length
+                # a crease only if the tangential motion reverses too (see the module docstring)
+                t0, t1 = vector_into_face_plane(frame, utan)
+                cartesian_step_to_barycentric(frame, t0, t1, tdelta)
+                tscale = max(abs(tdelta[0]), abs(tdelta[1]), abs(tdelta[2]))
+                if not (tscale > 0.0) or tdelta[ein] < -EPS_GRAZE * tscale:
+                    return f, CREASE, crossed, length
+                # normal offset over a ridge: slide along the entry edge by the along-edge component
+                ex, ey = edge_direction_2d(frame, ein)
+                c = s0 * ex + s1 * ey
+                s0, s1 = c * ex, c * ey
+                slen = abs(c)
+                sign = 1.0 if c >= 0.0 else -1.0
+                for k in range(3):
+                    e3 = ex * frame[k] + ey * frame[3 + k]
+                    dhat[k] = sign * e3
+                    drem[k] = c * e3
+                if preserve_length:
+                    L = slen
+                if slen <= EPS_LEN * frame[6]:
+                    return f, INSIDE, crossed, length
+                cartesian_step_to_barycentric(frame, s0, s1, delta)
+                scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
+                for i in range(3):
+                    if abs(delta[i]) < EPS_DELTA * scale:
+                        delta[i] = 0.0
             if delta[ein] < 0.0:
                 delta[ein] = 0.0
         # step 5: inside test
@@ -291,28 +393,38 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
         if stamp[g] == tag:
             return f, CREASE, crossed, length
         # step 12: cross the edge by copying the shared vertices' barycentrics
-        va = faces[f, (istar + 1) % 3]
-        vb = faces[f, (istar + 2) % 3]
-        ja = -1
-        jb = -1
-        for j in range(3):
-            if faces[g, j] == va:
-                ja = j
-            elif faces[g, j] == vb:
-                jb = j
-        if ja < 0 or jb < 0:  # adjacency does not match the faces: treat the edge as a boundary
+        ein = cross_edge(faces, f, g, istar, beta)
+        if ein < 0:  # adjacency does not match the faces: treat the edge as a boundary
             return f, BOUNDARY, crossed, length
-        ba, bb = beta[(istar + 1) % 3], beta[(istar + 2) % 3]
-        ein = 3 - ja - jb
-        beta[ja] = ba
-        beta[jb] = bb
-        beta[ein] = 0.0
         f = g
         stamp[g] = tag
         crossed += 1
         # step 13: budget
         if crossed >= max_faces:
             return f, MAX_ITERS, crossed, length
+
+
+@numba.njit(cache=True)
+def cross_edge(faces, f, g, istar, beta):
+    """Step 12: express the point on edge istar of f in the neighbour g by copying the two shared
+    vertices' barycentrics. Returns g's local index of the entry edge, or -1 if g does not share it."""
+    va = faces[f, (istar + 1) % 3]
+    vb = faces[f, (istar + 2) % 3]
+    ja = -1
+    jb = -1
+    for j in range(3):
+        if faces[g, j] == va:
+            ja = j
+        elif faces[g, j] == vb:
+            jb = j
+    if ja < 0 or jb < 0:
+        return -1
+    ba, bb = beta[(istar + 1) % 3], beta[(istar + 2) % 3]
+    ein = 3 - ja - jb
+    beta[ja] = ba
+    beta[jb] = bb
+    beta[ein] = 0.0
+    return ein
 
 
 @numba.njit(cache=True, parallel=True)
@@ -330,13 +442,18 @@ def _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp,
         beta = np.empty(3)
         dhat = np.empty(3)
         drem = np.empty(3)
+        utan = np.empty(3)
+        tdelta = np.empty(3)
         for a in range(c * per, min(n, (c + 1) * per)):
             for i in range(3):
                 beta[i] = start_bary[a, i]
-            clamp_renormalise(beta)
-            f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
-                                                disp[a], preserve_length, max_faces, stamp, a + 1,
-                                                frame, delta, dhat, drem)
+            if not (finite3(beta) and finite3(disp[a])):
+                f, stop, crossed, length = start_face[a], NONFINITE, 0, 0.0
+            else:
+                clamp_renormalise(beta)
+                f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
+                                                    disp[a], preserve_length, max_faces, stamp, a + 1,
+                                                    frame, delta, dhat, drem, utan, tdelta)
             out_face[a] = f
             out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
             out_stop[a] = stop
@@ -353,17 +470,8 @@ def vertex_face_incidence(faces: np.ndarray, nv: int) -> tuple[np.ndarray, np.nd
     return ptr, (order // 3).astype(np.int64)
 
 
-def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_length: bool = True,
-         max_faces: int | None = None, incidence: tuple[np.ndarray, np.ndarray] | None = None
-         ) -> WalkResult:
-    """Walk every anchor (start_face[a], start_bary[a]) over the mesh by the 3D displacement[a].
-
-    X (nv, 3) positions of the current frame; faces (nf, 3); neighbors (nf, 3) from
-    ``fem_skin.surface.face_neighbors`` (neighbors[f, i] across the edge opposite vertex i, -1 boundary).
-    ``max_faces``: edges one walk may cross (default 10 * nf). ``incidence``: the
-    ``vertex_face_incidence`` of ``faces``, for callers that walk the same topology every frame
-    (built here, only when some anchor starts on a vertex, if not given).
-    """
+def prepare_walk_inputs(X, faces, neighbors, start_face, start_bary, displacement):
+    """Contiguous float64/int64 copies of a walk's inputs, with shapes and face indices checked."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     neighbors = np.ascontiguousarray(neighbors, dtype=np.int64)
@@ -378,6 +486,28 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
         raise ValueError(f"walk: neighbors {neighbors.shape} must match faces {faces.shape}")
     if n and (start_face.min() < 0 or start_face.max() >= len(faces)):
         raise ValueError("walk: start_face out of range")
+    return X, faces, neighbors, start_face, start_bary, disp
+
+
+def chunk_count(n: int) -> int:
+    """Parallel chunks for n anchors: one per thread, none of fewer than MIN_CHUNK (thread start-up)."""
+    return max(1, min(numba.get_num_threads(), n // MIN_CHUNK))
+
+
+def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_length: bool = True,
+         max_faces: int | None = None, incidence: tuple[np.ndarray, np.ndarray] | None = None
+         ) -> WalkResult:
+    """Walk every anchor (start_face[a], start_bary[a]) over the mesh by the 3D displacement[a].
+
+    X (nv, 3) positions of the current frame; faces (nf, 3); neighbors (nf, 3) from
+    ``fem_skin.surface.face_neighbors`` (neighbors[f, i] across the edge opposite vertex i, -1 boundary).
+    ``max_faces``: edges one walk may cross (default 10 * nf). ``incidence``: the
+    ``vertex_face_incidence`` of ``faces``, for callers that walk the same topology every frame
+    (built here, only when some anchor starts on a vertex, if not given).
+    """
+    X, faces, neighbors, start_face, start_bary, disp = prepare_walk_inputs(
+        X, faces, neighbors, start_face, start_bary, displacement)
+    n = len(start_face)
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
     at_vertex = np.count_nonzero(start_bary <= EPS_BARY, axis=1) >= 2
@@ -393,8 +523,7 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
     out_crossed = np.empty(n, np.int64)
     out_length = np.empty(n)
     if n:
-        # One chunk per thread, and no chunks of fewer than MIN_CHUNK anchors (thread start-up).
-        n_chunks = max(1, min(numba.get_num_threads(), n // MIN_CHUNK))
+        n_chunks = chunk_count(n)
         _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, bool(preserve_length),
                   int(max_faces), n_chunks, out_face, out_bary, out_stop, out_crossed, out_length)
     return WalkResult(out_face, out_bary, out_stop, out_crossed, out_length)

@@ -57,8 +57,8 @@ SEAM_BAND = 3.0
 # Re-seating searches at most this many face rings around the updated anchor: a relaxed skin
 # point that is farther off than that was not righting itself next to its anchor.
 RESEAT_MAX_RINGS = 8
-# Stop codes of walks, reported per frame (fem_skin.raywalk).
-WALK_STOPS = {2: "crease_stops", 1: "boundary_stops", 3: "degenerate_stops", 4: "max_iters_stops"}
+# Stop codes of walks, reported per frame (fem_skin.raywalk; NONFINITE drives count as nan).
+WALK_STOPS = {2: "crease_stops", 1: "boundary_stops", 3: "degenerate_stops", 4: "max_iters_stops", 5: "nan"}
 
 
 @dataclass

@@ -13,6 +13,7 @@ from fem_skin.sliding.updaters.base import AnchorUpdater, UpdateResult  # noqa: 
 UPDATERS: dict[str, str] = {
     "raywalk": "raywalk",
     "projection": "projection",
+    "transport": "transport",
 }
 
 

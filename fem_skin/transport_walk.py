@@ -1,0 +1,167 @@
+"""Transport (unfolding) walk over a triangle mesh: the intrinsic straight line, as geometry-central's
+traceGeodesic (skin-sliding reference §6).
+
+The 3D drive d is projected once, into the start face's plane: its direction and length there fix the
+walk. Across each edge the remaining direction is carried by the rotation about the shared edge that
+takes one face onto the other (equivalently: unfold the next face into the current plane and go on
+straight), so on a developable mesh the end point is the unfolded straight line exactly, whatever the
+angle at which the walk crosses a fold. Stops: INSIDE (length used up), BOUNDARY (exit edge without a
+neighbour), DEGENERATE, MAX_ITERS, NONFINITE (codes of ``fem_skin.raywalk``). There is no crease rule:
+a straight line crosses a concave fold and may revisit faces.
+
+Vertex and edge starts, and vertex hits mid-walk, leave at t = 0 through the edge the direction
+points across and rotate around the vertex by unfolding (clamp-and-nudge, reference §7): directions
+are measured in the start face, not by the normalised vertex angle of Polthier–Schmies.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from fem_skin.raywalk import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, EPS_BARY, EPS_DELTA,
+                              EPS_LEN, INSIDE, MAX_ITERS, NONFINITE, WalkResult, canonical_face_frame,
+                              cartesian_step_to_barycentric, chunk_count, clamp_renormalise, cross_edge,
+                              finite3, prepare_walk_inputs, vector_into_face_plane)
+
+
+@numba.njit(cache=True)
+def _rotate_across_edge(u, e, n_from, frame):
+    """Carry the tangent u of the face with normal n_from onto the face of ``frame`` about the unit
+    shared edge e: u = a e + b (e x n_from) -> a e + b (e x n_to) (both faces consistently oriented)."""
+    nx = frame[1] * frame[5] - frame[2] * frame[4]
+    ny = frame[2] * frame[3] - frame[0] * frame[5]
+    nz = frame[0] * frame[4] - frame[1] * frame[3]
+    mx = e[1] * n_from[2] - e[2] * n_from[1]
+    my = e[2] * n_from[0] - e[0] * n_from[2]
+    mz = e[0] * n_from[1] - e[1] * n_from[0]
+    a = u[0] * e[0] + u[1] * e[1] + u[2] * e[2]
+    b = u[0] * mx + u[1] * my + u[2] * mz
+    u[0] = a * e[0] + b * (e[1] * nz - e[2] * ny)
+    u[1] = a * e[1] + b * (e[2] * nx - e[0] * nz)
+    u[2] = a * e[2] + b * (e[0] * ny - e[1] * nx)
+    n_from[0], n_from[1], n_from[2] = nx, ny, nz
+
+
+@numba.njit(cache=True)
+def trace_one(X, faces, neighbors, f, beta, d, max_faces, frame, delta, u, e, n_prev):
+    """Trace one anchor in place (beta is modified). Returns (face, stop, faces_crossed, length).
+    u, e, n_prev: work arrays (3,): the unit 3D direction in the current face, the last crossed
+    edge and the normal of the face it was crossed from."""
+    if not canonical_face_frame(X, faces, f, frame):
+        return f, DEGENERATE, 0, 0.0
+    s0, s1 = vector_into_face_plane(frame, d)
+    L = np.sqrt(s0 * s0 + s1 * s1)
+    if not (L > EPS_LEN * frame[6]):
+        return f, INSIDE, 0, 0.0
+    for k in range(3):
+        u[k] = (s0 * frame[k] + s1 * frame[3 + k]) / L
+    ein = -1
+    crossed = 0
+    length = 0.0
+    while True:
+        if crossed > 0:
+            if not canonical_face_frame(X, faces, f, frame):
+                return f, DEGENERATE, crossed, length
+            _rotate_across_edge(u, e, n_prev, frame)
+        p0, p1 = vector_into_face_plane(frame, u)
+        pn = np.sqrt(p0 * p0 + p1 * p1)
+        s0, s1 = L * p0 / pn, L * p1 / pn
+        cartesian_step_to_barycentric(frame, s0, s1, delta)
+        scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
+        for i in range(3):
+            if abs(delta[i]) < EPS_DELTA * scale:
+                delta[i] = 0.0
+        if ein >= 0 and delta[ein] < 0.0:  # grazing: the unfolded line enters this face, never leaves back
+            delta[ein] = 0.0
+        inside = True
+        for i in range(3):
+            if beta[i] + delta[i] < -EPS_BARY:
+                inside = False
+        if inside:
+            for i in range(3):
+                beta[i] += delta[i]
+            clamp_renormalise(beta)
+            return f, INSIDE, crossed, length + L
+        istar = -1
+        t = np.inf
+        for i in range(3):
+            if i != ein and delta[i] < 0.0:
+                ti = -beta[i] / delta[i]
+                if ti < t:
+                    t, istar = ti, i
+        if istar < 0:
+            clamp_renormalise(beta)
+            return f, INSIDE, crossed, length
+        t = min(max(t, 0.0), 1.0)
+        for i in range(3):
+            beta[i] += t * delta[i]
+        beta[istar] = 0.0
+        clamp_renormalise(beta)
+        length += t * L
+        L -= t * L
+        g = neighbors[f, istar]
+        if g < 0:
+            return f, BOUNDARY, crossed, length
+        va, vb = faces[f, (istar + 1) % 3], faces[f, (istar + 2) % 3]
+        el = 0.0
+        for k in range(3):
+            e[k] = X[vb, k] - X[va, k]
+            el += e[k] * e[k]
+        el = np.sqrt(el)
+        for k in range(3):
+            e[k] /= el
+        n_prev[0] = frame[1] * frame[5] - frame[2] * frame[4]
+        n_prev[1] = frame[2] * frame[3] - frame[0] * frame[5]
+        n_prev[2] = frame[0] * frame[4] - frame[1] * frame[3]
+        ein = cross_edge(faces, f, g, istar, beta)
+        if ein < 0:
+            return f, BOUNDARY, crossed, length
+        f = g
+        crossed += 1
+        if crossed >= max_faces:
+            return f, MAX_ITERS, crossed, length
+
+
+@numba.njit(cache=True, parallel=True)
+def _trace_all(X, faces, neighbors, start_face, start_bary, disp, max_faces, n_chunks,
+               out_face, out_bary, out_stop, out_crossed, out_length):
+    n = start_face.shape[0]
+    per = (n + n_chunks - 1) // n_chunks
+    for c in numba.prange(n_chunks):
+        frame = np.empty(9)
+        delta = np.empty(3)
+        beta = np.empty(3)
+        u = np.empty(3)
+        e = np.empty(3)
+        n_prev = np.empty(3)
+        for a in range(c * per, min(n, (c + 1) * per)):
+            for i in range(3):
+                beta[i] = start_bary[a, i]
+            if not (finite3(beta) and finite3(disp[a])):
+                f, stop, crossed, length = start_face[a], NONFINITE, 0, 0.0
+            else:
+                clamp_renormalise(beta)
+                f, stop, crossed, length = trace_one(X, faces, neighbors, start_face[a], beta, disp[a],
+                                                     max_faces, frame, delta, u, e, n_prev)
+            out_face[a] = f
+            out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
+            out_stop[a] = stop
+            out_crossed[a] = crossed
+            out_length[a] = length
+
+
+def trace(X, faces, neighbors, start_face, start_bary, displacement, *,
+          max_faces: int | None = None) -> WalkResult:
+    """Trace every anchor (start_face[a], start_bary[a]) along the straight line given by the
+    displacement[a] projected into its start face (same arguments as ``fem_skin.raywalk.walk``)."""
+    X, faces, neighbors, start_face, start_bary, disp = prepare_walk_inputs(
+        X, faces, neighbors, start_face, start_bary, displacement)
+    if max_faces is None:
+        max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
+    n = len(start_face)
+    res = WalkResult(np.empty(n, np.int64), np.empty((n, 3)), np.empty(n, np.int8), np.empty(n, np.int64),
+                     np.empty(n))
+    if n:
+        _trace_all(X, faces, neighbors, start_face, start_bary, disp, int(max_faces), chunk_count(n),
+                   res.face, res.bary, res.stop, res.faces_crossed, res.length)
+    return res
