@@ -351,7 +351,10 @@ class Problem:
             return
         forces = np.broadcast_to(forces.reshape(n, -1, 3), (n, m, 3))
         rows = (3 * dofs[:, :, None] + np.arange(3)).ravel()
-        vals = forces.ravel() * ~self.bc_mask.ravel()[rows]
+        vals = forces.ravel()
+        fixed = self.bc_mask.ravel()[rows]
+        if fixed.any():
+            vals = vals * ~fixed
         flat = b.reshape(-1)                 # a view: b is the contiguous local residual
         flat += np.bincount(rows, weights=vals, minlength=flat.size)
 
@@ -373,10 +376,14 @@ class Problem:
         n, m = dofs.shape
         if n == 0:
             return
-        free = (~self.bc_mask[dofs]).reshape(n, 3 * m).astype(float)
-        K = np.asarray(K).reshape(n, 3 * m, 3 * m) * free[:, :, None] * free[:, None, :]
+        K = np.asarray(K).reshape(n, 3 * m, 3 * m)
+        fixed = self.bc_mask[dofs].reshape(n, 3 * m)
+        if fixed.any():
+            free = (~fixed).astype(float)
+            K = K * free[:, :, None] * free[:, None, :]
         idx = np.ascontiguousarray(dofs, dtype=np.int32)
-        A.setValuesBlockedLocalRCV(idx, idx, K.reshape(n, -1), addv=PETSc.InsertMode.ADD_VALUES)
+        A.setValuesBlockedLocalRCV(idx, idx, np.ascontiguousarray(K).reshape(n, -1),
+                                   addv=PETSc.InsertMode.ADD_VALUES)
 
     def nonfinite_cells(self) -> np.ndarray:
         """Input indices of owned cells whose energy density is not finite (for error messages)."""

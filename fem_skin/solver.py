@@ -35,10 +35,11 @@ fractions are combined with min, then MIN across ranks, before the first energy 
 fraction ≤ 0 stops the solve (DIVERGED_FILTER).
 
 **Convergence** needs a feasible state and ‖R_free‖ ≤ max(rtol·R_ref, atol·f_scale), R_free the
-residual on unconstrained dofs, R_ref its norm at the start or, if the start was infeasible, at
-the first feasible iterate (the load the step actually applies), f_scale the mean tangent
-diagonal times the mean element size (a typical nodal force): tolerances do not depend on the
-units of E. Or a relative step below stol.
+residual on unconstrained dofs, R_ref its largest norm while the boundary increment is being
+applied (at the start it includes the lifting J_fb·(g − x_b): the load of this solve in force
+units), f_scale = min(1, mean tangent diagonal × mean element size), a typical nodal force: a
+stiffness scale as small as E = 1e-300 cannot pass for convergence. Or a relative step below
+stol.
 
 **Linear solver** ``"auto"`` (default) picks by problem (see ``choose_linear_solver``); the
 choice and its reason are in ``SolveStats``. The matrix keeps its sparsity, so PETSc reuses the
@@ -345,7 +346,10 @@ class Solver:
 
     def _converged(self, r_free: float, r_ref: float) -> bool:
         opts = self.options
-        return r_free <= opts.rtol * r_ref or r_free <= opts.atol * self._nodal_force_scale()
+        # atol is absolute for problems whose typical nodal force is 1 or more, and shrinks with
+        # it below (an absolute 1e-10 would accept the start state of an E = 1e-300 body).
+        return r_free <= opts.rtol * r_ref or \
+            r_free <= opts.atol * min(1.0, self._nodal_force_scale())
 
     def _forcing(self, residuals: list, r_ref: float) -> float:
         """Relative tolerance of an iterative linear solve (Eisenstat & Walker 1996, choice 2):

@@ -45,8 +45,16 @@ class SpringState:
 
 def spring_matrices(normal: np.ndarray, k_normal: np.ndarray, k_tangent: np.ndarray) -> np.ndarray:
     """K = k_n n nᵀ + k_t (I − n nᵀ), (n, 3, 3)."""
-    nn = normal[:, :, None] * normal[:, None, :]
-    return k_normal[:, None, None] * nn + k_tangent[:, None, None] * (np.eye(3) - nn)
+    K = (k_normal - k_tangent)[:, None, None] * normal[:, :, None] * normal[:, None, :]
+    K[:, [0, 1, 2], [0, 1, 2]] += k_tangent[:, None]
+    return K
+
+
+def spring_forces(state: SpringState, delta: np.ndarray, rows=slice(None)) -> np.ndarray:
+    """K δ = k_t δ + (k_n − k_t)(n·δ) n for the anchors `rows`, without forming K."""
+    n, kn, kt = state.normal[rows], state.k_normal[rows], state.k_tangent[rows]
+    dn = np.einsum("ij,ij->i", n, delta)
+    return kt[:, None] * delta + ((kn - kt) * dn)[:, None] * n
 
 
 class ProjectionSprings:
@@ -64,6 +72,12 @@ class ProjectionSprings:
         self.vertex_owned = self.vertex_blocks < mesh.num_dofs_owned
         self.face_owned = (None if face_cells is None
                            else self.face_cells < mesh.num_cells_owned)
+        # The stencils this rank adds (each spring once in total), as index arrays built once.
+        self._v_rows = np.flatnonzero(self.vertex_owned)
+        self._v_stencils = self.vertex_blocks[self._v_rows, None]
+        if face_cells is not None:
+            self._f_rows = np.flatnonzero(self.face_owned)
+            self._f_stencils = np.ascontiguousarray(self.face_dofs[self._f_rows])
         self.vertex_state: SpringState | None = None
         self.face_state: SpringState | None = None
 
@@ -105,40 +119,32 @@ class ProjectionSprings:
         return self._anchor_energies(self.vertex_state, dv), ef
 
     def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
-        dv, df = self.offsets(u)
-        sv = self.vertex_state
-        Kv = spring_matrices(sv.normal, sv.k_normal, sv.k_tangent)
-        # add_residual_blocks keeps owned, unconstrained rows (each vertex anchor once).
-        problem.add_residual_blocks(b, self.vertex_blocks, np.einsum("nij,nj->ni", Kv, dv))
-        if df is None:
-            return
-        sf = self.face_state
-        keep = self.face_owned
-        Kf = spring_matrices(sf.normal[keep], sf.k_normal[keep], sf.k_tangent[keep])
-        force = np.einsum("nij,nj->ni", Kf, df[keep]) / 3.0              # ∂x_a/∂x_i = I/3
-        dofs = self.face_dofs[keep]
-        vals = np.repeat(force[:, None, :], 3, axis=1) * ~problem.bc_mask[dofs]
-        # Owned cells may have ghost vertices: their rows are summed onto the owner by the
-        # residual's reverse scatter, so the face anchor is still counted exactly once.
-        np.add.at(b, dofs.ravel(), vals.reshape(-1, 3))
-
-    def add_jacobian(self, problem, u: np.ndarray, A: PETSc.Mat) -> None:
-        sv = self.vertex_state
-        problem.add_jacobian_blocks(A, self.vertex_blocks,
-                                    spring_matrices(sv.normal, sv.k_normal, sv.k_tangent))
+        """K δ on each anchored vertex; K δ / 3 on each vertex of an anchored face (∂x_a/∂x_i =
+        I/3). Owned anchors only; face anchors of owned cells reach ghost rows, which the
+        residual's reverse scatter sums onto their owners."""
+        rv = self._v_rows
+        dv = self.mesh.X[self._v_stencils[:, 0]] + u[self._v_stencils[:, 0]] - self.vertex_state.point[rv]
+        problem.add_stencil_forces(b, self._v_stencils, spring_forces(self.vertex_state, dv, rv))
         if self.face_dofs is None:
             return
-        sf = self.face_state
-        keep = self.face_owned
-        Kf = spring_matrices(sf.normal[keep], sf.k_normal[keep], sf.k_tangent[keep]) / 9.0
-        dofs = self.face_dofs[keep]
-        add_jacobian_stencil(problem, A, dofs, Kf)
+        rf, d = self._f_rows, self._f_stencils
+        df = (self.mesh.X[d] + u[d]).mean(axis=1) - self.face_state.point[rf]
+        problem.add_stencil_forces(b, d, spring_forces(self.face_state, df, rf) / 3.0)
+
+    def add_jacobian(self, problem, u: np.ndarray, A: PETSc.Mat) -> None:
+        sv, rv = self.vertex_state, self._v_rows
+        problem.add_element_matrices(A, self._v_stencils,
+                                     spring_matrices(sv.normal[rv], sv.k_normal[rv], sv.k_tangent[rv]))
+        if self.face_dofs is None:
+            return
+        sf, rf = self.face_state, self._f_rows
+        Kf = spring_matrices(sf.normal[rf], sf.k_normal[rf], sf.k_tangent[rf]) / 9.0
+        add_jacobian_stencil(problem, A, self._f_stencils, Kf)
 
 
 def add_jacobian_stencil(problem, A: PETSc.Mat, dofs: np.ndarray, K: np.ndarray) -> None:
     """A[d_i, d_j] += K (n, 3, 3) for all pairs i, j of each stencil's blocks ``dofs`` (n, m):
     the Hessian of a spring on the mean of m points (every block of the stencil gets K)."""
     n, m = dofs.shape
-    E = np.zeros((n, m, 3, m, 3))
-    E[:] = K[:, None, :, None, :]
+    E = np.broadcast_to(K[:, None, :, None, :], (n, m, 3, m, 3))
     problem.add_element_matrices(A, dofs, E.reshape(n, 3 * m, 3 * m))
