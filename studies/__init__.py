@@ -4,9 +4,10 @@
 study are spread over the ranks (each case is solved on MPI.COMM_SELF) and rank 0 writes the
 CSV, plots and renders.
 """
-from studies import contraction, fiber_fields, layering
+from studies import anchors, contraction, fiber_fields, layering
 
 STUDIES = {
+    "anchors": anchors.run,
     "contraction": contraction.run,
     "fiber_fields": fiber_fields.run,
     "layering": layering.run,

@@ -1,0 +1,297 @@
+"""Anchor-update study: which update (``raywalk``, ``transport``, ``projection``) tracks the skin best,
+and at what cost (issue 9 §3; skin-sliding reference §10–§11).
+
+Part 1, synthetic scenes with known leaves: a folded sheet (opening 120° down to 2°), an over-closed
+self-intersecting fold, a bent tube whose inner side folds through itself, a hairpin with a gap
+narrower than the skin offset, and two interpenetrating sheets. Each anchor starts on its correct
+leaf; its skin point is the anchor point moved tangentially (staying on that leaf) and lifted by an
+offset along the face normal. The oracle is the closest point of the skin point *on the correct
+leaf only*; per method we measure the distance of the new anchor to it (in mean edges h), wrong-leaf
+anchors, jumps (3D anchor move > tangential drive + 2 h, reference §11), NaN and stop flags, and µs
+per anchor (best of three calls).
+
+Part 2, full runs: the raccoon scene (``scenes/raccoon.toml``, first ``RACCOON_FRAMES`` frames,
+covering the first hip-bend peak) and a fast, coarse limb (10 edge lengths and 6° of yaw per frame),
+per method: frames completed, Newton iterations, max_jump.
+
+Writes anchors.csv (part 1), runs.csv (part 2), anchors.json, anchors.png and summary.md.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_skin.closest_point import ClosestPointIndex
+from fem_skin.raywalk import STOP_NAMES
+from fem_skin.sliding.updaters import make_updater
+from fem_skin.surface import anchor_points, face_neighbors, mean_edge_length, unit_face_normals
+from meshes import procedural as P
+from studies.common import run_cases, write_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+METHODS = ("raywalk", "transport", "projection")
+N_ANCHORS = 3000
+RACCOON_FRAMES = 12
+FAST_LIMB = {"n_triangles": 4000, "nframes": 24, "bend_deg": 150.0, "kicks": 2, "speed": 10.0,
+             "spin_deg": 6.0}
+FAST_LIMB_FRAMES = 24
+
+
+# -- synthetic scenes: (X, faces, face labels, start faces, start barys, skin points, correct leaf) ---------
+
+def _strip_from_profile(profile: np.ndarray, labels_of_segment: np.ndarray, n_y: int, width: float = 1.0):
+    """Extrude a polyline (x, z) along y in [0, width]: vertices, faces, per-face label."""
+    m = len(profile)
+    faces = P.grid_faces(m - 1, n_y)
+    i = np.repeat(np.arange(m), n_y + 1)
+    y = np.tile(np.linspace(0.0, width, n_y + 1), m)
+    X = np.column_stack([profile[i, 0], y, profile[i, 1]])
+    cell_i = faces.min(axis=1) // (n_y + 1)
+    return X, faces, labels_of_segment[cell_i]
+
+
+def hairpin(gap: float, n: int = 60):
+    """Sheet A (z = 0, x in [-1, 0]), a U-bend of diameter ``gap``, sheet B (z = gap) back to x = -1.
+    Labels: 0 sheet A, 1 bend, 2 sheet B. Normals of A point into the gap (+z)."""
+    xa = np.linspace(-1.0, 0.0, n + 1)
+    ang = np.linspace(-np.pi / 2, np.pi / 2, 13)[1:-1]
+    bend = np.column_stack([0.5 * gap * np.cos(ang), 0.5 * gap + 0.5 * gap * np.sin(ang)])
+    prof = np.concatenate([np.column_stack([xa, 0 * xa]), bend, np.column_stack([xa[::-1], gap + 0 * xa])])
+    seg = np.concatenate([np.zeros(n), np.ones(len(bend) + 1), np.full(n, 2)]).astype(int)
+    X, F, lab = _strip_from_profile(prof, seg, n_y=n // 2)
+    return X, F, lab
+
+
+def two_sheets(n: int = 40):
+    """Sheet A (z = 0 on [-1, 1]²) and a separate sheet B tilted 25° through it along x = 0.1."""
+    X0, F0 = _grid_sheet(n)
+    tilt = np.radians(25.0)
+    XB = np.column_stack([0.1 + X0[:, 0] * np.cos(tilt), X0[:, 1], X0[:, 0] * np.sin(tilt)])
+    X = np.concatenate([X0, XB])
+    F = np.concatenate([F0, F0 + len(X0)])
+    return X, F, np.repeat([0, 1], len(F0))
+
+
+def _grid_sheet(n):
+    x = np.linspace(-1.0, 1.0, n + 1)
+    Xg, Yg = np.meshgrid(x, x, indexing="ij")
+    return np.column_stack([Xg.ravel(), Yg.ravel(), 0 * Xg.ravel()]), P.grid_faces(n, n)
+
+
+def scene_anchors(X, F, labels, leaf, rng, region, drive_h, offset_h):
+    """N_ANCHORS anchors on faces of ``leaf`` whose centroid satisfies ``region``; skin point =
+    anchor point + a tangential drive of up to drive_h·h + offset_h·h along the face normal (the
+    regions keep the drive on the leaf)."""
+    h = mean_edge_length(X, F)
+    cand = np.flatnonzero((labels == leaf) & region(X[F].mean(axis=1)))
+    f0 = rng.choice(cand, N_ANCHORS)
+    b0 = rng.dirichlet([2, 2, 2], N_ANCHORS)
+    p = anchor_points(X, F, f0, b0)
+    nrm = unit_face_normals(X, F)[f0]
+    t = rng.normal(size=p.shape)
+    t -= np.einsum("ij,ij->i", t, nrm)[:, None] * nrm
+    t *= (rng.uniform(0.0, drive_h, N_ANCHORS) * h / np.linalg.norm(t, axis=1))[:, None]
+    x = p + t + offset_h * h * nrm
+    return f0, b0, p, x
+
+
+def synthetic_scenes(rng):
+    out = {}
+    for theta in (120.0, 60.0, 30.0, 10.0, 2.0):
+        s = P.folded_sheet(n=30, angles=[theta])
+        X, F = s.frames[0], s.faces
+        # leaf 0 near the hinge, where the wedge is narrowest (flat distance 0.1-0.3 from it), away
+        # from the sheet's open edges
+        flat = s.info["rest_uv"][F].mean(axis=1)
+        out[f"fold_{theta:g}deg"] = (X, F, s.labels, 0, _rest_region(flat[:, 0], -0.3, -0.1, flat[:, 1]),
+                                     1.5, 0.5)
+    Xo, Fo, lo = over_closed_fold()
+    out["overclosed_fold"] = (Xo, Fo, lo, 0, lambda c: (c[:, 0] > -0.32) & (c[:, 0] < -0.18)
+                              & (c[:, 1] > 0.15) & (c[:, 1] < 0.85), 1.0, 1.0)
+    t = P.bent_tube(radius=0.25, bend_radius=0.15, angles=[150.0], n_around=48, n_along=120)
+    rest_x = t.info["rest"][t.faces].mean(axis=1)[:, 0]
+    out["bent_tube_150deg"] = (t.frames[0], t.faces, t.labels, 0,
+                               _rest_region(rest_x, -0.5, -0.25), 1.5, 0.5)
+    Xh, Fh, lh = hairpin(gap=0.04)
+    out["hairpin_gap"] = (Xh, Fh, lh, 0, lambda c: (c[:, 0] > -0.5) & (c[:, 0] < -0.05) & (np.abs(c[:, 1] - 0.5) < 0.35), 1.0, 0.7 * 0.04 / mean_edge_length(Xh, Fh))
+    Xs, Fs, ls = two_sheets()
+    out["two_sheets"] = (Xs, Fs, ls, 0, lambda c: (np.abs(c[:, 0] - 0.1) < 0.3) & (np.abs(c[:, 1]) < 0.8), 1.5, 0.5)
+    return out
+
+
+def _rest_region(rest_x, lo, hi, rest_y=None):
+    mask = (rest_x > lo) & (rest_x < hi)
+    if rest_y is not None:
+        mask &= (rest_y > 0.15) & (rest_y < 0.85)
+    return lambda c: mask
+
+
+def over_closed_fold(k: int = 6):
+    """A connected strip whose profile folds back through itself (skin-sliding reference §10.2 item 2):
+    leaf A (-1,0)->(0,0), connector ->(0.3,0.3), leaf B ->(-0.8,-0.3), crossing leaf A at x = -0.25.
+    Labels: 0 leaf A, 1 connector, 2 leaf B; leaf A's normal is +z."""
+    corners = np.array([[-1.0, 0.0], [0.0, 0.0], [0.3, 0.3], [-0.8, -0.3]])
+    prof, seg = [corners[:1]], []
+    for i, m in enumerate((7 * k, 3 * k, 9 * k)):
+        u = np.arange(1, m + 1)[:, None] / m
+        prof.append(corners[i] + (corners[i + 1] - corners[i]) * u)
+        seg += [i] * m
+    return _strip_from_profile(np.concatenate(prof), np.array(seg), n_y=5 * k)
+
+
+def measure_scene(name, spec) -> dict:
+    X, F, labels, leaf, region, drive_h, offset_h = spec["scene"]
+    rng = np.random.default_rng(spec["seed"])
+    N, _ = face_neighbors(F)
+    h = mean_edge_length(X, F)
+    f0, b0, p, x = scene_anchors(X, F, labels, leaf, rng, region, drive_h, offset_h)
+    leaf_faces = np.flatnonzero(labels == leaf)
+    q = ClosestPointIndex(X, F[leaf_faces]).query(x)
+    oracle = anchor_points(X, F[leaf_faces], q.face, q.bary)
+    drive = np.linalg.norm(x - p - np.einsum("ij,ij->i", x - p, unit_face_normals(X, F)[f0])[:, None]
+                           * unit_face_normals(X, F)[f0], axis=1)
+    rows = []
+    for m in METHODS:
+        upd = make_updater(m, F, N, len(X), {})
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            r = upd.update(X, f0, b0, p, x)
+            best = min(best, time.perf_counter() - t0)
+        ok = np.isfinite(r.bary).all(axis=1)
+        end = anchor_points(X, F, r.face, np.where(ok[:, None], r.bary, b0))
+        err = np.linalg.norm(end - oracle, axis=1) / h
+        moved = np.linalg.norm(end - p, axis=1)
+        stops = ({STOP_NAMES[c]: int(np.count_nonzero(r.stop == c)) for c in STOP_NAMES}
+                 if r.stop is not None else {})
+        rows.append({"scene": name, "method": m, "anchors": N_ANCHORS, "h": h,
+                     "oracle_err_median_h": float(np.median(err)), "oracle_err_p95_h": float(np.percentile(err, 95)),
+                     "oracle_err_max_h": float(err.max()),
+                     "wrong_leaf": int(np.count_nonzero(labels[r.face] != leaf)),
+                     "jumps": int(np.count_nonzero(moved > drive + 2 * h)),
+                     "nan": int(np.count_nonzero(~ok)) + stops.get("NONFINITE", 0),
+                     "crease": stops.get("CREASE", 0), "boundary": stops.get("BOUNDARY", 0),
+                     "degenerate": stops.get("DEGENERATE", 0), "max_iters": stops.get("MAX_ITERS", 0),
+                     "us_per_anchor": 1e6 * best / N_ANCHORS})
+    return {"rows": rows}
+
+
+# -- full runs ----------------------------------------------------------------------------------------------
+
+def run_simulation(name, spec) -> dict:
+    from fem_skin.scene import load_scene
+    from fem_skin.simulation import Simulation
+    from fem_skin.solver import SolverError
+    over = {"effects": {"skin": {"anchor_update": spec["method"]}}, "time": {"frames": spec["frames"]},
+            "output": {"xdmf": False, "png_frames": []}}
+    if spec.get("params"):
+        over["mesh"] = {"params": spec["params"]}
+    sim = Simulation(load_scene(spec["scene"], over), MPI.COMM_SELF)
+    failure = None
+    try:
+        sim.run(spec["out"], progress=False)
+    except SolverError as e:
+        failure = f"frame {e.step}: {e.reason}"
+    recs = sim.stats
+    newton = [r["newton_iterations"] for r in recs]
+    return {"row": {"run": spec["label"], "method": spec["method"], "frames_requested": spec["frames"],
+                    "frames_completed": len(recs), "failure": failure or "",
+                    "newton_mean": float(np.mean(newton)) if newton else float("nan"),
+                    "newton_max": int(max(newton)) if newton else 0,
+                    "max_jump_h": float(max((r["anchors"]["max_jump"] for r in recs), default=0.0)),
+                    "wrong_segment_max": int(max((r["anchors"]["wrong_segment"] for r in recs), default=0)),
+                    "anchor_update_ms": 1e3 * float(np.mean([r["time"]["anchor_update"] for r in recs]))
+                    if recs else float("nan")}}
+
+
+# -- outputs ------------------------------------------------------------------------------------------------
+
+def _plot(path: Path, rows):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), dpi=100)
+    w = 0.27
+    colors = {"raywalk": "tab:blue", "transport": "tab:green", "projection": "tab:red"}
+    for k, m in enumerate(METHODS):
+        mine = {r["scene"]: r for r in rows if r["method"] == m}
+        xs = np.arange(len(scenes)) + (k - 1) * w
+        axes[0].bar(xs, [mine[s]["oracle_err_p95_h"] for s in scenes], w, color=colors[m], label=m)
+        axes[1].bar(xs, [100 * mine[s]["wrong_leaf"] / mine[s]["anchors"] for s in scenes], w, color=colors[m])
+        axes[2].bar(xs, [mine[s]["us_per_anchor"] for s in scenes], w, color=colors[m])
+    for ax, lab in zip(axes, ["distance to the correct-leaf closest point, 95th pct [h]",
+                              "anchors on a wrong leaf [%]", "time per anchor [µs]"]):
+        ax.set_xticks(np.arange(len(scenes)))
+        ax.set_xticklabels(scenes, rotation=40, ha="right", fontsize=8)
+        ax.set_ylabel(lab, fontsize=9)
+    axes[0].set_yscale("log")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _table(rows, keys) -> list[str]:
+    out = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        out.append("| " + " | ".join(f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + " |")
+    return out
+
+
+def _conclusions(rows, runs) -> list[str]:
+    by = lambda m: [r for r in rows if r["method"] == m]  # noqa: E731
+    lines = []
+    for m in METHODS:
+        wl = sum(r["wrong_leaf"] for r in by(m))
+        worst = max(by(m), key=lambda r: r["oracle_err_p95_h"])
+        lines.append(f"- {m}: {wl} wrong-leaf anchors over all scenes; worst 95th-percentile oracle distance "
+                     f"{worst['oracle_err_p95_h']:.3g} h ({worst['scene']}); "
+                     f"{np.median([r['us_per_anchor'] for r in by(m)]):.2f} µs per anchor (median).")
+    for r in runs:
+        lines.append(f"- {r['run']} / {r['method']}: {r['frames_completed']}/{r['frames_requested']} frames"
+                     + (f" ({r['failure']})" if r["failure"] else "") + f", Newton mean {r['newton_mean']:.1f}, "
+                     f"max_jump {r['max_jump_h']:.2f} h, wrong-segment anchors (max per frame) {r['wrong_segment_max']}.")
+    return lines
+
+
+def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD):
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    scenes = synthetic_scenes(rng)
+    cases = {f"synthetic:{n}": {"scene": s, "seed": i} for i, (n, s) in enumerate(scenes.items())}
+    fast_scene = ROOT / "scenes" / "raccoon.toml"
+    for m in METHODS:
+        cases[f"raccoon:{m}"] = {"scene": fast_scene, "method": m, "frames": RACCOON_FRAMES, "label": "raccoon",
+                                 "out": out / "runs" / f"raccoon_{m}"}
+        cases[f"fast_limb:{m}"] = {"scene": fast_scene, "method": m, "frames": FAST_LIMB_FRAMES,
+                                   "params": FAST_LIMB, "label": "fast_limb", "out": out / "runs" / f"fast_limb_{m}"}
+    t0 = time.perf_counter()
+    res = run_cases(cases, lambda n, s: measure_scene(n.split(":")[1], s) if n.startswith("synthetic")
+                    else run_simulation(n, s), comm)
+    if comm.rank != 0:
+        return None
+    rows = [r for k, v in res.items() if k.startswith("synthetic") for r in v["rows"]]
+    runs = [v["row"] for k, v in res.items() if not k.startswith("synthetic")]
+    write_csv(out / "anchors.csv", rows)
+    write_csv(out / "runs.csv", runs)
+    (out / "anchors.json").write_text(json.dumps({"synthetic": rows, "runs": runs,
+                                                  "wall_s": time.perf_counter() - t0}, indent=1))
+    _plot(out / "anchors.png", rows)
+    keys = ["scene", "method", "oracle_err_median_h", "oracle_err_p95_h", "oracle_err_max_h", "wrong_leaf",
+            "jumps", "nan", "crease", "boundary", "us_per_anchor"]
+    md = ["# Anchor updates: raywalk vs transport vs projection", "",
+          f"{N_ANCHORS} anchors per synthetic scene; distances in mean edge lengths h of each scene. "
+          f"Wall time {time.perf_counter() - t0:.0f} s on {comm.size} rank(s).", ""]
+    md += _table(rows, keys) + [""]
+    md += _table(runs, ["run", "method", "frames_requested", "frames_completed", "failure", "newton_mean",
+                        "newton_max", "max_jump_h", "wrong_segment_max", "anchor_update_ms"])
+    md += ["", "## What the numbers say", ""] + _conclusions(rows, runs) + ["", "![anchors](anchors.png)", ""]
+    (out / "summary.md").write_text("\n".join(md) + "\n")
+    print(f"wrote {out}/summary.md, anchors.csv, runs.csv, anchors.json, anchors.png")
+    return rows, runs
