@@ -72,7 +72,7 @@ def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, fram
                "mean_edge": skin.h,
                "skin_triangles": int(len(sim.mesh.data.cells)) if comm.rank == 0 else None}
     return {"frames": sim.stats, "failure": failure, "positions": kept, "summary": summary,
-            "faces": sim.mesh.data.cells if comm.rank == 0 else None}
+            "faces": sim.mesh.data.cells if comm.rank == 0 else None, "kinematic_faces": skin.faces}
 
 
 def run_demo(out_dir="out/demo", scene=DEMO_SCENE, frames: int | None = None, comm=MPI.COMM_WORLD,
@@ -121,33 +121,62 @@ def summarise(run) -> dict:
             "min_phi": float(_series([r["skin"] for r in recs], "min_phi").min())}
 
 
+COLORS = {"raywalk": "tab:blue", "transport": "tab:green", "projection": "tab:red"}
+# Offsets of the skin from the kinematic surface are drawn on one fixed scale for every render.
+OFFSET_CMAP = "magma_r"
+
+
 def _plots(out: Path, runs):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), dpi=100)
-    panels = [("max_jump_rest", "anchors", "largest anchor jump (rest-surface, mean edges)"),
-              ("wrong_segment", "anchors", "anchors on the wrong body segment"),
-              ("max_normal_offset", "skin", "max |normal offset| (mean edges)"),
-              ("newton_iterations", None, "Newton iterations per frame")]
-    colors = {"raywalk": "tab:blue", "projection": "tab:red"}
-    for ax, (key, grp, title) in zip(axes.ravel(), panels):
+    panels = [("max_jump_rest", "anchors", "largest anchor jump on the rest surface", "jump [h]"),
+              ("wrong_segment", "anchors", "anchors on the wrong body segment (> 3 h past the seam)",
+               "anchors"),
+              ("max_normal_offset", "skin", "largest |normal offset| of the skin", "offset [h]"),
+              ("newton_iterations", None, "Newton iterations per frame", "iterations")]
+    for ax, (key, grp, title, ylabel) in zip(axes.ravel(), panels):
+        top = 0.0
         for m, run in runs.items():
             recs = run["frames"]
             if not recs:
                 continue
-            y = [r[grp][key] if grp else r[key] for r in recs]
-            ax.plot([r["frame"] for r in recs], y, "-o", ms=2.5, color=colors[m], label=m)
+            y = np.array([r[grp][key] if grp else r[key] for r in recs], float)
+            top = max(top, float(np.nanmax(y)))
+            ax.plot([r["frame"] for r in recs], y, "-o", ms=2.5, color=COLORS.get(m), label=m)
             if run["failure"]:
-                ax.axvline(run["failure"]["frame"], color=colors[m], ls="--", lw=1)
+                ax.axvline(run["failure"]["frame"], color=COLORS.get(m), ls="--", lw=1,
+                           label=f"{m} collapsed")
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("frame")
+        ax.set_ylabel(ylabel)
         if key in ("max_jump_rest", "max_normal_offset"):
+            # symlog: linear below one edge, logarithmic above; non-negative data, plain tick labels
             ax.set_yscale("symlog", linthresh=1.0)
+            ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        # every curve inside the axes, the largest value included
+        ax.set_ylim(0.0, top * (1.6 if ax.get_yscale() == "symlog" else 1.1) + 1e-12)
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "anchor_metrics.png")
     plt.close(fig)
+
+
+def _surface_offsets(runs, frames) -> dict:
+    """Distance of each skin vertex to the kinematic surface (closest point), in mean edges h, per
+    (method, frame) that was kept."""
+    from fem_skin.closest_point import ClosestPointIndex
+    off = {}
+    for m, run in runs.items():
+        for f in frames:
+            v = run["positions"].get(f)
+            if v is not None:
+                skin, kin = v
+                d = ClosestPointIndex(kin, run["kinematic_faces"]).query(skin).distance
+                off[m, f] = d / run["summary"]["mean_edge"]
+    return off
 
 
 def _renders(out: Path, runs, frames):
@@ -155,36 +184,34 @@ def _renders(out: Path, runs, frames):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    offsets = _surface_offsets(runs, frames)
+    # one colour scale for both runs and every frame: 0 .. the largest 99th-percentile offset (>= 1 h)
+    vmax = max([1.0] + [float(np.percentile(v, 99)) for v in offsets.values()])
+    norm = plt.Normalize(0.0, vmax)
+    cmap = plt.get_cmap(OFFSET_CMAP)
     paths = []
     for f in frames:
         have = {m: run["positions"].get(f) for m, run in runs.items()}
         if not any(v is not None for v in have.values()):
             continue
-        fig = plt.figure(figsize=(11, 5), dpi=90)
-        for i, m in enumerate(METHODS):
-            ax = fig.add_subplot(1, 2, i + 1, projection="3d")
+        fig = plt.figure(figsize=(12, 5), dpi=90)
+        for i, m in enumerate(runs):
+            ax = fig.add_subplot(1, len(runs), i + 1, projection="3d")
             v = have.get(m)
             if v is None:
                 fail = runs[m]["failure"]
                 ax.set_title(f"{m}: collapsed at frame {fail['frame'] if fail else '?'}", fontsize=10)
                 ax.set_axis_off()
                 continue
-            skin, kin = v
+            skin, _ = v
             faces = runs[m]["faces"]
             tri = skin[faces]
             n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-            wrong = None
-            shade = 0.35 + 0.65 * np.abs(n @ np.array([0.3, -0.4, 0.86]))
-            fc = plt.cm.bone(0.25 + 0.6 * shade)
-            # colour by distance to the kinematic surface's rest-pose correspondence: skin far off
-            # its own kinematic point (torn off / through the body) shows red
-            off = np.linalg.norm(skin - kin, axis=1)[faces].mean(1) if len(kin) == len(skin) else None
-            if off is not None:
-                h = runs[m]["summary"]["mean_edge"]
-                bad = off > 2 * h
-                fc[bad] = plt.cm.Reds(0.5 + 0.5 * np.clip(off[bad] / (10 * h), 0, 1))
-                wrong = int(bad.sum())
+            shade = 0.55 + 0.45 * np.abs(n @ np.array([0.3, -0.4, 0.86]))
+            off = offsets[m, f][faces].mean(axis=1)
+            fc = cmap(norm(off))
+            fc[:, :3] *= shade[:, None]
             ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none"))
             lo, hi = skin.min(0), skin.max(0)
             c, r = (lo + hi) / 2, (hi - lo).max() / 2
@@ -193,9 +220,10 @@ def _renders(out: Path, runs, frames):
             ax.view_init(35, -70)
             ax.set_axis_off()
             rec = runs[m]["frames"][f]
-            ax.set_title(f"{m}, frame {f}: wrong-segment anchors {rec['anchors']['wrong_segment']}"
-                         + (f", faces >2h off {wrong}" if wrong is not None else ""), fontsize=9)
-        fig.tight_layout()
+            ax.set_title(f"{m}, frame {f}\nwrong-segment anchors {rec['anchors']['wrong_segment']}, "
+                         f"faces > 1 h off the surface {int(np.count_nonzero(off > 1.0))}", fontsize=9)
+        sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="skin distance to the kinematic surface [h]")
         p = out / f"side_by_side_frame{f:03d}.png"
         fig.savefig(p)
         plt.close(fig)
