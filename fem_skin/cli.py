@@ -162,6 +162,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from fem_skin.scene import SceneError
     from fem_skin.solver import SolverError
+    from fem_skin.simulation import Interrupted
+    # SIGTERM (kill, a batch system's time limit) ends a run like SIGINT: frames kept, failure
+    # recorded in stats.json, one line on stderr.
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         args.func(args)
     except (SceneError, SolverError, FileNotFoundError) as e:
@@ -170,6 +174,16 @@ def main(argv=None):
     except OSError as e:   # output folder gone, disk full … mid-run: one line, no traceback
         print(f"fem-skin: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("fem-skin: interrupted (SIGINT); completed frames are kept (--resume continues)",
+              file=sys.stderr)
+        return 130
+    except Interrupted as e:
+        print(f"fem-skin: interrupted ({e.signal_name}); completed frames are kept (--resume "
+              f"continues)", file=sys.stderr)
+        return 128 + signal.Signals[e.signal_name].value
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0
 
 
