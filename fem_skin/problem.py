@@ -101,6 +101,7 @@ class Problem:
         self.energy_scale = 0.0
         self.materials: list[Material] = []
         self._jacobian_forms: dict[bool, object] = {}
+        self._hessian_cache: dict[int, tuple] = {}
 
     # -- building ------------------------------------------------------------------------------
     def add_energy(self, name: str, energy: ufl.Form):
@@ -314,12 +315,31 @@ class Problem:
         if numpy_elastic:
             self.hessians.add_to(self, A, project=projected)
         t1 = time.perf_counter()
+        constant = [t for t in self.python_terms if getattr(t, "hessian_version", None) is not None]
         for term in self.python_terms:
-            term.add_jacobian(self, self.u_blocks, A)
+            if term not in constant:
+                term.add_jacobian(self, self.u_blocks, A)
         t2 = time.perf_counter()
         A.assemble()
-        self.timers.assembly += (t1 - t0) + (time.perf_counter() - t2)
-        self.timers.springs += t2 - t1
+        t3 = time.perf_counter()
+        for term in constant:
+            A.axpy(1.0, self._constant_hessian(term, A), structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        self.timers.assembly += (t1 - t0) + (t3 - t2)
+        self.timers.springs += (t2 - t1) + (time.perf_counter() - t3)
+
+    def _constant_hessian(self, term, A: PETSc.Mat) -> PETSc.Mat:
+        """The Hessian of a term whose Hessian does not depend on u (it declares
+        ``hessian_version``, changed whenever its parameters change), assembled once per
+        version into a matrix of A's sparsity and added with one axpy per Newton iteration."""
+        version, S = self._hessian_cache.get(id(term), (None, None))
+        if S is None or version != term.hessian_version:
+            if S is None:
+                S = A.duplicate(copy=False)
+            S.zeroEntries()
+            term.add_jacobian(self, self.u_blocks, S)
+            S.assemble()
+            self._hessian_cache[id(term)] = (term.hessian_version, S)
+        return S
 
     # The element-Hessian machinery, as tests and diagnostics reach it through the problem.
     @property

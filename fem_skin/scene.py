@@ -53,7 +53,7 @@ MATERIAL = Table(
 
 SOLVER = Table(required={}, optional={
     "method": choice("newtonls", "newtontr"), "line_search": choice("backtracking", "bt", "l2", "cp", "basic"),
-    "linear_solver": choice("mumps", "cg-gamg", "cg-hypre", "gmres-ilu"),
+    "linear_solver": choice("auto", "mumps", "mumps-cholesky", "cg-gamg", "cg-hypre", "gmres-ilu"),
     "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
     "max_iterations": number(1, integer=True),
     "projected_newton": choice(True, False, "adaptive"),

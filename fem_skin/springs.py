@@ -19,7 +19,8 @@ Two kinds of skin point:
 ``p``, ``n`` and the effective stiffnesses (painted maps × inversion relaxation) are set by the
 skin effect before each solve and held fixed during it: the spring normal is the kinematic face
 normal at the anchor at the start of the solve, so the energy the line search sees is exactly the
-one whose gradient and Hessian are assembled.
+one whose gradient and Hessian are assembled. Assign a new ``SpringState`` to change them (never
+edit one in place): the Hessian is cached per state (``hessian_version``).
 
 Parallel: every rank keeps the anchors of all its local vertices and cells (ghosts included, so
 relaxation and reference normals are available everywhere) but adds only the anchors of the
@@ -78,8 +79,28 @@ class ProjectionSprings:
         if face_cells is not None:
             self._f_rows = np.flatnonzero(self.face_owned)
             self._f_stencils = np.ascontiguousarray(self.face_dofs[self._f_rows])
-        self.vertex_state: SpringState | None = None
-        self.face_state: SpringState | None = None
+        self._vertex_state: SpringState | None = None
+        self._face_state: SpringState | None = None
+        # The Hessian is constant in u: Problem caches it per version (bumped by new states).
+        self.hessian_version = 0
+
+    @property
+    def vertex_state(self) -> SpringState | None:
+        return self._vertex_state
+
+    @vertex_state.setter
+    def vertex_state(self, state: SpringState):
+        self._vertex_state = state
+        self.hessian_version += 1
+
+    @property
+    def face_state(self) -> SpringState | None:
+        return self._face_state
+
+    @face_state.setter
+    def face_state(self, state: SpringState):
+        self._face_state = state
+        self.hessian_version += 1
 
     # -- skin points -----------------------------------------------------------------------------
     def vertex_points(self, u: np.ndarray) -> np.ndarray:
