@@ -193,6 +193,62 @@ def edge_direction_2d(frame, i):
 
 
 @numba.njit(cache=True)
+def denoised_barycentric_step(frame, s0, s1, delta):
+    """Step 4: barycentric step of the 2D step s, components of rounding size zeroed; returns max|delta|."""
+    cartesian_step_to_barycentric(frame, s0, s1, delta)
+    scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
+    for i in range(3):
+        if abs(delta[i]) < EPS_DELTA * scale:
+            delta[i] = 0.0
+    return scale
+
+
+# advance_in_face results besides an exit edge index
+ENDS_INSIDE = -1
+NO_EXIT = -2
+
+
+@numba.njit(cache=True)
+def advance_in_face(beta, delta, ein, t_max):
+    """Steps 5, 7, 8: if beta + delta stays in the face, move there (ENDS_INSIDE, t = 1); otherwise
+    move to the first edge (not the entry edge) the step leaves through and return (its index, t).
+    NO_EXIT (unreachable when sum(delta) = 0) leaves beta in place."""
+    inside = True
+    for i in range(3):
+        if beta[i] + delta[i] < -EPS_BARY:
+            inside = False
+    if inside:
+        for i in range(3):
+            beta[i] += delta[i]
+        clamp_renormalise(beta)
+        return ENDS_INSIDE, 1.0
+    istar = -1
+    t = np.inf
+    for i in range(3):
+        if i != ein and delta[i] < 0.0:
+            ti = -beta[i] / delta[i]
+            if ti < t:
+                t, istar = ti, i
+    if istar < 0:
+        clamp_renormalise(beta)
+        return NO_EXIT, 0.0
+    t = min(max(t, 0.0), t_max)
+    for i in range(3):
+        beta[i] += t * delta[i]
+    beta[istar] = 0.0
+    clamp_renormalise(beta)
+    return istar, t
+
+
+@numba.njit(cache=True)
+def local_corner(faces, g, v):
+    j = 0
+    while faces[g, j] != v:
+        j += 1
+    return j
+
+
+@numba.njit(cache=True)
 def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
     """Step 0: among faces incident to vertex v, the one whose wedge best contains the re-projected drive.
 
@@ -204,9 +260,7 @@ def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
         g = vf_idx[k]
         if not canonical_face_frame(X, faces, g, frame):
             continue
-        j = 0
-        while faces[g, j] != v:
-            j += 1
+        j = local_corner(faces, g, v)
         s0, s1 = vector_into_face_plane(frame, drive)
         cartesian_step_to_barycentric(frame, s0, s1, delta)
         scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
@@ -231,9 +285,7 @@ def best_edge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame):
         g = vf_idx[k]
         if not canonical_face_frame(X, faces, g, frame):
             continue
-        j = 0
-        while faces[g, j] != v:
-            j += 1
+        j = local_corner(faces, g, v)
         for w in (faces[g, (j + 1) % 3], faces[g, (j + 2) % 3]):
             ex, ey, ez = X[w, 0] - X[v, 0], X[w, 1] - X[v, 1], X[w, 2] - X[v, 2]
             el = np.sqrt(ex * ex + ey * ey + ez * ez)
@@ -316,11 +368,7 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
         if slen <= EPS_LEN * frame[6]:
             return f, INSIDE, crossed, length
         # step 4: barycentric step
-        cartesian_step_to_barycentric(frame, s0, s1, delta)
-        scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
-        for i in range(3):
-            if abs(delta[i]) < EPS_DELTA * scale:
-                delta[i] = 0.0
+        scale = denoised_barycentric_step(frame, s0, s1, delta)
         # step 6: immediate crease test / grazing along the entry edge
         if ein >= 0:
             if delta[ein] < -EPS_GRAZE * scale:
@@ -344,40 +392,15 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
                     L = slen
                 if slen <= EPS_LEN * frame[6]:
                     return f, INSIDE, crossed, length
-                cartesian_step_to_barycentric(frame, s0, s1, delta)
-                scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
-                for i in range(3):
-                    if abs(delta[i]) < EPS_DELTA * scale:
-                        delta[i] = 0.0
+                scale = denoised_barycentric_step(frame, s0, s1, delta)
             if delta[ein] < 0.0:
                 delta[ein] = 0.0
-        # step 5: inside test
-        inside = True
-        for i in range(3):
-            if beta[i] + delta[i] < -EPS_BARY:
-                inside = False
-        if inside:
-            for i in range(3):
-                beta[i] += delta[i]
-            clamp_renormalise(beta)
+        # steps 5, 7, 8: end inside, or advance onto the exit edge
+        istar, t = advance_in_face(beta, delta, ein, T_MAX)
+        if istar == ENDS_INSIDE:
             return f, INSIDE, crossed, length + slen
-        # step 7: exit edge by argmin t
-        istar = -1
-        t = np.inf
-        for i in range(3):
-            if i != ein and delta[i] < 0.0:
-                ti = -beta[i] / delta[i]
-                if ti < t:
-                    t, istar = ti, i
-        if istar < 0:  # unreachable when sum(delta) = 0; stop in place rather than guess
-            clamp_renormalise(beta)
+        if istar == NO_EXIT:  # stop in place rather than guess
             return f, INSIDE, crossed, length
-        t = min(max(t, 0.0), T_MAX)
-        # step 8: advance onto the exit edge
-        for i in range(3):
-            beta[i] += t * delta[i]
-        beta[istar] = 0.0
-        clamp_renormalise(beta)
         length += t * slen
         # step 9: update the drive
         if preserve_length:

@@ -18,10 +18,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from fem_skin.raywalk import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, EPS_BARY, EPS_DELTA,
-                              EPS_LEN, INSIDE, MAX_ITERS, NONFINITE, WalkResult, canonical_face_frame,
-                              cartesian_step_to_barycentric, chunk_count, clamp_renormalise, cross_edge,
-                              finite3, prepare_walk_inputs, vector_into_face_plane)
+from fem_skin.raywalk import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, ENDS_INSIDE, EPS_LEN, INSIDE,
+                              MAX_ITERS, NO_EXIT, NONFINITE, WalkResult, advance_in_face, canonical_face_frame,
+                              chunk_count, clamp_renormalise, cross_edge, denoised_barycentric_step, finite3,
+                              prepare_walk_inputs, vector_into_face_plane)
 
 
 @numba.njit(cache=True)
@@ -66,37 +66,14 @@ def trace_one(X, faces, neighbors, f, beta, d, max_faces, frame, delta, u, e, n_
         p0, p1 = vector_into_face_plane(frame, u)
         pn = np.sqrt(p0 * p0 + p1 * p1)
         s0, s1 = L * p0 / pn, L * p1 / pn
-        cartesian_step_to_barycentric(frame, s0, s1, delta)
-        scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
-        for i in range(3):
-            if abs(delta[i]) < EPS_DELTA * scale:
-                delta[i] = 0.0
+        denoised_barycentric_step(frame, s0, s1, delta)
         if ein >= 0 and delta[ein] < 0.0:  # grazing: the unfolded line enters this face, never leaves back
             delta[ein] = 0.0
-        inside = True
-        for i in range(3):
-            if beta[i] + delta[i] < -EPS_BARY:
-                inside = False
-        if inside:
-            for i in range(3):
-                beta[i] += delta[i]
-            clamp_renormalise(beta)
+        istar, t = advance_in_face(beta, delta, ein, 1.0)
+        if istar == ENDS_INSIDE:
             return f, INSIDE, crossed, length + L
-        istar = -1
-        t = np.inf
-        for i in range(3):
-            if i != ein and delta[i] < 0.0:
-                ti = -beta[i] / delta[i]
-                if ti < t:
-                    t, istar = ti, i
-        if istar < 0:
-            clamp_renormalise(beta)
+        if istar == NO_EXIT:
             return f, INSIDE, crossed, length
-        t = min(max(t, 0.0), 1.0)
-        for i in range(3):
-            beta[i] += t * delta[i]
-        beta[istar] = 0.0
-        clamp_renormalise(beta)
         length += t * L
         L -= t * L
         g = neighbors[f, istar]
