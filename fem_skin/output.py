@@ -86,8 +86,10 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     ax.set_xlabel("x"); ax.set_ylabel("y"); ax.set_zlabel("z")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path)
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    fig.savefig(tmp, format="png")
     plt.close(fig)
+    os.replace(tmp, path)
 
 
 def write_surface_series(path: Path, rest: np.ndarray, faces: np.ndarray, frames, dt: float):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterator
 
@@ -234,6 +234,7 @@ class Simulation:
                     res.record["time"]["io"] = time.perf_counter() - ti
                     folder.commit(self._stats_record("running", None),
                                   self._index_args(layouts))
+                    self._renew_solver()
                     bar.update(1)
                     if on_frame is not None:
                         on_frame(res)
@@ -318,15 +319,31 @@ class Simulation:
         belongs to (local arrays are only meaningful on the same one)."""
         state = {"u": self.problem.u.x.array.copy(), "time": float(self.ctx.time.value),
                  "layout.dof_input": self.mesh.dof_input, "layout.cell_input": self.mesh.cell_input}
-        # The solver fixes its absolute-tolerance unit at its first solve; a resumed run must
-        # converge against the same one to repeat the uninterrupted run.
-        force_scale = getattr(self.solver, "_force_scale", None)
-        if force_scale is not None:
-            state["solver.force_scale"] = force_scale
+        # What the solver keeps across frames (see _renew_solver).
+        state["solver.linear_solver"] = self.solver.linear_solver
+        if self.solver._force_scale is not None:
+            state["solver.force_scale"] = self.solver._force_scale
         for name, eff in self.effects.items():
             for k, v in eff.checkpoint().items():
                 state[f"effect.{name}.{k}"] = v
         return state
+
+    def _renew_solver(self, linear_solver: str | None = None, force_scale: float | None = None):
+        """A new Solver for the next frame of a run, so that a frame's result depends only on
+        what a checkpoint holds: Krylov preconditioners keep state across solves that a resumed
+        run cannot rebuild (GAMG reuses its aggregation; measured on a box: 1e-13 drift in u
+        after a resume with it kept, none with a new solver). Carried over: the force scale
+        (the unit of atol, fixed at the first solve) and the linear solver "auto" switched to.
+        ``restore`` passes both from the checkpoint."""
+        old = self.solver
+        name = linear_solver or old.linear_solver
+        self.solver = Solver(self.problem, old.options)
+        if self.solver.linear_solver != name:       # "auto" had switched to a factorisation
+            self.solver = Solver(self.problem, replace(old.options, linear_solver=name))
+        self.solver._force_scale = old._force_scale if linear_solver is None else force_scale
+        for eff in self.effects.values():
+            for f in eff.line_search_filters():
+                self.solver.add_line_search_filter(f)
 
     def restore(self, state: dict) -> None:
         """Inverse of ``checkpoint`` (on the same partition: refused otherwise)."""
@@ -337,8 +354,8 @@ class Simulation:
         self.problem.u.x.array[:] = state["u"]
         self.problem.u.x.scatter_forward()
         self.ctx.time.value = float(state["time"])
-        if "solver.force_scale" in state:
-            self.solver._force_scale = float(state["solver.force_scale"])
+        fs = state.get("solver.force_scale")
+        self._renew_solver(str(state["solver.linear_solver"]), None if fs is None else float(fs))
         for name, eff in self.effects.items():
             prefix = f"effect.{name}."
             eff.restore({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})

@@ -151,6 +151,12 @@ class Activation(Effect):
     def output_fields(self):
         return [self.fiber, self.a]
 
+    def checkpoint(self):
+        return {"a": self.a.x.array.copy()}
+
+    def restore(self, state):
+        self.a.x.array[:] = state["a"]
+
     def frame_stats(self):
         return {"activation_max": float(self.mesh.comm.allreduce(
             float(self.a.x.array.max(initial=0.0)), op=MPI.MAX))}

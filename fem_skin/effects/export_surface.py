@@ -2,6 +2,8 @@
 kinematic frame sequence of the next layer (muscle → flesh → skin; ``fem_skin.layering``)."""
 from __future__ import annotations
 
+import numpy as np
+
 from fem_skin.effects.base import Effect
 from fem_skin.layering import FORMATS, SurfaceExporter
 from fem_skin.output import gather_input_order
@@ -29,11 +31,29 @@ class ExportSurface(Effect):
             self.exporter.write(pts)
 
     def checkpoint(self):
-        return {"count": self.exporter.count if self.exporter is not None else 0}
+        ex = self.exporter
+        state = {"count": ex.count if ex is not None else 0}
+        if ex is not None and ex.fmt == "xdmf":
+            # The XDMF series is one growing file (inline data) that a new build restarts with the
+            # rest surface: a resume puts the frames exported so far back from here.
+            state["series"] = np.frombuffer(ex.path.read_bytes(), np.uint8)
+        return state
 
     def restore(self, state):
-        if self.exporter is not None:
-            self.exporter.count = int(state["count"])
-
+        ex = self.exporter
+        if ex is None:
+            return
+        if "series" in state:
+            import meshio
+            ex.path.write_bytes(state["series"].tobytes())
+            with meshio.xdmf.TimeSeriesReader(ex.path) as r:
+                r.read_points_cells()
+                frames = [r.read_data(k)[1]["position"] for k in range(r.num_steps)]
+            ex = self.exporter = SurfaceExporter(self.mesh.data.cells, ex.folder, ex.fmt, ex.name)
+            full = np.zeros((ex.vertex_ids.max() + 1, 3))
+            for pts in frames:
+                full[ex.vertex_ids] = pts
+                ex.write(full)
+        ex.count = int(state["count"])
 
 EFFECT = ExportSurface

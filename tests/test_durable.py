@@ -1,0 +1,317 @@
+"""No lost work: every completed frame is on disk (HDF5 per frame, XDMF index, stats.json) before
+the next starts, whatever kills the run; a failed or interrupted run keeps its frames and records
+why; ``--resume`` continues from the last completed frame and repeats the uninterrupted run.
+
+The runs go through the command line in subprocesses, the way a user (or a batch system's kill)
+meets them."""
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import meshio
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RACCOON = ROOT / "scenes" / "raccoon.toml"
+# A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
+SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frames=12",
+            "output.png_frames=[]"]
+
+# A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
+BOX = """
+name = "box"
+[mesh]
+generator = "grid_box"
+params = { n = [6, 3, 3] }
+[[materials]]
+model = "snh"
+youngs_modulus = 200.0
+poisson_ratio = 0.3
+density = 2.0
+[time]
+mode = "dynamic"
+frames = 60
+dt = 0.05
+substeps = 2
+[effects.elasticity]
+[effects.inertia]
+[effects.gravity]
+g = [0.0, 0.0, -9.81]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
+[output]
+png_frames = []
+"""
+
+# Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
+# iterations, frame 3 needs more than the 4 allowed.
+FAILS_AT_3 = """
+name = "fail"
+[mesh]
+generator = "grid_box"
+params = { n = [3, 2, 2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 10.0
+poisson_ratio = 0.3
+[solver]
+max_iterations = 4
+[time]
+frames = 5
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+[[effects.attachments]]
+where = "x[0] > 1 - 1e-9"
+components = [0]
+displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
+"""
+
+
+def _env():
+    # a clean environment: this process's own MPI singleton must not leak into the children
+    return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+
+
+def _cmd(scene, out, *extra, ranks=None):
+    cmd = [sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out), "--quiet", *extra]
+    if ranks:
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), *cmd]
+    return cmd
+
+
+def _run(scene, out, *extra, ranks=None):
+    return subprocess.run(_cmd(scene, out, *extra, ranks=ranks), capture_output=True, text=True,
+                          timeout=600, env=_env(), cwd=Path(out).parent)
+
+
+def _stats(out):
+    return json.loads((Path(out) / "stats.json").read_text())
+
+
+def _start_and_signal(scene, out, extra, after_frames, sig):
+    """Start a run, wait until stats.json reports ``after_frames`` completed frames, send ``sig``."""
+    proc = subprocess.Popen(_cmd(scene, out, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=_env(), cwd=Path(out).parent)
+    stats = Path(out) / "stats.json"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if json.loads(stats.read_text())["frames_completed"] >= after_frames:
+                break
+        except (FileNotFoundError, json.JSONDecodeError):
+            pass                 # not written yet (os.replace: never half a file)
+        time.sleep(0.005)
+    assert proc.poll() is None, f"the run ended before frame {after_frames}: {proc.communicate()}"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=300)
+    return proc.returncode, err
+
+
+def _read_index(out, name):
+    """The frames the XDMF index names, read back through meshio (h5py underneath):
+    [(time, {field: array})]."""
+    frames = []
+    with meshio.xdmf.TimeSeriesReader(Path(out) / f"{name}.xdmf") as r:
+        r.read_points_cells()
+        for k in range(r.num_steps):
+            t, point_data, cell_data = r.read_data(k)
+            frames.append((t, {**point_data, **{n: v[0] for n, v in cell_data.items()}}))
+    return frames
+
+
+def _frame_arrays(out, frame):
+    with h5py.File(Path(out) / "frames" / f"{frame:04d}.h5", "r") as h:
+        return {k: h[k][()] for k in h}
+
+
+def _assert_frames_equal(out, ref, frames, tol=1e-12):
+    for f in frames:
+        a, b = _frame_arrays(out, f), _frame_arrays(ref, f)
+        assert sorted(a) == sorted(b)
+        for name in a:
+            scale = max(np.abs(b[name]).max(), 1.0)
+            assert np.abs(a[name] - b[name]).max() <= tol * scale, (f, name)
+
+
+def _assert_records_equal(out, ref):
+    a, b = _stats(out)["frames"], _stats(ref)["frames"]
+    assert [r["frame"] for r in a] == [r["frame"] for r in b]
+    for ra, rb in zip(a, b):
+        assert ra["newton_iterations"] == rb["newton_iterations"]
+        assert abs(ra["energy"] - rb["energy"]) <= 1e-12 * max(abs(rb["energy"]), 1.0)
+
+
+def _no_leftovers(out):
+    left = [p for p in Path(out).rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".partial")]
+    assert not left, left
+
+
+@pytest.fixture(scope="module")
+def box(tmp_path_factory):
+    """The box scene and its uninterrupted run."""
+    d = tmp_path_factory.mktemp("box")
+    scene = d / "box.toml"
+    scene.write_text(BOX)
+    r = _run(scene, d / "straight")
+    assert r.returncode == 0, r.stderr
+    return scene, d / "straight"
+
+
+def test_sigkill_at_a_random_frame_keeps_every_completed_frame_and_resume_repeats_the_run(box, tmp_path):
+    scene, straight = box
+    k = random.randint(2, 20)
+    out = tmp_path / "killed"
+    rc, _ = _start_and_signal(scene, out, [], k, signal.SIGKILL)
+    assert rc == -signal.SIGKILL
+    stats = _stats(out)
+    n = stats["frames_completed"]
+    assert k <= n < 60 and stats["status"] == "running", (k, n)
+    assert [r["frame"] for r in stats["frames"]] == list(range(n))
+    # exactly the completed frames are indexed, readable, and already equal the straight run
+    index = _read_index(out, "box")
+    assert len(index) == n
+    assert np.allclose([t for t, _ in index], [0.05 * (f + 1) for f in range(n)], rtol=1e-14)
+    _assert_frames_equal(out, straight, range(n))
+    assert (out / "checkpoint" / f"{n - 1:04d}.r0of1.npz").exists()
+
+    r = _run(scene, out, "--resume")
+    assert r.returncode == 0, r.stderr
+    stats = _stats(out)
+    assert stats["status"] == "complete" and stats["frames_completed"] == 60
+    assert stats["resumed_from"] == n and stats["failure"] is None
+    assert len(_read_index(out, "box")) == 60
+    _assert_frames_equal(out, straight, range(60))
+    _assert_records_equal(out, straight)
+    assert not (out / "checkpoint").exists()
+    _no_leftovers(out)
+
+
+def test_resume_refuses_a_changed_scene_and_a_completed_run_has_nothing_to_do(box, tmp_path):
+    scene, straight = box
+    out = tmp_path / "killed"
+    _start_and_signal(scene, out, [], 2, signal.SIGKILL)
+    before = _stats(out)
+    r = _run(scene, out, "--resume", "--set", "time.dt=0.04")
+    assert r.returncode == 2 and "another scene or other --set overrides" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert _stats(out) == before                       # nothing touched
+    r = _run(scene, straight, "--resume")
+    assert r.returncode == 0 and "all 60 frames were completed already" in r.stderr
+    assert _stats(straight)["frames_completed"] == 60
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupt_records_the_failure_exits_with_one_line_and_resumes(box, tmp_path, sig, code):
+    scene, straight = box
+    out = tmp_path / "interrupted"
+    rc, err = _start_and_signal(scene, out, [], 3, sig)
+    assert rc == code, err
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("fem-skin:")]
+    assert len(lines) == 1 and f"interrupted ({signal.Signals(sig).name})" in lines[0], err
+    stats = _stats(out)
+    n = stats["frames_completed"]
+    assert stats["status"] == "interrupted" and n >= 3
+    assert stats["failure"]["reason"] == "INTERRUPTED" and stats["failure"]["frame"] == n
+    assert signal.Signals(sig).name in stats["failure"]["message"]
+    assert len(_read_index(out, "box")) == n
+    r = _run(scene, out, "--resume")
+    assert r.returncode == 0, r.stderr
+    _assert_frames_equal(out, straight, range(60))
+    _no_leftovers(out)
+
+
+def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path):
+    scene = tmp_path / "fail.toml"
+    scene.write_text(FAILS_AT_3)
+    out = tmp_path / "out"
+    r = _run(scene, out)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and "did not converge" in r.stderr
+    stats = _stats(out)
+    assert stats["status"] == "failed" and stats["frames_completed"] == 3
+    assert stats["failure"]["frame"] == 3 and stats["failure"]["reason"] == "DIVERGED_MAX_IT"
+    assert str(scene) in stats["failure"]["message"]
+    assert sorted(p.name for p in (out / "frames").iterdir()) == ["0000.h5", "0001.h5", "0002.h5"]
+    index = _read_index(out, "fail")
+    with h5py.File(out / "fail.h5", "r") as h:
+        X = h["geometry"][()]
+    right = np.abs(X[:, 0] - 1.0) < 1e-9
+    for f, (t, fields) in enumerate(index):
+        assert t == pytest.approx((f + 1) / 5)
+        # the pulled face sits exactly where the attachment put it, the fixed one stays
+        assert np.allclose(fields["displacement"][right, 0], 0.05 * t, rtol=1e-12)
+        assert np.allclose(fields["displacement"][X[:, 0] < 1e-9], 0.0, atol=1e-12)
+        assert np.array_equal(fields["displacement"], _frame_arrays(out, f)["displacement"])
+    # a resume retries frame 3 from the checkpoint of frame 2 and fails the same way
+    r = _run(scene, out, "--resume")
+    assert r.returncode == 2 and "frame 3" in r.stderr
+    assert _stats(out)["frames_completed"] == 3 and len(_read_index(out, "fail")) == 3
+
+
+def test_a_fresh_run_clears_what_a_dead_run_left(box, tmp_path):
+    scene, straight = box
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = out / ".partial-999999999"          # staging folder of an earlier version's dead run
+    dead.mkdir()
+    (dead / "box.h5").write_bytes(b"not hdf5")
+    (out / "frames").mkdir()
+    (out / "frames" / "0099.h5").write_bytes(b"left by another run")
+    (out / "stats.json.tmp").write_text("{")
+    r = _run(scene, out, "--set", "time.frames=3")
+    assert r.returncode == 0, r.stderr
+    assert not dead.exists()
+    assert sorted(p.name for p in (out / "frames").iterdir()) == ["0000.h5", "0001.h5", "0002.h5"]
+    _assert_frames_equal(out, straight, range(3))
+    _no_leftovers(out)
+
+
+@pytest.mark.heavy
+def test_skin_sigkill_and_resume_repeat_the_run(tmp_path):
+    """Anchors (vertex and face), relaxation, the walk's frame counter and the velocity all come
+    back from the checkpoint: the resumed skin equals the straight run."""
+    straight, out = tmp_path / "straight", tmp_path / "killed"
+    r = _run(RACCOON, straight, *[a for s in SKIN_SET for a in ("--set", s)])
+    assert r.returncode == 0, r.stderr
+    k = random.randint(2, 8)
+    extra = [a for s in SKIN_SET for a in ("--set", s)]
+    rc, _ = _start_and_signal(RACCOON, out, extra, k, signal.SIGKILL)
+    assert rc == -signal.SIGKILL
+    n = _stats(out)["frames_completed"]
+    assert k <= n and len(_read_index(out, "raccoon")) == n
+    assert n < 12, "the run finished before the kill landed"
+    r = _run(RACCOON, out, "--resume", *extra)
+    assert r.returncode == 0, r.stderr
+    _assert_frames_equal(out, straight, range(12))
+    _assert_records_equal(out, straight)
+    a, b = _stats(out)["frames"], _stats(straight)["frames"]
+    assert [x["anchors"]["faces_crossed"] for x in a] == [x["anchors"]["faces_crossed"] for x in b]
+    assert sum(x["anchors"]["faces_crossed"] for x in b) > 0        # the anchors really walked
+    assert (out / "raccoon_kinematic.xdmf").exists()
+
+
+@pytest.mark.mpi
+def test_two_rank_failure_keeps_frames_and_resume_needs_the_same_rank_count(tmp_path):
+    scene = tmp_path / "fail.toml"
+    scene.write_text(FAILS_AT_3)
+    out, serial = tmp_path / "out", tmp_path / "serial"
+    r = _run(scene, out, ranks=2)
+    assert r.returncode != 0 and "did not converge" in r.stderr
+    stats = _stats(out)
+    assert stats["ranks"] == 2 and stats["frames_completed"] == 3 and stats["failure"]["frame"] == 3
+    assert sorted(p.name for p in (out / "checkpoint").iterdir())[-2:] == ["0002.r0of2.npz",
+                                                                           "0002.r1of2.npz"]
+    assert _run(scene, serial).returncode == 2
+    _assert_frames_equal(out, serial, range(3), tol=1e-10)      # input order on any rank count
+    r = _run(scene, out, "--resume")
+    assert r.returncode == 2 and "made on 2 ranks" in r.stderr and "mpirun -n 2" in r.stderr
