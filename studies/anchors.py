@@ -35,7 +35,7 @@ from studies.common import run_cases, write_csv
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = ("raywalk", "transport", "projection")
 N_ANCHORS = 3000
-RACCOON_FRAMES = 12
+RACCOON_FRAMES = 10
 FAST_LIMB = {"n_triangles": 4000, "nframes": 24, "bend_deg": 150.0, "kicks": 2, "speed": 10.0,
              "spin_deg": 6.0}
 FAST_LIMB_FRAMES = 24
