@@ -348,8 +348,9 @@ class Solver:
         opts = self.options
         # atol is absolute for problems whose typical nodal force is 1 or more, and shrinks with
         # it below (an absolute 1e-10 would accept the start state of an E = 1e-300 body).
-        return r_free <= opts.rtol * r_ref or \
-            r_free <= opts.atol * min(1.0, self._nodal_force_scale())
+        if r_free <= opts.rtol * r_ref:
+            return True
+        return r_free <= opts.atol and r_free <= opts.atol * min(1.0, self._nodal_force_scale())
 
     def _forcing(self, residuals: list, r_ref: float) -> float:
         """Relative tolerance of an iterative linear solve (Eisenstat & Walker 1996, choice 2):
