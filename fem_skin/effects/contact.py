@@ -39,7 +39,8 @@ CONTACT = Table({"dhat": number(0, lo_open=True)}, {
     "friction": number(0),
     "friction_eps": number(0, lo_open=True),
     "start_intersections": choice("refuse", "exclude"),
-    "ccd_tolerance": number(0, lo_open=True)})
+    "ccd_tolerance": number(0, lo_open=True),
+    "threads": number(1, integer=True)})
 
 
 class Contact(Effect):
@@ -79,10 +80,14 @@ class Contact(Effect):
         if mesh.comm.size > 1:
             raise SceneError(f"{file}: [effects.contact]: contact runs on one rank for now "
                              f"(this run has {mesh.comm.size}); run it without mpirun")
+        import ipctk
         from fem_skin.contact.barrier import ContactTerm, boundary_faces
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
         self.problem, self.mesh, self.file = p, mesh, file
+        # One thread by default: ipctk's collision sets are then the same run to run (with TBB
+        # threads their order varies, and with it Newton's path near contact).
+        ipctk.set_num_threads(cfg.get("threads", 1))
         self.dhat = cfg["dhat"]
         self.tolerance = cfg.get("ccd_tolerance", min(1e-6, 1e-3 * self.dhat))
         self.bones = [bone_from_config(b, f"{file}: effects.contact.bones[{i}]", ctx.scene)
@@ -100,7 +105,7 @@ class Contact(Effect):
                                 [b.faces for b in self.bones], self.dhat,
                                 cfg.get("self_collision", False), stiffness_scale=E_max * h,
                                 stiffness=cfg.get("stiffness"),
-                                projection=cfg.get("hessian_projection", "clamp"),
+                                projection=cfg.get("hessian_projection", "none"),
                                 friction=cfg.get("friction", 0.0),
                                 friction_eps=cfg.get("friction_eps", 1e-3 * h))
         # -- the start state (frame 0): CCD must never start from a crossing state -------------

@@ -1,0 +1,392 @@
+"""IPC contact: the barrier term against finite differences and its closed form, bones that must
+never be entered (checked with winding numbers, independent of the barrier's own distances),
+CCD against tunnelling, force balance, a closing crease, start-state intersections, MPI refusal,
+and scenes without contact loading none of it."""
+import math
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+ipctk = pytest.importorskip("ipctk")
+
+from fem_skin.compat import fpetsc  # noqa: E402
+from fem_skin.contact.barrier import ContactTerm, boundary_faces  # noqa: E402
+from fem_skin.contact.bones import winding_number  # noqa: E402
+from fem_skin.mesh import SimMesh, grid_box  # noqa: E402
+from fem_skin.problem import Material, Problem  # noqa: E402
+from fem_skin.scene import SceneError  # noqa: E402
+from fem_skin.simulation import Simulation  # noqa: E402
+from meshes.bones import capsule_surface, cavity_cylinder  # noqa: E402
+
+HERE = Path(__file__).parent
+
+
+def write_scene(tmp_path, text, name="contact"):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def two_box_mesh(path, gap):
+    """A 1×1×0.5 box and a 0.6×0.6×0.5 box centred above it, ``gap`` apart (tags 1 and 2)."""
+    import meshio
+    from fem_skin.mesh import grid_box as gb
+    a = gb((4, 4, 2), (1.0, 1.0, 0.5))
+    b = gb((3, 3, 2), (0.6, 0.6, 0.5), (0.2, 0.2, 0.5 + gap))
+    P = np.vstack([a.points, b.points])
+    C = np.vstack([a.cells, b.cells + len(a.points)])
+    tags = np.r_[np.ones(len(a.cells), int), 2 * np.ones(len(b.cells), int)]
+    meshio.write(path, meshio.Mesh(P, [("tetra", C)], cell_data={"tag": [tags]}))
+    return path
+
+
+def deformed(sim):
+    return sim.mesh.X + sim.problem.u_blocks
+
+
+def outer_faces(sim):
+    return boundary_faces(sim.mesh.cell_dofs[: sim.mesh.num_cells])
+
+
+# -- the term itself --------------------------------------------------------------------------------
+
+def small_problem():
+    mesh = SimMesh(grid_box((2, 2, 2), (1.0, 1.0, 1.0)))
+    p = Problem(mesh)
+    p.add_elasticity([Material("snh", 1.0e3, 0.3)])
+    p.compile()
+    F = boundary_faces(mesh.cell_dofs)
+    used = np.unique(F)
+    index = np.full(mesh.num_dofs, -1)
+    index[used] = np.arange(len(used))
+    return p, used, index[F]
+
+
+def dense_jacobian(p, term, u):
+    A = fpetsc.create_matrix(p.J_c)
+    A.zeroEntries()
+    term.add_jacobian(p, u, A)
+    A.assemble()
+    ai, aj, av = A.getValuesCSR()
+    return sp.csr_matrix((av, aj, ai), shape=A.getSize()).toarray()
+
+
+def residual(p, term, u):
+    b = np.zeros_like(u)
+    term.add_residual(p, u, b)
+    return b
+
+
+def test_barrier_matches_closed_form_for_a_plane():
+    """Every top vertex of a unit cube at height g under one large triangle (edges far away):
+    E = n_top · κ · b(g², d̂²), b(s, ŝ) = −(s − ŝ)² ln(s/ŝ) (contact.md §1)."""
+    p, used, faces = small_problem()
+    g, dhat, kappa = 0.02, 0.05, 7.0
+    tri = np.array([[-5.0, -5.0, 1 + g], [10.0, -5.0, 1 + g], [-5.0, 10.0, 1 + g]])
+    term = ContactTerm(p, used, faces, [tri], [np.array([[0, 1, 2]])], dhat, False, 1.0, stiffness=kappa)
+    u = np.zeros((p.mesh.num_dofs, 3))
+    n_top = int(np.sum(np.isclose(p.mesh.X[:, 2], 1.0)))
+    s, sh = g * g, dhat * dhat
+    assert n_top == 9
+    assert term.energy(u) == pytest.approx(n_top * kappa * -(s - sh) ** 2 * math.log(s / sh), rel=1e-12)
+    # The force on each top vertex is −κ b'(s) 2g, pointing down (away from the triangle).
+    f = -term.gradient(u)
+    top = np.isclose(p.mesh.X[used, 2], 1.0)
+    db = -2 * (s - sh) * math.log(s / sh) - (s - sh) ** 2 / s
+    assert np.allclose(f[top], [0.0, 0.0, kappa * db * 2 * g], rtol=1e-10)
+    assert np.all(f[~top] == 0.0)
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.4])
+def test_barrier_derivatives_by_finite_differences(friction):
+    """Energy → residual and residual → Jacobian through Problem's insertion (Dirichlet rows
+    masked), at a generic state with self-contact pairs and a capsule bone; the PSD-projected
+    Hessian has no negative eigenvalue while the exact one does."""
+    p, used, faces = small_problem()
+    bone, bf = capsule_surface(0.6, 0.1, 0.05, center=[0.5, 0.5, 1.13])
+    kw = dict(stiffness=10.0, friction=friction, friction_eps=1e-3)
+    term = ContactTerm(p, used, faces, [bone], [bf], 0.05, True, 1.0, projection="none", **kw)
+    rng = np.random.default_rng(0)
+    u = 0.01 * rng.standard_normal((p.mesh.num_dofs, 3))
+    term.begin_step(np.zeros_like(u))              # friction lag state at the rest pose
+    assert term.state_report(u)["active_pairs"] > 20
+    b, H = residual(p, term, u), dense_jacobian(p, term, u)
+    d = rng.standard_normal(u.shape)
+    eps = 1e-6
+    slope = (term.energy(u + eps * d) - term.energy(u - eps * d)) / (2 * eps)
+    assert slope == pytest.approx(np.sum(b * d), rel=1e-6)
+    Hd = (residual(p, term, u + eps * d) - residual(p, term, u - eps * d)).ravel() / (2 * eps)
+    assert np.linalg.norm(Hd - H @ d.ravel()) <= 1e-5 * np.linalg.norm(Hd)
+    exact_min = np.linalg.eigvalsh(0.5 * (H + H.T)).min()
+    term.projection = ipctk.PSDProjectionMethod.CLAMP
+    Hp = dense_jacobian(p, term, u)
+    lam = np.linalg.eigvalsh(0.5 * (Hp + Hp.T))
+    assert lam.min() >= -1e-9 * lam.max()
+    assert exact_min < -1e-6 * lam.max()           # the projection did something
+
+
+def test_dirichlet_rows_untouched():
+    p, used, faces = small_problem()
+    bottom = np.flatnonzero(np.isclose(p.mesh.X[:, 2], 1.0))
+    p.add_dirichlet(bottom, np.zeros(3))
+    p.refresh_bc_mask()
+    tri = np.array([[-5.0, -5.0, 1.02], [10.0, -5.0, 1.02], [-5.0, 10.0, 1.02]])
+    term = ContactTerm(p, used, faces, [tri], [np.array([[0, 1, 2]])], 0.05, False, 1.0, stiffness=1.0)
+    u = np.zeros((p.mesh.num_dofs, 3))
+    assert np.all(residual(p, term, u)[bottom] == 0.0)
+    assert np.all(dense_jacobian(p, term, u).reshape(-1, 3, p.mesh.num_dofs * 3)[bottom] == 0.0)
+
+
+# -- bones and flesh --------------------------------------------------------------------------------
+
+CAVITY = """
+name = "cavity"
+[mesh]
+file = "cavity.msh"
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.4
+[time]
+frames = {frames}
+[effects.elasticity]
+[[effects.attachments]]
+group = "origin"
+[[effects.attachments]]
+group = "insertion"
+[effects.contact]
+dhat = 0.005
+[[effects.contact.bones]]
+name = "bone"
+capsule = {{ length = 0.5, radius = 0.09, h = 0.03, center = [0.5, 0.0, 0.0] }}
+motion = {{ translation = ["0", "{push} * t", "0"] }}
+"""
+
+
+@pytest.mark.heavy
+def test_bone_pushed_inside_muscle_stays_inside(tmp_path):
+    """A capsule in a capsule-shaped cavity (gap 0.01) pushed 0.1 sideways toward a 0.15 wall:
+    after every frame no flesh vertex is inside the bone and every bone vertex is inside the
+    deformed outer surface (winding numbers), and the wall was pushed (contact carried load)."""
+    cavity_cylinder(tmp_path / "cavity.msh", 1.0, 0.25, 0.5, 0.1, 0.05)
+    sim = Simulation(write_scene(tmp_path, CAVITY.format(frames=4, push=0.1)))
+    c = sim.effects["contact"]
+    bone = c.bones[0]
+    F = outer_faces(sim)
+    r_axis = np.hypot(sim.mesh.X[F][..., 1], sim.mesh.X[F][..., 2])
+    outer = F[np.all(r_axis > 0.2, axis=1) | np.any(np.isclose(sim.mesh.X[F][..., 0] % 1.0, 0.0), axis=1)]
+    wall = (np.hypot(sim.mesh.X[:, 1], sim.mesh.X[:, 2]) < 0.11) & (sim.mesh.X[:, 1] > 0.05)
+    for res in sim.frames():
+        assert res.ok, res.failure
+        x = deformed(sim)
+        xb = bone.vertices(c.t)
+        assert winding_number(x, xb, bone.faces).max() < 0.5
+        assert winding_number(xb, x, outer).min() > 0.5
+        rec = res.record["contact"]
+        assert not rec["intersecting"] and rec["min_distance"] > 0
+    assert c.t == 1.0
+    # The wall facing the push moved with the bone by at least push − gap − d̂.
+    assert sim.problem.u_blocks[wall, 1].max() >= 0.1 - 0.01 - 0.005
+
+
+FAST = """
+name = "fast"
+[mesh]
+generator = "grid_box"
+params = {{ n = [20, 4, 2], size = [2.0, 0.4, 0.1] }}
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.3
+[solver]
+max_iterations = 100
+[time]
+frames = 1
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9 or x[0] > 2 - 1e-9"
+[effects.contact]
+dhat = 0.005
+[[effects.contact.bones]]
+capsule = {{ length = 0.6, radius = 0.4, h = 0.04, center = [1.0, 0.2, -0.41], axis = [0, 1, 0] }}
+motion = {{ translation = ["0", "0", "{jump} * t"] }}
+"""
+
+
+def test_fast_bone_does_not_tunnel(tmp_path):
+    """A bone under a slab (mesh size 0.1, thickness 0.1) jumps 0.5 = 5 mesh sizes up in one
+    step: the slab is pushed ahead of it, never crossed."""
+    sim = Simulation(write_scene(tmp_path, FAST.format(jump=0.5)))
+    c = sim.effects["contact"]
+    res = next(sim.frames())
+    assert res.ok, res.failure
+    x, bone = deformed(sim), c.bones[0]
+    xb = bone.vertices(1.0)
+    assert winding_number(x, xb, bone.faces).max() < 0.5
+    assert not c.term.has_intersections(sim.problem.u_blocks)
+    # Above the bone top (z = −0.01 + 0.5) lies the whole slab bottom over the bone.
+    over = (np.abs(sim.mesh.X[:, 0] - 1.0) < 0.04) & np.isclose(sim.mesh.X[:, 2], 0.0)
+    assert np.all(x[over, 2] > xb[:, 2].max())
+
+
+BOXES = """
+name = "boxes"
+[mesh]
+file = "boxes.vtu"
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e5
+poisson_ratio = 0.3
+density = 1000.0
+[time]
+frames = 1
+[effects.elasticity]
+[effects.gravity]
+[[effects.attachments]]
+where = "x[2] < 1e-9"
+[[effects.attachments]]
+where = "x[2] > 1.0 + {gap} - 1e-9"
+components = [0, 1]
+[effects.contact]
+dhat = 0.01
+self_collision = true
+"""
+
+
+def test_two_boxes_pressed_together(tmp_path):
+    """An upper box resting on a lower one under gravity (its top held only laterally): the
+    vertical contact force on it equals its weight ρ g V, and the boxes do not interpenetrate."""
+    gap = 0.005
+    two_box_mesh(tmp_path / "boxes.vtu", gap)
+    sim = Simulation(write_scene(tmp_path, BOXES.format(gap=gap)))
+    res = next(sim.frames())
+    assert res.ok, res.failure
+    c = sim.effects["contact"]
+    up = sim.mesh.X[:, 2] > 0.5 + gap / 2
+    f = c.force.x.array.reshape(-1, 3)
+    weight = 1000.0 * 9.81 * 0.6 * 0.6 * 0.5
+    assert f[up, 2].sum() == pytest.approx(weight, rel=0.01)
+    assert res.record["contact"]["active_pairs"] > 0
+    assert 0 < res.record["contact"]["min_distance"] < 0.01
+    assert not c.term.has_intersections(sim.problem.u_blocks)
+    # No vertex of the lower box inside the deformed upper box (and the reverse).
+    x, F = deformed(sim), outer_faces(sim)
+    upper_faces = F[np.all(up[F], axis=1)]
+    lower_faces = F[np.all(~up[F], axis=1)]
+    assert winding_number(x[~up], x, upper_faces).max() < 0.5
+    assert winding_number(x[up], x, lower_faces).max() < 0.5
+
+
+CREASE = """
+name = "crease"
+[mesh]
+generator = "grid_box"
+params = {{ n = [16, 4, 1], size = [2.0, 0.5, 0.05] }}
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.3
+[time]
+frames = {frames}
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 0.9"
+[[effects.constraints]]
+where = "x[0] > 1.99"
+stiffness = 1.0e6
+measure = "vertex"
+rotation = {{ axis = [0, -1, 0], center = [1.0, 0.0, 0.05], angle = "3.14159 * t" }}
+[effects.contact]
+dhat = 0.004
+self_collision = true
+"""
+
+
+def test_closing_crease_never_intersects(tmp_path):
+    """A skin slab folded shut about a hinge line (its free end driven 180° onto the fixed half):
+    ipctk finds no intersection after any solve, and the folded end stops above the fixed half."""
+    sim = Simulation(write_scene(tmp_path, CREASE.format(frames=6)))
+    c = sim.effects["contact"]
+    for res in sim.frames():
+        assert res.ok, res.failure
+        assert not c.term.has_intersections(sim.problem.u_blocks)
+    assert all(not h["intersecting"] for h in c.history)
+    x = deformed(sim)
+    end = sim.mesh.X[:, 0] > 1.99
+    assert np.all(x[end, 0] < 1.0)                  # folded over the fixed half …
+    assert np.all(x[end, 2] > 0.05)                 # … and lying on it, not through it
+    assert res.record["contact"]["active_pairs"] > 0
+
+
+# -- start states, MPI, imports ---------------------------------------------------------------------
+
+START = """
+name = "start"
+[mesh]
+generator = "grid_box"
+params = {{ n = [4, 4, 2], size = [1.0, 1.0, 0.5] }}
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.3
+[time]
+frames = 2
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[2] < 1e-9"
+[effects.contact]
+dhat = 0.01
+{extra}
+[[effects.contact.bones]]
+name = "intruder"
+capsule = {{ length = 0.4, radius = 0.1, h = 0.05, center = [0.5, 0.5, 0.5] }}
+motion = {{ translation = ["0", "0", "-0.05 * t"] }}
+"""
+
+
+def test_intersecting_start_is_refused_naming_the_pairs(tmp_path):
+    with pytest.raises(SceneError, match=r"start state \(frame 0\) intersects: edge \(.*\) × "
+                                         r"triangle \(v\d+, .*intruder:.*start_intersections"):
+        Simulation(write_scene(tmp_path, START.format(extra="")))
+
+
+def test_intersecting_start_excluded_runs_without_nan(tmp_path, capsys):
+    sim = Simulation(write_scene(tmp_path, START.format(extra='start_intersections = "exclude"')))
+    assert "excluded from contact" in capsys.readouterr().err
+    assert sim.effects["contact"].excluded_pairs > 0
+    for res in sim.frames():
+        assert res.ok, res.failure
+        assert math.isfinite(res.record["energy"]) and np.all(np.isfinite(sim.problem.u_blocks))
+        assert math.isfinite(res.record["contact"]["barrier_energy"])
+    # The crossing bone keeps pushing into the box where it started inside, and the exclusion
+    # holds: no new intersection outside the excluded patch was created.
+    assert not sim.effects["contact"].term.has_intersections(sim.problem.u_blocks)
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
+def test_contact_refuses_two_ranks(tmp_path):
+    scene = write_scene(tmp_path, START.format(extra="").replace("0.5, 0.5, 0.5", "0.5, 0.5, 0.7"))
+    code = f"from fem_skin.simulation import Simulation; Simulation({str(scene)!r})"
+    cmd = [shutil.which("mpirun"), "--allow-run-as-root", "--oversubscribe", "-n", "2",
+           sys.executable, "-c", code]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=HERE.parent,
+                       env=dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1"))
+    assert r.returncode != 0
+    assert "contact runs on one rank for now" in r.stderr
+
+
+def test_scene_without_contact_imports_none_of_it():
+    code = ("import sys; from fem_skin.simulation import Simulation; "
+            "Simulation('scenes/stretch_box.toml'); "
+            "assert 'ipctk' not in sys.modules and 'fem_skin.contact' not in sys.modules")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       cwd=HERE.parent, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
