@@ -4,11 +4,13 @@
 study are spread over the ranks (each case is solved on MPI.COMM_SELF) and rank 0 writes the
 CSV, plots and renders.
 """
-from studies import anchors, contraction, fiber_fields, layering
+from studies import accuracy, anchors, contraction, fiber_fields, layering, models
 
 STUDIES = {
+    "accuracy": accuracy.run,
     "anchors": anchors.run,
     "contraction": contraction.run,
     "fiber_fields": fiber_fields.run,
     "layering": layering.run,
+    "models": models.run,
 }

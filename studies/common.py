@@ -101,3 +101,93 @@ def write_csv(path: Path, rows: list[dict]):
 
 def _fmt(v):
     return f"{v:.8g}" if isinstance(v, float) else str(v)
+
+
+# -- direct problems (no scene): the models and accuracy studies ----------------------------------
+
+def elastic_problem(data, model: str, E: float, nu: float, extra=None, comm=MPI.COMM_SELF,
+                    quadrature_degree: int = 2):
+    """A Problem with one material over the whole mesh `data` (MeshData), not yet compiled."""
+    from fem_skin.mesh import SimMesh
+    from fem_skin.problem import Material, Problem
+    p = Problem(SimMesh(data, comm), quadrature_degree=quadrature_degree)
+    p.add_elasticity([Material(model, E, nu, extra=dict(extra or {}))])
+    return p
+
+
+def internal_force(p) -> np.ndarray:
+    """∂Π/∂u per owned block with the Dirichlet rows kept: where the body is held, the reaction."""
+    from petsc4py import PETSc
+    from fem_skin.compat import fpetsc
+    b = fpetsc.create_vector(p.R_c)
+    fpetsc.assemble_vector(b, p.R_c)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    out = b.getArray().reshape(-1, 3).copy()
+    b.destroy()
+    return out
+
+
+def solve_record(solver, step) -> dict:
+    """One solve as a flat record: converged, reason, iterations and the wall-time split."""
+    from petsc4py import PETSc
+    from fem_skin.solver import SolverError
+    t0 = time.perf_counter()
+    failed = {"converged": False, "assembly_s": 0.0, "linear_s": 0.0}
+    try:
+        st = solver.solve(step)
+    except SolverError as e:
+        return {**failed, "reason": e.reason, "iterations": max(len(e.residuals) - 1, 0),
+                "total_s": time.perf_counter() - t0}
+    except PETSc.Error as e:
+        # A PETSc call refused its arguments mid-solve: a failure of this case, recorded as such.
+        return {**failed, "reason": f"PETSC_ERROR_{e.ierr}", "iterations": -1,
+                "total_s": time.perf_counter() - t0}
+    return {"converged": True, "reason": st.reason, "iterations": st.iterations,
+            "assembly_s": st.time_assembly, "linear_s": st.time_linear_solve,
+            "total_s": st.time_total}
+
+
+def write_json(path: Path, data):
+    import json
+    path.write_text(json.dumps(data, indent=1, default=float))
+
+
+def machine() -> str:
+    """CPU model and core count, for the figures' captions."""
+    import os
+    import platform
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} cores"
+
+
+def richardson(h, f) -> tuple[float, float]:
+    """(f∞, observed order p) of f = f∞ + C hᵖ through the three finest points of a sequence
+    (any refinement ratios; Celik et al. 2008). Non-monotone sequences give (finest f, nan)."""
+    from scipy.optimize import brentq
+    h, f = np.asarray(h, float), np.asarray(f, float)
+    keep = np.isfinite(f)
+    h, f = h[keep], f[keep]
+    if len(h) < 3:
+        return (float(f[np.argmin(h)]) if len(h) else np.nan), np.nan
+    i = np.argsort(h)[:3]
+    (h1, h2, h3), (f1, f2, f3) = h[i], f[i]
+    e21, e32 = f2 - f1, f3 - f2
+    if e21 == 0 or e32 / e21 <= 0:
+        return float(f1), np.nan
+
+    def mismatch(p):
+        return (h3 ** p - h2 ** p) / (h2 ** p - h1 ** p) - e32 / e21
+
+    lo, hi = 0.05, 8.0
+    if mismatch(lo) * mismatch(hi) > 0:
+        return float(f1), np.nan
+    p = brentq(mismatch, lo, hi, xtol=1e-12)
+    C = e21 / (h2 ** p - h1 ** p)
+    return float(f1 - C * h1 ** p), float(p)

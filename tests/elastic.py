@@ -1,79 +1,35 @@
 """Shared set-ups for the constitutive-model tests: homogeneous deformations on real dolfinx
-assemblies, and an independent numpy statement of every model in principal stretches (written
-from the reference formulas, not from forms/), so a wrong UFL energy cannot agree with it."""
+assemblies, measured against the independent numpy statement of every model in principal
+stretches (studies/closed_forms.py, written from the reference formulas, not from forms/)."""
 from __future__ import annotations
 
 import numpy as np
 from petsc4py import PETSc
-from scipy.optimize import brentq
 
 from fem_skin import compat
 from fem_skin.compat import fpetsc
 from fem_skin.mesh import SimMesh, grid_box, grid_sheet
 from fem_skin.problem import Material, Problem
 from fem_skin.solver import Solver, SolverOptions
+from studies import closed_forms
+from studies.closed_forms import lame  # noqa: F401  (re-exported for the tests)
 from forms import models
 
 # Every registered model gets every patch and derivative test; a model without a closed form
-# in psi_sigma below fails them loudly (KeyError) instead of going untested.
+# in studies/closed_forms.psi_sigma fails them loudly (KeyError) instead of going untested.
 MODELS = sorted(models.MODELS)
 KINDS = ["tet", "membrane"]
 BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2, transition="C1")
 
 
-def lame(E, nu, dim):
-    mu = E / (2 * (1 + nu))
-    lam = E * nu / ((1 + nu) * (1 - 2 * nu)) if dim == 3 else E * nu / (1 - nu ** 2)
-    return mu, lam
-
-
 def psi_sigma(model, sig, E, nu, extra=None):
-    """Ψ(σ) from the reference (constitutive-models.md §1–4), σ signed principal stretches."""
-    sig = np.asarray(sig, float)
-    d = len(sig)
-    mu, lam = lame(E, nu, d)
-    I_C, J = np.sum(sig ** 2), np.prod(sig)
-    if model in ("snh", "biphasic"):
-        l2 = lam + mu
-        val = mu / 2 * (I_C - d) + l2 / 2 * (J - 1 - mu / l2) ** 2
-        if model == "biphasic":
-            e = extra or BIPHASIC
-            dk = e["stiff_youngs_modulus"] - E
-            val += np.sum(dk / 2 * np.maximum(sig - e["stretch_threshold"], 0) ** 2)
-        return val
-    if model == "snh_log":
-        if d == 3:
-            m2, l2 = 4 / 3 * mu, lam + 5 / 6 * mu
-            a = 1 + 3 * m2 / (4 * l2)
-        else:
-            m2, l2 = 1.5 * mu, lam + 2 / 3 * mu
-            a = 1 + 2 * m2 / (3 * l2)
-        return m2 / 2 * (I_C - d) + l2 / 2 * (J - a) ** 2 - m2 / 2 * np.log(I_C + 1)
-    if model == "neohookean":
-        return mu / 2 * (I_C - d) - mu * np.log(J) + lam / 2 * np.log(J) ** 2
-    if model == "corotated":
-        return mu * np.sum((sig - 1) ** 2) + lam / 2 * (np.sum(sig) - d) ** 2
-    if model == "arap":
-        return mu * np.sum((sig - 1) ** 2)
-    if model == "stvk":
-        e = (sig ** 2 - 1) / 2
-        return mu * np.sum(e ** 2) + lam / 2 * np.sum(e) ** 2
-    raise KeyError(model)
+    """Ψ(σ) from the reference (studies/closed_forms.py), with this suite's biphasic keys."""
+    return closed_forms.psi_sigma(model, sig, E, nu, extra or BIPHASIC)
 
 
 def uniaxial_closed_form(model, dim, s, E, nu, extra=None):
-    """Traction-free lateral stretch t and P₁₁ = ∂Ψ/∂s for F = diag(s, t, t) (or diag(s, t))."""
-    h = 1e-6
-
-    def psi(s_, t_):
-        return psi_sigma(model, [s_] + [t_] * (dim - 1), E, nu, extra)
-
-    def dpsi_dt(t_):
-        return (psi(s, t_ + h) - psi(s, t_ - h)) / (2 * h)
-
-    t = brentq(dpsi_dt, 0.2, 1.5, xtol=1e-14)
-    P11 = (psi(s + h, t) - psi(s - h, t)) / (2 * h)
-    return t, P11
+    """Traction-free lateral stretch t and P₁₁ for F = diag(s, t, t) (or diag(s, t))."""
+    return closed_forms.uniaxial_closed_form(model, dim, s, E, nu, extra or BIPHASIC)
 
 
 def make_mesh(kind, n=None):
