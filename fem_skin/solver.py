@@ -9,6 +9,9 @@ onto g and the whole body with them along the tangent (the linear predictor), in
 crushing the outer element layer by moving the boundary alone. While the state is infeasible
 (constrained dofs not yet at g) energies before and after a step are not comparable, so those
 steps are accepted when their energy is finite (halved until it is); once feasible, Armijo on Π.
+The lifting covers the compiled UFL tangent; element Hessians added in numpy (Python terms, the
+SVD-frame models' elastic tangent) whose stencils touch a moving constrained dof are not lifted,
+so there the increment reaches the body through the following iterations instead.
 
 **Tangent.** ``projected_newton = "adaptive"`` (default): the exact tangent, plain Newton, as
 long as its full step is accepted; after an exact step the line search had to shorten, the next
@@ -288,7 +291,7 @@ class Solver:
         for it in range(opts.max_iterations + 1):
             feasible = self._bc_gap(x) <= self._bc_tol
             r_free = self._free_norm(r)
-            residuals.append(r.norm())
+            residuals.append(self._free_norm(r, slice(None)))
             if r_ref is None:
                 # The load this solve applies, in force units: on free rows the residual at the
                 # start includes the lifting J_fb·(g − x_b) of the boundary increment.
@@ -340,7 +343,7 @@ class Solver:
             if not have_r:
                 self._assemble_residual(x)
             if feasible and alpha * d.norm() <= opts.stol * x.norm():
-                residuals.append(r.norm())
+                residuals.append(self._free_norm(r, slice(None)))
                 return it + 1, True, "CONVERGED_SNORM_RELATIVE", residuals
         return opts.max_iterations, False, "DIVERGED_MAX_IT", residuals
 
@@ -442,9 +445,16 @@ class Solver:
     def _assemble_residual(self, x):
         self.problem.assemble_residual(x, self.problem.b)
 
-    def _free_norm(self, r) -> float:
-        free = r.getArray(readonly=True)[self.problem.free_owned]
-        return math.sqrt(self.problem.comm.allreduce(float(free @ free), op=MPI.SUM))
+    def _free_norm(self, r, rows=None) -> float:
+        """‖R‖ over unconstrained dofs (all dofs with ``rows=slice(None)``), scaled so that tiny
+        forces (E = 1e-300) do not underflow when squared."""
+        comm = self.problem.comm
+        free = r.getArray(readonly=True)[self.problem.free_owned if rows is None else rows]
+        big = comm.allreduce(float(np.abs(free).max(initial=0.0)), op=MPI.MAX)
+        if big == 0.0 or not math.isfinite(big):
+            return big
+        scaled = free / big
+        return big * math.sqrt(comm.allreduce(float(scaled @ scaled), op=MPI.SUM))
 
     def _bc_gap(self, x) -> float:
         """max |x − g| over the constrained dofs."""

@@ -1,0 +1,223 @@
+"""The Newton solver's line search, directions, boundary increments and option checks.
+
+Each line-search test uses one free dof whose energy is a Python term with a known 1-D answer, so
+it fails when the rule it is about is removed: the Armijo test (a convex energy whose full
+Newton step raises the energy), the non-descent handling (a double well started where the
+curvature is negative), the rejection of non-finite energies (a log barrier crossed by the
+linearised step of a boundary increment), and the filters (a step cap).
+"""
+import math
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+
+from fem_skin.bench import LENGTH, LOAD_STEPS, STRETCH, _fem_skin_box, _lateral_error
+from fem_skin.mesh import MeshData, SimMesh, grid_box
+from fem_skin.plain_dolfinx import solve_snh_stretch
+from fem_skin.problem import Material, Problem
+from fem_skin.solver import Solver, SolverError, SolverOptions
+
+TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+
+
+class ScalarTerm:
+    """E = f(s) + ½ k u_a², s = 1 + u_a − u_b (u_a, u_b: x components of blocks a and b)."""
+    name = "scalar"
+
+    def __init__(self, f, df, d2f, a, b=None, k=0.0):
+        self.f, self.df, self.d2f, self.a, self.b, self.k = f, df, d2f, a, b, k
+
+    def _s(self, u):
+        return 1.0 + u[self.a, 0] - (u[self.b, 0] if self.b is not None else 0.0)
+
+    def energy(self, u):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return float(self.f(self._s(u)) + 0.5 * self.k * u[self.a, 0] ** 2)
+
+    def add_residual(self, problem, u, b):
+        g = self.df(self._s(u))
+        force = np.zeros((1, 1, 3))
+        force[0, 0, 0] = g + self.k * u[self.a, 0]
+        problem.add_stencil_forces(b, np.array([[self.a]]), force)
+        if self.b is not None:
+            force[0, 0, 0] = -g
+            problem.add_stencil_forces(b, np.array([[self.b]]), force)
+
+    def add_jacobian(self, problem, u, A):
+        h = self.d2f(self._s(u))
+        blocks = [self.a] if self.b is None else [self.a, self.b]
+        K = np.zeros((1, 3 * len(blocks), 3 * len(blocks)))
+        K[0, 0, 0] = h + self.k
+        if self.b is not None:
+            K[0, 3, 3], K[0, 0, 3], K[0, 3, 0] = h, -h, -h
+        problem.add_element_matrices(A, np.array([blocks]), K)
+
+
+def one_dof_problem(term_factory, start=0.0, boundary_value=None):
+    """A single tet with only vertex `a`'s x free; vertex `b` (x) optionally moved to a
+    boundary value the solve must apply."""
+    m = SimMesh(MeshData(TET, np.array([[0, 1, 2, 3]]), np.array([1], np.int32)))
+    p = Problem(m)
+    p.add_energy("none", fem.Constant(m.msh, 0.0) * ufl.inner(p.u, p.u) * p.dx)
+    a = int(np.flatnonzero(m.X[:, 0] > 0.5)[0])
+    b = int(np.flatnonzero(m.X[:, 2] > 0.5)[0])
+    others = np.array([i for i in range(4) if i not in (a, b)], np.int32)
+    p.add_dirichlet(others, np.zeros(3))
+    for c in (1, 2):
+        p.add_dirichlet_component(c, np.array([a, b]), 0.0)
+    p.add_dirichlet_component(0, np.array([b]), 0.0 if boundary_value is None else boundary_value)
+    term = term_factory(a, b)
+    p.add_python_term(term)
+    p.compile()
+    p.u.x.array.reshape(-1, 3)[a, 0] = start
+    p.u.x.scatter_forward()
+    return p, a, b
+
+
+def energies_during(solver):
+    """Record the energy at every accepted state (via the problem's residual assembly)."""
+    p, seen = solver.problem, []
+    orig = p.assemble_residual
+
+    def spy(x, b):
+        seen.append(p.energy())
+        orig(x, b)
+    p.assemble_residual = spy
+    return seen
+
+
+def test_armijo_rejects_a_full_step_that_raises_the_energy():
+    """E = sqrt(1 + u²) from u = 2: the Newton step u → −u³ is finite but raises E (and diverges);
+    only a sufficient-decrease line search reaches the minimum u = 0 with E falling throughout."""
+    p, a, _ = one_dof_problem(lambda a, b: ScalarTerm(
+        lambda s: np.sqrt(1 + (s - 1) ** 2), lambda s: (s - 1) / np.sqrt(1 + (s - 1) ** 2),
+        lambda s: (1 + (s - 1) ** 2) ** -1.5, a), start=2.0)
+    solver = Solver(p, SolverOptions(rtol=1e-12, atol=1e-14, max_iterations=60))
+    seen = energies_during(solver)
+    solver.solve("sqrt")
+    assert abs(p.u_blocks[a, 0]) < 1e-8
+    assert all(e1 <= e0 + 1e-15 for e0, e1 in zip(seen, seen[1:]))
+
+
+def test_a_non_descent_newton_direction_is_not_followed_uphill():
+    """E = (u² − 1)² from u = 0.3, where E'' < 0: the Newton step points to the maximum at 0.
+    The solver must instead descend to the minimum u = 1 (E' < 0 at 0.3)."""
+    p, a, _ = one_dof_problem(lambda a, b: ScalarTerm(
+        lambda s: ((s - 1) ** 2 - 1) ** 2, lambda s: 4 * (s - 1) * ((s - 1) ** 2 - 1),
+        lambda s: 12 * (s - 1) ** 2 - 4, a), start=0.3)
+    solver = Solver(p, SolverOptions(rtol=1e-12, atol=1e-14, projected_newton=False))
+    seen = energies_during(solver)
+    solver.solve("double well")
+    assert p.u_blocks[a, 0] == pytest.approx(1.0, abs=1e-9)
+    assert all(e1 <= e0 + 1e-15 for e0, e1 in zip(seen, seen[1:]))
+
+
+def test_the_boundary_increment_step_never_accepts_a_non_finite_energy():
+    """E = s − log s (s = 1 + u_a) from s = 3 while another dof is moved to a boundary value: the
+    state is infeasible during the first step, so only the finiteness test guards it. The full
+    Newton step lands on s = −3 (log undefined) and half of it on s = 0 (E = ∞); a quarter is
+    finite, and the solve reaches the minimum s = 1 with everything finite."""
+    p, a, b = one_dof_problem(lambda a, b: ScalarTerm(
+        lambda s: s - np.log(s), lambda s: 1 - 1 / s, lambda s: 1 / s ** 2, a),
+        start=2.0, boundary_value=0.1)
+    st = Solver(p, SolverOptions(rtol=1e-12, atol=1e-14)).solve("barrier")
+    assert np.all(np.isfinite(p.u.x.array))
+    assert p.u_blocks[b, 0] == 0.1
+    assert p.u_blocks[a, 0] == pytest.approx(0.0, abs=1e-10)
+    assert st.line_search_cuts >= 2
+
+
+def test_line_search_filters_cap_every_step():
+    """E = ½ (u − 1)² from 0: one Newton step, unless a filter admits half of each step; then
+    u_k = 1 − 2⁻ᵏ exactly, and the filter saw every full step du = 1 − u."""
+    p, a, _ = one_dof_problem(lambda a, b: ScalarTerm(
+        lambda s: 0.5 * (s - 2) ** 2, lambda s: s - 2, lambda s: 1.0 + 0 * s, a), start=0.0)
+    calls = []
+
+    def half(u, du):
+        calls.append((u.reshape(-1, 3)[a, 0], du.reshape(-1, 3)[a, 0]))
+        return 0.5
+    solver = Solver(p, SolverOptions(rtol=1e-6, atol=1e-14))
+    solver.add_line_search_filter(half)
+    st = solver.solve("capped")
+    assert st.iterations == 20                     # 2⁻²⁰ < 1e-6
+    for k, (u, du) in enumerate(calls):
+        assert u == pytest.approx(1 - 0.5 ** k, abs=1e-14)
+        assert du == pytest.approx(1 - u, abs=1e-12)
+
+
+def test_an_indefinite_exact_tangent_switches_that_iteration_to_the_projected_one():
+    """An inverted SNH box with the exact tangent: where the exact step is no descent direction
+    the iteration uses the projected tangent (counted), and the box recovers its rest shape."""
+    m = SimMesh(grid_box((3, 3, 3)))
+    p = Problem(m)
+    p.add_elasticity([Material("snh", 1.0, 0.3)])
+    p.add_dirichlet(np.flatnonzero(m.X[:, 2] < 1e-9).astype(np.int32), np.zeros(3))
+    p.compile(projected_newton=False)
+    p.u.x.array.reshape(-1, 3)[:, 2] = -2 * m.X[:, 2]         # z → −z: every tet inverted
+    p.u.x.scatter_forward()
+    st = Solver(p, SolverOptions(projected_newton=False, rtol=1e-10, atol=1e-12,
+                                 linear_solver="mumps")).solve("inverted")
+    assert st.projected_iterations >= 1
+    assert np.abs(p.u_blocks).max() < 1e-7
+
+
+def test_boundary_increment_through_the_linearised_step_matches_plain_newton():
+    """The SNH box stretched in 3 load steps: fem_skin (boundary values applied by its Newton
+    steps, nothing moved beforehand) reaches the closed-form lateral stretch in no more Newton
+    iterations than dolfinx's NewtonSolver on the same mesh, at equal accuracy."""
+    mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
+    plain = solve_snh_stretch(mesh, 1.0, 0.45, LENGTH, STRETCH, LOAD_STEPS)
+    p, end = _fem_skin_box(mesh)
+    solver = Solver(p, SolverOptions(rtol=1e-8))
+    its = []
+    for k in range(1, LOAD_STEPS + 1):
+        end.value = LENGTH * (STRETCH - 1) * k / LOAD_STEPS
+        its.append(solver.solve(k).iterations)
+    assert sum(its) <= sum(plain["iterations"])
+    err, err_plain = _lateral_error(mesh, p.u_blocks), _lateral_error(mesh, plain["u"])
+    assert err < 1e-7
+    assert err <= 1.1 * err_plain + 1e-12
+
+
+def test_convergence_is_relative_to_the_force_scale():
+    """E = 1e-300 stretches exactly like E = 1 (displacements do not depend on E): the
+    absolute tolerance must not accept the unloaded start."""
+    mesh = SimMesh(grid_box((4, 2, 2), (LENGTH, 1.0, 1.0)))
+    results = []
+    for E in (1.0, 1e-300):
+        p = Problem(mesh)
+        p.add_elasticity([Material("snh", E, 0.45)])
+        X = mesh.X
+        p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] < 1e-9), 0.0)
+        p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] > LENGTH - 1e-9), 0.5)
+        p.add_dirichlet_component(1, np.flatnonzero(X[:, 1] < 1e-9), 0.0)
+        p.add_dirichlet_component(2, np.flatnonzero(X[:, 2] < 1e-9), 0.0)
+        p.compile()
+        try:
+            st = Solver(p, SolverOptions()).solve(E)
+        except SolverError:
+            results.append(None)             # a clear failure is acceptable, a wrong answer is not
+            continue
+        assert st.iterations >= 2
+        results.append(p.u_blocks.copy())
+    assert results[0] is not None
+    if results[1] is not None:
+        assert np.abs(results[1] - results[0]).max() < 1e-6
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"petsc_options": {"ksp_type": "nosuchksp"}}, "nosuchksp"),
+    ({"petsc_options": {"pc_type": "nosuchpc"}}, "nosuchpc"),
+    ({"petsc_options": {"mg": {"levels": 2}}}, "petsc_options.mg.*flat"),
+    ({"linear_solver": "umfpack-ish"}, "linear_solver"),
+])
+def test_bad_solver_options_are_refused_before_work(options, match):
+    m = SimMesh(MeshData(TET, np.array([[0, 1, 2, 3]]), np.array([1], np.int32)))
+    p = Problem(m)
+    p.add_elasticity([Material("snh", 1.0, 0.3)])
+    p.compile()
+    with pytest.raises(ValueError, match=match):
+        Solver(p, SolverOptions(**options))
