@@ -108,7 +108,7 @@ def cmd_study(args):
     from mpi4py import MPI
     if args.name not in studies.STUDIES:
         raise SystemExit(f"unknown study {args.name!r}; known: {', '.join(sorted(studies.STUDIES))}")
-    studies.STUDIES[args.name](args.out, MPI.COMM_WORLD)
+    studies.STUDIES[args.name](args.out, MPI.COMM_WORLD, **({"full": True} if args.full else {}))
 
 
 def cmd_bench(args):
@@ -154,6 +154,7 @@ def main(argv=None):
     else:
         s.add_argument("name")
     s.add_argument("--out", required=True)
+    s.add_argument("--full", action="store_true", help="the bigger variant (models, accuracy)")
     s.set_defaults(func=cmd_study)
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
     b.add_argument("--out", default="out/bench")
