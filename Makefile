@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 OUT     ?= out/demo
 MPIRUN  := mpirun --allow-run-as-root --oversubscribe
 
-.PHONY: setup demo test test-quick bench clean
+.PHONY: setup demo test test-quick bench figures clean
 
 setup:
 	@bash scripts/install.sh
@@ -19,6 +19,19 @@ test-quick: setup
 
 bench: setup
 	$(PY) -m fem_skin bench --out out/bench
+
+# Every figure the README quotes, from the command that makes it, into $(FIGURES); then copied
+# to docs/ with the date, machine and commit in docs/figures.md (studies/figures.py).
+FIGURES ?= out/figures
+figures: setup
+	$(PY) -m fem_skin study models --out $(FIGURES)/models
+	$(PY) -m fem_skin study accuracy --out $(FIGURES)/accuracy
+	$(MPIRUN) -n 2 $(PY) -m fem_skin study contraction --out $(FIGURES)/contraction
+	$(MPIRUN) -n 2 $(PY) -m fem_skin study fiber_fields --out $(FIGURES)/fibers
+	$(PY) -m fem_skin study anchors --out $(FIGURES)/anchors
+	$(PY) -m fem_skin bench --out $(FIGURES)/bench
+	$(PY) -m fem_skin demo --out $(FIGURES)/demo
+	$(PY) -m studies.figures $(FIGURES)
 
 clean:
 	rm -rf out .pytest_cache

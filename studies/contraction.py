@@ -111,9 +111,16 @@ def plot(path: Path, results: dict):
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), dpi=90)
     a = np.linspace(0, 0.4, 20)
-    axes[0].plot(a, 1 - a, "k--", lw=1, label="1 − a (free, homogeneous)")
-    axes[1].plot(a, 1 - a, "k:", lw=1, label="1 − a (no lateral)")
-    axes[1].axhline(1.0, color="k", ls="--", lw=1, label="1 (isochoric)")
+    # The closed forms are drawn above the data (zorder) and labelled on the line itself: the
+    # free cylinder lies on 1 − a, and a line under its markers would be invisible.
+    on_top = dict(color="k", lw=1.4, zorder=10)
+    axes[0].plot(a, 1 - a, ls="--", label="1 − a (free, homogeneous)", **on_top)
+    axes[0].annotate("1 − a", (a[-1], 1 - a[-1]), xytext=(4, -2), textcoords="offset points",
+                     fontsize=8, zorder=10)
+    axes[1].plot(a, 1 - a, ls=":", label="1 − a (no lateral)", **on_top)
+    axes[1].annotate("1 − a (no lateral)", (a[-1], 1 - a[-1]), xytext=(-70, -12),
+                     textcoords="offset points", fontsize=8, zorder=10)
+    axes[1].axhline(1.0, ls="--", label="1 (isochoric)", **on_top)
     for name, res in results.items():
         r = res["rows"]
         acts = [row["activation"] for row in r]

@@ -362,7 +362,9 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None,
         out.mkdir(parents=True, exist_ok=True)
     comm.barrier()
     t0 = time.perf_counter()
-    results = run_cases(cases or make_cases(), solve_case, comm)
+    # --full: ten times the inversion samples.
+    cases = cases or make_cases(inversions=INVERSIONS * (10 if full else 1))
+    results = run_cases(cases, solve_case, comm)
     if comm.rank != 0:
         return None
     tables = collect(results)

@@ -212,3 +212,15 @@ def test_swinging_bar_time_step_error_is_first_order(tmp_path):
     ref, order = richardson([r["h"] for r in runs], [r["value"] for r in runs])
     assert 0.8 < order < 1.3
     assert ref == pytest.approx(runs[0]["check"], rel=1e-2)
+
+
+def test_figures_publish_copies_what_exists_and_stamps_it(tmp_path):
+    from studies import figures
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "models").mkdir(parents=True)
+    (out / "models" / "models.png").write_bytes(b"png")
+    missing = figures.publish(out, docs)
+    assert (docs / "models.png").read_bytes() == b"png"
+    assert "accuracy/accuracy.png" in missing and "models/models.png" not in missing
+    text = (docs / "figures.md").read_text()
+    assert "docs/models.png" in text and "cores" in text and "commit" in text

@@ -1,0 +1,71 @@
+"""Copy the README's figures from one ``make figures`` run into docs/ and stamp them.
+
+    python -m studies.figures OUT      # OUT: the folder ``make figures`` wrote (out/figures)
+
+Every image the README shows comes from a study, bench or demo output under OUT; this copies
+each one that exists to its docs/ name and writes docs/figures.md (and OUT/figures.md) with the
+date, the machine, the git commit and the command that made it, so a figure in the README is
+never older than the numbers beside it without saying so.
+"""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from studies.common import machine
+
+ROOT = Path(__file__).resolve().parent.parent
+# docs name → (output under OUT, the command of `make figures` that writes it)
+FIGURES = {
+    "models.png": ("models/models.png", "fem-skin study models"),
+    "models_robustness.png": ("models/models_robustness.png", "fem-skin study models"),
+    "accuracy.png": ("accuracy/accuracy.png", "fem-skin study accuracy"),
+    "accuracy_locking.png": ("accuracy/accuracy_locking.png", "fem-skin study accuracy"),
+    "muscle_contraction.png": ("contraction/contraction.png", "fem-skin study contraction"),
+    "muscle_fibers_bipennate.png": ("fibers/bipennate_fibers.png", "fem-skin study fiber_fields"),
+    "anchors.png": ("anchors/anchors.png", "fem-skin study anchors"),
+    "bench_solvers.png": ("bench/bench.png", "fem-skin bench"),
+    "skin_raywalk_vs_projection.png": ("demo/anchor_metrics.png", "fem-skin demo"),
+    "skin_side_by_side_frame009.png": ("demo/side_by_side_frame009.png", "fem-skin demo"),
+}
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                              capture_output=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
+    stamp = f"{time.strftime('%Y-%m-%d')}, {machine()}, commit {_commit()}"
+    lines = ["# Figures", "", f"Made by `make figures` on {stamp}.", "",
+             "| docs file | from | command |", "|---|---|---|"]
+    missing = []
+    docs.mkdir(exist_ok=True)
+    for name, (source, command) in FIGURES.items():
+        src = out / source
+        if not src.exists():
+            missing.append(source)
+            continue
+        shutil.copyfile(src, docs / name)
+        lines.append(f"| `docs/{name}` | `{source}` | `{command}` |")
+    if missing:
+        lines += ["", "Not produced by this run (left as they were): "
+                  + ", ".join(f"`{m}`" for m in missing) + "."]
+    text = "\n".join(lines) + "\n"
+    (docs / "figures.md").write_text(text)
+    (out / "figures.md").write_text(text)
+    return missing
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        raise SystemExit("usage: python -m studies.figures OUT")
+    missing = publish(Path(sys.argv[1]))
+    print(f"docs/figures.md written; {len(FIGURES) - len(missing)} figures copied"
+          + (f", missing: {', '.join(missing)}" if missing else ""))
