@@ -40,6 +40,7 @@ from fem_skin.closest_point import ClosestPointIndex, closest_among
 from fem_skin.effects.base import Effect
 from fem_skin.schema import SceneError
 from fem_skin.sliding import metrics as M
+from fem_skin.sliding.canonical import CanonicalNames
 from fem_skin.sliding.sources import load_surface, surface_config
 from fem_skin.sliding.stiffness import stiffness_map
 from fem_skin.sliding.updaters import make_updater
@@ -57,6 +58,9 @@ SEAM_BAND = 3.0
 # Re-seating searches at most this many face rings around the updated anchor: a relaxed skin
 # point that is farther off than that was not righting itself next to its anchor.
 RESEAT_MAX_RINGS = 8
+# An anchor follows its skin point only when the point's tangential offset exceeds this (in h̄):
+# far below any motion a frame resolves, far above the round-off of the solve (1e-13 |u|).
+STILL_DRIVE = 1e-9
 # Stop codes of walks, reported per frame (fem_skin.raywalk; NONFINITE drives count as nan).
 WALK_STOPS = {2: "crease_stops", 1: "boundary_stops", 3: "degenerate_stops", 4: "max_iters_stops", 5: "nan"}
 
@@ -135,6 +139,9 @@ class Skin(Effect):
         rv, rf = idx.query(mesh.X), idx.query(Xc.mean(1))
         self.va = Anchors(rv.face, rv.bary, rv.face.copy(), self.vblocks < mesh.num_dofs_owned)
         self.fa = Anchors(rf.face, rf.bary, rf.face.copy(), self.cell_owned)
+        # Anchors on edges and vertices get one name whatever the round-off (sliding.canonical).
+        self.names = CanonicalNames(self.faces, self.neighbors, len(self.K0))
+        self._name_anchors(unit_face_normals(self.K0, self.faces))
         self.updater = make_updater(self.method, self.faces, self.neighbors, len(self.K0), cfg)
 
         # Springs, reference normals, output fields.
@@ -242,6 +249,7 @@ class Skin(Effect):
         if self.relaxation:
             reseat_v = self._reseat_relaxed(self.va, xv, self.relax_v < 1.0)
             reseat_f = self._reseat_relaxed(self.fa, xf, self.relax_f < 1.0)
+        self._name_anchors(self.face_normals)       # the normals of this solve's surface (Kt)
         m.anchor_update += time.perf_counter() - t0
         # metrics (not part of the timed update)
         self._metrics(old_v, self.va, res_v, xv, self.pv, self.nv_, nan_v, reseat_v)
@@ -268,11 +276,19 @@ class Skin(Effect):
 
     def _update_anchors(self, xv: np.ndarray, xf: np.ndarray):
         """Vertex and face anchors in one updater call; anchors whose update failed (non-finite
-        barycentrics) keep their old place and are counted."""
+        barycentrics) keep their old place and are counted. Anchors whose skin point did not move
+        along the surface (tangential drive at most STILL_DRIVE h: round-off, not motion) keep
+        their place and are not passed to the updater (``_moving``)."""
         nv = len(self.va.face)
-        r = self.updater.update(self.Kt, np.concatenate([self.va.face, self.fa.face]),
-                                np.concatenate([self.va.bary, self.fa.bary]),
-                                np.concatenate([self.pv, self.pf]), np.concatenate([xv, xf]))
+        face = np.concatenate([self.va.face, self.fa.face])
+        bary = np.concatenate([self.va.bary, self.fa.bary])
+        points, targets = np.concatenate([self.pv, self.pf]), np.concatenate([xv, xf])
+        moving = self._moving(targets - points, np.concatenate([self.nv_, self.nf_]))
+        if moving.all():                 # the usual case: no masked copies
+            r = self.updater.update(self.Kt, face, bary, points, targets)
+        else:
+            r = _scatter_result(self.updater.update(self.Kt, face[moving], bary[moving], points[moving],
+                                                    targets[moving]), moving, face, bary)
         out = []
         for a, sl in ((self.va, slice(0, nv)), (self.fa, slice(nv, None))):
             part = type(r)(*(None if v is None else v[sl] for v in
@@ -285,6 +301,19 @@ class Skin(Effect):
             out.append((part, int(np.count_nonzero(~ok & a.owned))))
         (res_v, nan_v), (res_f, nan_f) = out
         return res_v, res_f, nan_v, nan_f
+
+    def _name_anchors(self, normals: np.ndarray) -> None:
+        for a in (self.va, self.fa):
+            self.names.apply(normals, a.face, a.bary)
+
+    def _moving(self, drive: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """Anchors whose drive has a tangential part above STILL_DRIVE h (NaN drives included:
+        the updater reports them). Why: a skin point held on a static surface has a purely
+        normal offset, whose tangential part is round-off; a vertex anchor handed such a drive
+        picks the incident face its noise points into, and the noise differs with the partition
+        (parallel sums), so the faces, their normals and the next solve would too."""
+        tangential = drive - np.einsum("ij,ij->i", drive, normal)[:, None] * normal
+        return ~(np.linalg.norm(tangential, axis=1) <= STILL_DRIVE * self.h)
 
     def _reseat_relaxed(self, a: Anchors, x: np.ndarray, relaxed: np.ndarray) -> np.ndarray:
         """Anchors whose normal spring was relaxed in the solve: closest point among the faces
@@ -399,5 +428,19 @@ class Skin(Effect):
         idx = ClosestPointIndex(self.Kt, self.faces)
         for a, q in ((self.va, idx.query(xv)), (self.fa, idx.query(xv[self.cdofs].mean(1)))):
             a.face[:], a.bary[:] = q.face, q.bary
+        self._name_anchors(unit_face_normals(self.Kt, self.faces))
         self._prepare_springs()
         self._update_relaxation(u)
+
+
+def _scatter_result(r, moving: np.ndarray, face: np.ndarray, bary: np.ndarray):
+    """The UpdateResult of all anchors from the result of the moving ones: the others keep their
+    (face, bary) and count as walks that stopped inside at once (stop 0, no faces, no length)."""
+    def full(v, rest):
+        if v is None:
+            return None
+        a = np.empty((len(moving),) + v.shape[1:], v.dtype)
+        a[moving], a[~moving] = v, rest
+        return a
+    return type(r)(full(r.face, face[~moving]), full(r.bary, bary[~moving]), full(r.stop, 0),
+                   full(r.faces_crossed, 0), full(r.length, 0.0))

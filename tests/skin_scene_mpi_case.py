@@ -1,0 +1,99 @@
+"""Run a skin scene and save, per frame, the energy, the walk counts and every anchor in input
+order (rank 0): vertex anchors by input vertex, face anchors by input cell. Used by
+tests/test_skin_mpi.py under ``mpirun -n 1`` and ``-n 2``.
+
+    python skin_scene_mpi_case.py OUT.npz raccoon N_TRIANGLES FRAMES
+    python skin_scene_mpi_case.py OUT.npz folded N FRAMES
+"""
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_skin.output import gather_input_order
+from fem_skin.scene import load_scene
+from fem_skin.simulation import Simulation
+
+RACCOON = Path(__file__).parent.parent / "scenes" / "raccoon.toml"
+# A sheet that starts flat and still, sagging under gravity, then folds: at frame 0 every skin
+# point's offset is normal to the surface (its tangential part is round-off), and the fold line
+# is a grid line whose vertices touch faces of both leaves. Tight tolerances: the solves agree
+# to round-off, so any difference left is the anchor update's.
+FOLDED = """
+name = "folded"
+[mesh]
+generator = "folded_sheet"
+params = {{ n = {size}, nframes = 61 }}
+[[materials]]
+model = "snh"
+youngs_modulus = 100.0
+poisson_ratio = 0.3
+density = 0.1
+[solver]
+projected_newton = false
+rtol = 1e-12
+atol = 1e-13
+max_iterations = 40
+[time]
+mode = "dynamic"
+frames = {frames}
+dt = 0.041666666666666664
+[effects.elasticity]
+[effects.inertia]
+mass = "lumped"
+[effects.gravity]
+g = [0.0, 0.0, -9.81]
+[effects.skin]
+normal_stiffness = 1e7
+tangent_stiffness = 1000.0
+"""
+
+
+def gather_cells(mesh, values):
+    """Per-local-cell values → input cell order on rank 0 (owned cells only)."""
+    n = mesh.num_cells_owned
+    parts = mesh.comm.gather((mesh.cell_input[:n], np.asarray(values)[:n]), root=0)
+    if mesh.comm.rank != 0:
+        return None
+    out = np.zeros((sum(len(i) for i, _ in parts),) + np.asarray(values).shape[1:])
+    for i, v in parts:
+        out[i] = v
+    return out
+
+
+def load(kind, size, frames, comm):
+    output = {"xdmf": False, "png_frames": []}
+    if kind == "raccoon":
+        return load_scene(RACCOON, {"mesh": {"params": {"n_triangles": size}}, "time": {"frames": frames},
+                                    "output": output})
+    d = comm.bcast(Path(tempfile.mkdtemp()) if comm.rank == 0 else None, root=0)
+    if comm.rank == 0:
+        (d / "folded.toml").write_text(FOLDED.format(size=size, frames=frames))
+    comm.barrier()
+    return load_scene(d / "folded.toml", {"output": output})
+
+
+def main(out, kind, size, frames):
+    comm = MPI.COMM_WORLD
+    sim = Simulation(load(kind, size, frames, comm), comm)
+    skin = sim.effects["skin"]
+    rec = {k: [] for k in ("energy", "faces_crossed", "crease_stops", "relaxed_vertices",
+                           "va_face", "va_bary", "fa_face", "fa_bary")}
+    for res in sim.frames():
+        assert res.ok, res.failure
+        rec["energy"].append(res.record["energy"])
+        rec["faces_crossed"].append(res.record["anchors"]["faces_crossed"])
+        rec["crease_stops"].append(res.record["anchors"]["crease_stops"])
+        rec["relaxed_vertices"].append(res.record["skin"]["relaxed_vertices"])
+        rec["va_face"].append(gather_input_order(sim.mesh, skin.va.face.astype(float)))
+        rec["va_bary"].append(gather_input_order(sim.mesh, skin.va.bary))
+        rec["fa_face"].append(gather_cells(sim.mesh, skin.fa.face.astype(float)))
+        rec["fa_bary"].append(gather_cells(sim.mesh, skin.fa.bary))
+    if comm.rank == 0:
+        np.savez(out, **{k: np.asarray(v) for k, v in rec.items()})
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))

@@ -1,0 +1,58 @@
+"""The skin on 2 MPI ranks equals the serial run, anchor for anchor (issue 8 part 4): the anchor
+update must not depend on the partition, although the solves differ in round-off (parallel sums).
+
+Two scenes: the raccoon demo scene at a reduced size (a moving, folding, self-intersecting
+surface), and a sheet that starts flat and still and then folds, where every frame-0 skin offset
+is normal to the surface and fold-line vertices touch faces at an angle."""
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_mpi import mpirun
+
+HERE = Path(__file__).parent
+CASE = HERE / "skin_scene_mpi_case.py"
+
+
+def run_both(tmp_path, kind, size, frames):
+    serial, parallel = tmp_path / "serial.npz", tmp_path / "parallel.npz"
+    r1 = subprocess.run([sys.executable, str(CASE), str(serial), kind, str(size), str(frames)],
+                        capture_output=True, text=True, timeout=600, cwd=HERE.parent)
+    assert r1.returncode == 0, r1.stderr[-3000:]
+    r2 = mpirun(2, str(CASE), str(parallel), kind, str(size), str(frames))
+    assert r2.returncode == 0, r2.stderr[-3000:]
+    return np.load(serial), np.load(parallel)
+
+
+def assert_same_run(a, b, frames):
+    assert len(a["energy"]) == frames
+    rel = np.abs(a["energy"] - b["energy"]) / np.abs(a["energy"])
+    assert rel.max() < 1e-8, rel
+    for key in ("va_face", "fa_face"):        # anchors in input order, every frame
+        differ = (a[key] != b[key]).sum(axis=1)
+        assert not differ.any(), f"{key}: anchors on other faces per frame {differ.tolist()}"
+    for key in ("va_bary", "fa_bary"):
+        assert np.abs(a[key] - b[key]).max() < 1e-8, key
+    for key in ("faces_crossed", "crease_stops"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
+def test_raccoon_two_ranks_equal_serial(tmp_path):
+    a, b = run_both(tmp_path, "raccoon", 3000, 6)
+    assert_same_run(a, b, 6)
+    assert a["faces_crossed"][1:].min() > 100          # the anchors really walk
+    assert (a["va_face"][-1] != a["va_face"][0]).mean() > 0.5
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
+def test_still_then_folding_sheet_two_ranks_equal_serial(tmp_path):
+    a, b = run_both(tmp_path, "folded", 16, 6)
+    assert_same_run(a, b, 6)
+    assert a["faces_crossed"][0] == 0 and a["faces_crossed"][2:].min() > 10   # still, then sliding
