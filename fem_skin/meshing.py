@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 from fem_skin.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
+from fem_skin.schema import SceneError
 
 GMSH_SHAPES = ("box", "cylinder", "sphere", "bicep", "bipennate")
 # Cells per grid, at most: a typo such as n = [1000, 1000, 1000] would exhaust memory.
@@ -58,7 +59,6 @@ def generator_names() -> list[str]:
 def generate(name: str, params: dict, where: str, comm=None) -> MeshData:
     """The MeshData of a named generator; gmsh generators synchronise the ranks of ``comm``.
     Parameters are validated before any meshing (gmsh aborts the process on some)."""
-    from fem_skin.scene import SceneError
     try:
         if name in GRIDS:
             return GRIDS[name](**params)
@@ -77,7 +77,6 @@ def generate(name: str, params: dict, where: str, comm=None) -> MeshData:
 
 
 def mesh_from_scene(scene, comm=None) -> MeshData:
-    from fem_skin.scene import SceneError
     m = scene.mesh
     try:
         if "file" in m:
