@@ -4,11 +4,12 @@
 study are spread over the ranks (each case is solved on MPI.COMM_SELF) and rank 0 writes the
 CSV, plots and renders.
 """
-from studies import accuracy, anchors, contraction, fiber_fields, layering, models
+from studies import accuracy, anchors, contact, contraction, fiber_fields, layering, models
 
 STUDIES = {
     "accuracy": accuracy.run,
     "anchors": anchors.run,
+    "contact": contact.run,
     "contraction": contraction.run,
     "fiber_fields": fiber_fields.run,
     "layering": layering.run,
