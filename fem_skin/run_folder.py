@@ -169,38 +169,43 @@ class RunFolder:
 
     # -- checkpoints ---------------------------------------------------------------------------
     def _ckpt(self, frame: int) -> Path:
-        return self.ckpt_dir / f"{frame:04d}.r{self.comm.rank}of{self.comm.size}.npz"
+        return self.ckpt_dir / f"{frame:04d}.npz"
 
-    def save_checkpoint(self, frame: int, state: dict):
-        """Every rank: its state after ``frame``."""
-        self.ckpt_dir.mkdir(exist_ok=True)
-        tmp = self._ckpt(frame).with_suffix(".npz.tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **state)
-        os.replace(tmp, self._ckpt(frame))
+    def save_checkpoint(self, frame: int, state: dict, mesh):
+        """The state after ``frame`` (``Simulation.checkpoint`` of every rank) in input order,
+        written by rank 0: a resume may use any number of ranks and any partition."""
+        full = _to_input_order(state, mesh)
+        if self.comm.rank == 0:
+            self.ckpt_dir.mkdir(exist_ok=True)
+            tmp = self._ckpt(frame).with_suffix(".npz.tmp")
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **full)
+            os.replace(tmp, self._ckpt(frame))
 
-    def load_checkpoint(self, frame: int) -> dict:
+    def load_checkpoint(self, frame: int, mesh) -> dict:
+        """This rank's part of the state after ``frame`` (local order, ghosts included)."""
         path = self._ckpt(frame)
         if not path.exists():
-            found = sorted(p.name for p in self.ckpt_dir.glob(f"{frame:04d}.*.npz"))
-            raise ResumeError(f"{self.dir}: no checkpoint of frame {frame} for rank {self.comm.rank} "
-                              f"of {self.comm.size} (found: {found or 'none'})")
+            raise ResumeError(f"{self.dir}: --resume: stats.json names {frame + 1} completed frames "
+                              f"but there is no checkpoint {path.relative_to(self.dir)}")
         with np.load(path) as z:
-            return {k: z[k] for k in z.files}
+            full = {k: z[k] for k in z.files}
+        return _to_local_order(full, mesh)
 
     def commit(self, stats: dict, index_args):
         """After every rank saved its checkpoint of the frame: the index and stats.json name it.
-        Each rank keeps its last two checkpoints: the other ranks may drop theirs before rank 0
-        has replaced stats.json, which until then still names the frame before."""
+        The checkpoint before stays until the next commit: a kill between the two replaces
+        leaves stats.json naming the frame before."""
         self.comm.barrier()
         if self.comm.rank == 0:
             self.write_index(*index_args)
         write_json(self.stats_path, stats, self.comm)
         done = stats["frames_completed"]
-        keep = {self._ckpt(done - 1).name, self._ckpt(done - 2).name}
-        for p in self.ckpt_dir.glob(f"*.r{self.comm.rank}of{self.comm.size}.npz"):
-            if p.name not in keep:
-                p.unlink(missing_ok=True)
+        if self.comm.rank == 0:
+            keep = {self._ckpt(done - 1).name, self._ckpt(done - 2).name}
+            for p in self.ckpt_dir.glob("*.npz"):
+                if p.name not in keep:
+                    p.unlink(missing_ok=True)
 
     def record_interrupt(self, signal_name: str, scene_path, initial: dict):
         """Rank 0, no collective calls (the other ranks may be anywhere): stats.json as it is on
@@ -257,3 +262,30 @@ def _remove_dead_staging(folder: Path):
             shutil.rmtree(d, ignore_errors=True)
         except (ValueError, PermissionError):
             continue
+
+
+# Checkpoint keys "vertex/…" and "cell/…" hold per-local-vertex (P1 block) and per-local-cell
+# arrays, ghosts included; any other key is the same on every rank (rank 0's is kept).
+def _to_input_order(state: dict, mesh) -> dict:
+    out = {}
+    for key, value in state.items():
+        kind = key.split("/", 1)[0]
+        if kind in ("vertex", "cell"):
+            ids, n = ((mesh.dof_input, mesh.num_dofs_owned) if kind == "vertex" else
+                      (mesh.cell_input, mesh.num_cells_owned))
+            parts = mesh.comm.gather((ids[:n], np.asarray(value)[:n]), root=0)
+            if mesh.comm.rank == 0:
+                total = sum(len(i) for i, _ in parts)
+                full = np.zeros((total,) + np.shape(value)[1:], np.asarray(value).dtype)
+                for i, v in parts:
+                    full[i] = v
+                out[key] = full
+        else:
+            out[key] = value
+    return out
+
+
+def _to_local_order(full: dict, mesh) -> dict:
+    return {key: (value[mesh.dof_input] if key.startswith("vertex/") else
+                  value[mesh.cell_input] if key.startswith("cell/") else value)
+            for key, value in full.items()}

@@ -144,8 +144,6 @@ class Simulation:
             for eff in effects:
                 eff.before_solve(t)
             hook_time += time.perf_counter() - th
-            if not getattr(self.solver, "owns_boundary_increment", False):
-                self.problem.apply_bcs_to_state()
             try:
                 st = self.solver.solve(step=f"frame {frame} substep {s}")
             except SolverError as e:
@@ -230,7 +228,7 @@ class Simulation:
                     res.record["sim_time"] = t
                     self._write_frame(folder, layouts, res.frame, t,
                                       png_title=f"{sc.name}: frame {res.frame}" if res.frame in png else None)
-                    folder.save_checkpoint(res.frame, self.checkpoint())
+                    folder.save_checkpoint(res.frame, self.checkpoint(), self.mesh)
                     res.record["time"]["io"] = time.perf_counter() - ti
                     folder.commit(self._stats_record("running", None),
                                   self._index_args(layouts))
@@ -267,12 +265,9 @@ class Simulation:
                               f"overrides ({prev.get('scene')}, scene hash "
                               f"{str(prev.get('scene_hash'))[:12]}; now {self.scene.path}, {key[:12]}); "
                               f"run without --resume to start over, or choose another --out")
-        if prev.get("ranks") != self.comm.size:
-            raise ResumeError(f"{where}: the run was made on {prev.get('ranks')} ranks and its "
-                              f"checkpoints are per rank; resume it with mpirun -n {prev.get('ranks')}")
         done = int(prev["frames_completed"])
         if done > 0:
-            self.restore(folder.load_checkpoint(done - 1))
+            self.restore(folder.load_checkpoint(done - 1, self.mesh))
         self.stats = list(prev["frames"][:done])
         return done
 
@@ -315,17 +310,18 @@ class Simulation:
     # -- checkpoints -----------------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """This rank's state after a completed frame: everything the next frame reads (the
-        displacement, each effect's checkpoint, the solver's force scale), plus the partition it
-        belongs to (local arrays are only meaningful on the same one)."""
-        state = {"u": self.problem.u.x.array.copy(), "time": float(self.ctx.time.value),
-                 "layout.dof_input": self.mesh.dof_input, "layout.cell_input": self.mesh.cell_input}
-        # What the solver keeps across frames (see _renew_solver).
-        state["solver.linear_solver"] = self.solver.linear_solver
+        displacement, each effect's checkpoint, what the solver keeps across frames). Keys
+        "vertex/…" and "cell/…" are per local vertex / cell (fem_skin.run_folder stores them in
+        input order), the others are the same on every rank."""
+        state = {"vertex/u": self.problem.u.x.array.reshape(-1, 3).copy(),
+                 "time": float(self.ctx.time.value),
+                 "solver.linear_solver": self.solver.linear_solver}
         if self.solver._force_scale is not None:
             state["solver.force_scale"] = self.solver._force_scale
         for name, eff in self.effects.items():
             for k, v in eff.checkpoint().items():
-                state[f"effect.{name}.{k}"] = v
+                kind, _, rest = k.rpartition("/")
+                state[f"{kind}/{name}.{rest}" if kind else f"{name}.{rest}"] = v
         return state
 
     def _renew_solver(self, linear_solver: str | None = None, force_scale: float | None = None):
@@ -346,19 +342,19 @@ class Simulation:
                 self.solver.add_line_search_filter(f)
 
     def restore(self, state: dict) -> None:
-        """Inverse of ``checkpoint`` (on the same partition: refused otherwise)."""
-        for key in ("dof_input", "cell_input"):
-            if not np.array_equal(state[f"layout.{key}"], getattr(self.mesh, key)):
-                raise ResumeError(f"{self.scene.path}: the checkpoint was written for another mesh "
-                                  f"partition on rank {self.comm.rank} (mesh or rank layout changed)")
-        self.problem.u.x.array[:] = state["u"]
+        """Inverse of ``checkpoint``."""
+        self.problem.u.x.array[:] = np.asarray(state["vertex/u"]).ravel()
         self.problem.u.x.scatter_forward()
         self.ctx.time.value = float(state["time"])
         fs = state.get("solver.force_scale")
         self._renew_solver(str(state["solver.linear_solver"]), None if fs is None else float(fs))
         for name, eff in self.effects.items():
-            prefix = f"effect.{name}."
-            eff.restore({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
+            mine = {}
+            for k, v in state.items():
+                kind, _, rest = k.rpartition("/")
+                if rest.startswith(name + "."):
+                    mine[f"{kind}/{rest[len(name) + 1:]}" if kind else rest[len(name) + 1:]] = v
+            eff.restore(mine)
 
     def displacement_input_order(self):
         return gather_input_order(self.mesh, self.problem.u_blocks)

@@ -7,6 +7,7 @@ meets them."""
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -97,9 +98,9 @@ def _stats(out):
     return json.loads((Path(out) / "stats.json").read_text())
 
 
-def _start_and_signal(scene, out, extra, after_frames, sig):
+def _start_and_signal(scene, out, extra, after_frames, sig, ranks=None):
     """Start a run, wait until stats.json reports ``after_frames`` completed frames, send ``sig``."""
-    proc = subprocess.Popen(_cmd(scene, out, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    proc = subprocess.Popen(_cmd(scene, out, *extra, ranks=ranks), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=_env(), cwd=Path(out).parent)
     stats = Path(out) / "stats.json"
     deadline = time.monotonic() + 300
@@ -181,7 +182,7 @@ def test_sigkill_at_a_random_frame_keeps_every_completed_frame_and_resume_repeat
     assert len(index) == n
     assert np.allclose([t for t, _ in index], [0.05 * (f + 1) for f in range(n)], rtol=1e-14)
     _assert_frames_equal(out, straight, range(n))
-    assert (out / "checkpoint" / f"{n - 1:04d}.r0of1.npz").exists()
+    assert (out / "checkpoint" / f"{n - 1:04d}.npz").exists()
 
     r = _run(scene, out, "--resume")
     assert r.returncode == 0, r.stderr
@@ -301,17 +302,26 @@ def test_skin_sigkill_and_resume_repeat_the_run(tmp_path):
 
 
 @pytest.mark.mpi
-def test_two_rank_failure_keeps_frames_and_resume_needs_the_same_rank_count(tmp_path):
-    scene = tmp_path / "fail.toml"
-    scene.write_text(FAILS_AT_3)
-    out, serial = tmp_path / "out", tmp_path / "serial"
-    r = _run(scene, out, ranks=2)
-    assert r.returncode != 0 and "did not converge" in r.stderr
+@pytest.mark.heavy
+def test_two_ranks_sigterm_and_resume_on_two_or_one_rank(box, tmp_path):
+    """Checkpoints are in input order: a 2-rank run stopped by SIGTERM (mpirun forwards it)
+    resumes on 2 ranks to the uninterrupted 2-rank run and on 1 rank to the serial run (both to
+    round-off: partitions sum in another order)."""
+    scene, serial = box
+    short = []
+    straight, out = tmp_path / "straight", tmp_path / "stopped"
+    assert _run(scene, straight, *short, ranks=2).returncode == 0
+    _start_and_signal(scene, out, short, 3, signal.SIGTERM, ranks=2)
     stats = _stats(out)
-    assert stats["ranks"] == 2 and stats["frames_completed"] == 3 and stats["failure"]["frame"] == 3
-    assert sorted(p.name for p in (out / "checkpoint").iterdir())[-2:] == ["0002.r0of2.npz",
-                                                                           "0002.r1of2.npz"]
-    assert _run(scene, serial).returncode == 2
-    _assert_frames_equal(out, serial, range(3), tol=1e-10)      # input order on any rank count
-    r = _run(scene, out, "--resume")
-    assert r.returncode == 2 and "made on 2 ranks" in r.stderr and "mpirun -n 2" in r.stderr
+    n = stats["frames_completed"]
+    assert stats["ranks"] == 2 and stats["status"] == "interrupted" and 3 <= n < 60
+    assert (out / "checkpoint" / f"{n - 1:04d}.npz").exists()
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    assert _run(scene, out, "--resume", *short, ranks=2).returncode == 0
+    # dolfinx partitions differently from run to run: two uninterrupted 2-rank runs agree to
+    # round-off only, not bit for bit
+    _assert_frames_equal(out, straight, range(60), tol=1e-9)
+    r = _run(scene, copy, "--resume", *short)
+    assert r.returncode == 0, r.stderr
+    _assert_frames_equal(copy, serial, range(60), tol=1e-9)

@@ -152,10 +152,11 @@ class Activation(Effect):
         return [self.fiber, self.a]
 
     def checkpoint(self):
-        return {"a": self.a.x.array.copy()}
+        return {"cell/a": self.a.x.array[self._cd].copy()}
 
     def restore(self, state):
-        self.a.x.array[:] = state["a"]
+        self.a.x.array[self._cd] = state["cell/a"]
+        self.a.x.scatter_forward()
 
     def frame_stats(self):
         return {"activation_max": float(self.mesh.comm.allreduce(

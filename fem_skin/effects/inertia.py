@@ -38,11 +38,11 @@ class Inertia(Effect):
         return [self.velocity]
 
     def checkpoint(self):
-        return {"u_prev": self.u_prev.x.array.copy(), "velocity": self.velocity.x.array.copy()}
+        return {"vertex/u_prev": self.u_prev.x.array.reshape(-1, 3).copy(),
+                "vertex/velocity": self.velocity.x.array.reshape(-1, 3).copy()}
 
     def restore(self, state):
-        self.u_prev.x.array[:] = state["u_prev"]
-        self.velocity.x.array[:] = state["velocity"]
-
+        self.u_prev.x.array[:] = state["vertex/u_prev"].ravel()
+        self.velocity.x.array[:] = state["vertex/velocity"].ravel()
 
 EFFECT = Inertia

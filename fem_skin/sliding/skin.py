@@ -406,15 +406,17 @@ class Skin(Effect):
                                  [self.surface.positions(k) for k in range(n)], self.scene.time["dt"])
 
     def checkpoint(self) -> dict:
-        return {"va_face": self.va.face.copy(), "va_bary": self.va.bary.copy(),
-                "fa_face": self.fa.face.copy(), "fa_bary": self.fa.bary.copy(),
-                "relax_v": self.relax_v.copy(), "relax_f": self.relax_f.copy(),
-                "phi": self.phi.copy(), "solves": self.solves, "frame": self.frame}
+        # "vertex/…": per local skin vertex, "cell/…": per local skin cell (stored in input order)
+        return {"vertex/va_face": self.va.face.copy(), "vertex/va_bary": self.va.bary.copy(),
+                "cell/fa_face": self.fa.face.copy(), "cell/fa_bary": self.fa.bary.copy(),
+                "vertex/relax_v": self.relax_v.copy(), "cell/relax_f": self.relax_f.copy(),
+                "cell/phi": self.phi.copy(), "solves": self.solves, "frame": self.frame}
 
     def restore(self, state: dict) -> None:
-        self.va.face[:], self.va.bary[:] = state["va_face"], state["va_bary"]
-        self.fa.face[:], self.fa.bary[:] = state["fa_face"], state["fa_bary"]
-        self.relax_v[:], self.relax_f[:], self.phi[:] = state["relax_v"], state["relax_f"], state["phi"]
+        self.va.face[:], self.va.bary[:] = state["vertex/va_face"], state["vertex/va_bary"]
+        self.fa.face[:], self.fa.bary[:] = state["cell/fa_face"], state["cell/fa_bary"]
+        self.relax_v[:], self.relax_f[:] = state["vertex/relax_v"], state["cell/relax_f"]
+        self.phi[:] = state["cell/phi"]
         self.solves, self.frame = int(state["solves"]), int(state["frame"])
         self.Kt = self.kinematic_positions(self.solves - 1)[0] if self.solves else self.K0
         self._prepare_springs()
