@@ -37,9 +37,8 @@ def write_scene(tmp_path, text, name="contact"):
 def two_box_mesh(path, gap):
     """A 1×1×0.5 box and a 0.6×0.6×0.5 box centred above it, ``gap`` apart (tags 1 and 2)."""
     import meshio
-    from fem_skin.mesh import grid_box as gb
-    a = gb((4, 4, 2), (1.0, 1.0, 0.5))
-    b = gb((3, 3, 2), (0.6, 0.6, 0.5), (0.2, 0.2, 0.5 + gap))
+    a = grid_box((4, 4, 2), (1.0, 1.0, 0.5))
+    b = grid_box((3, 3, 2), (0.6, 0.6, 0.5), (0.2, 0.2, 0.5 + gap))
     P = np.vstack([a.points, b.points])
     C = np.vstack([a.cells, b.cells + len(a.points)])
     tags = np.r_[np.ones(len(a.cells), int), 2 * np.ones(len(b.cells), int)]

@@ -52,8 +52,8 @@ class Bone:
     surface; ``carry(points, t0, t1)`` moves points rigidly attached to the bone from pose t0 to t1."""
 
     def __init__(self, name: str, rest: np.ndarray, faces: np.ndarray, motion: Motion):
-        self.name, self.rest, self.faces, self.motion = name, np.asarray(rest, float), \
-            np.asarray(faces, np.int64), motion
+        self.name, self.motion = name, motion
+        self.rest, self.faces = np.asarray(rest, float), np.asarray(faces, np.int64)
 
     def vertices(self, t: float) -> np.ndarray:
         R, b = self.motion.transform(t)
