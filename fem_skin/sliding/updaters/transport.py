@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from fem_skin import raywalk, transport_walk
-from fem_skin.sliding.updaters import UpdateResult
+from fem_skin.sliding.updaters.base import UpdateResult
 
 
 class TransportUpdater:
