@@ -78,7 +78,10 @@ class Simulation:
         t0 = time.perf_counter()
         self.problem.compile(projected_newton=solver_cfg.get("projected_newton", "adaptive"))
         compile_s = time.perf_counter() - t0
-        self.solver = Solver(self.problem, SolverOptions(**solver_cfg))
+        try:
+            self.solver = Solver(self.problem, SolverOptions(**solver_cfg))
+        except ValueError as e:         # options PETSc refuses, checked before any solve
+            raise SceneError(f"{sc.path}: {e}") from None
         for eff in self.effects.values():
             for f in eff.line_search_filters():
                 self.solver.add_line_search_filter(f)

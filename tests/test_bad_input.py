@@ -247,8 +247,6 @@ def test_solver_and_time_bounds(tmp_path, capsys, edit, names):
     assert_clean(err, p, *names)
 
 
-@pytest.mark.xfail(strict=False, reason="fem_skin/solver.py raises ValueError for a refused PETSc option "
-                   "(the solver engineer turns it into a scene error)")
 def test_unknown_petsc_option_value(tmp_path, capsys):
     p = scene_file(tmp_path, GOOD.replace("[time]", '[solver]\npetsc_options = { ksp_type = "nosuchksp" }\n[time]'))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
