@@ -89,6 +89,11 @@ class Simulation:
                       "forms": {"energies": list(self.problem.energies),
                                 "python_terms": [term.name for term in self.problem.python_terms],
                                 "compile_s": compile_s},
+                      "mesh": {"cells": self.comm.allreduce(self.mesh.num_cells_owned),
+                               "vertices": self.comm.allreduce(self.mesh.num_dofs_owned),
+                               # inverted tets of the mesh file, flipped on reading (and logged)
+                               "reoriented": self.comm.bcast(
+                                   getattr(self.mesh.data, "reoriented", 0) if self.comm.rank == 0 else None)},
                       "total_s": time.perf_counter() - t_start}
         self.stats: list[dict] = []
 
