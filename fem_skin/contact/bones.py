@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fem_skin.effects import fields
-from fem_skin.scene import SceneError
+from fem_skin.schema import SceneError
 from meshes.procedural import rotation_matrix
 
 

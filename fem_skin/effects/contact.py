@@ -19,7 +19,7 @@ from dolfinx import fem
 
 from fem_skin.effects import fields
 from fem_skin.effects.base import Effect
-from fem_skin.scene import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
 
 KEYFRAME = Table({"t": number()}, {"angle": number(), "translation": vector(3)})
 BONE = Table({}, {
