@@ -138,10 +138,11 @@ def solve_record(solver, step) -> dict:
     except SolverError as e:
         return {**failed, "reason": e.reason, "iterations": max(len(e.residuals) - 1, 0),
                 "total_s": time.perf_counter() - t0}
-    except PETSc.Error as e:
-        # A PETSc call refused its arguments mid-solve: a failure of this case, recorded as such.
-        return {**failed, "reason": f"PETSC_ERROR_{e.ierr}", "iterations": -1,
-                "total_s": time.perf_counter() - t0}
+    except (PETSc.Error, np.linalg.LinAlgError) as e:
+        # A non-finite state reached PETSc or the Hessian projection mid-solve (no SolverError
+        # raised): a failure of this case, recorded with what broke.
+        what = f"PETSC_ERROR_{e.ierr}" if isinstance(e, PETSc.Error) else f"LINALG_ERROR ({e})"
+        return {**failed, "reason": what, "iterations": -1, "total_s": time.perf_counter() - t0}
     return {"converged": True, "reason": st.reason, "iterations": st.iterations,
             "assembly_s": st.time_assembly, "linear_s": st.time_linear_solve,
             "total_s": st.time_total}

@@ -53,7 +53,11 @@ def extra_of(model):
 
 def options(**kw):
     from fem_skin.solver import SolverOptions
-    return SolverOptions(**{"rtol": 1e-11, "atol": 1e-12, "max_iterations": 100, **kw})
+    # Direct LU on these tiny problems: the comparison is of the models, not of the linear
+    # solvers (measured: "auto"'s LDLᵀ failed the set-up on 946 of 1,000 inverted co-rotated
+    # tets, DIVERGED_PCSETUP_FAILED, where LU recovers them).
+    return SolverOptions(**{"rtol": 1e-11, "atol": 1e-12, "max_iterations": 100,
+                            "linear_solver": "mumps", **kw})
 
 
 def dim_of(kind):
@@ -91,11 +95,16 @@ def uniaxial_path(model, kind, nu, stretches, E=E):
         t_ref, P_ref = cf.uniaxial_closed_form(model, d, s, E, nu, extra_of(model))
         row = {"model": model, "kind": kind, "nu": nu, "stretch": s, **rec,
                "lateral_stretch": np.nan, "J": np.nan, "P11": np.nan,
-               "energy_above_rest": np.nan, "lateral_stretch_closed_form": t_ref,
-               "J_closed_form": s * t_ref ** (d - 1), "P11_closed_form": P_ref}
+               "energy_above_rest": np.nan, "lateral_spread": np.nan,
+               "lateral_stretch_closed_form": t_ref, "J_closed_form": s * t_ref ** (d - 1),
+               "P11_closed_form": P_ref, "energy_above_rest_closed_form":
+                   cf.psi_sigma(model, [s] + [t_ref] * (d - 1), E, nu, extra_of(model)) - rest}
         if rec["converged"]:
             t = 1 + p.u_blocks[top, 1].mean()
+            # A homogeneous state has one lateral displacement on the whole y = 1 face; a
+            # spread means the mesh found a lower, non-homogeneous state (localisation).
             row.update(lateral_stretch=t, J=s * t ** (d - 1),
+                       lateral_spread=float(np.ptp(p.u_blocks[top, 1])),
                        P11=internal_force(p)[face, 0].sum(),   # rest face area (length) is 1
                        energy_above_rest=p.energy() - rest)
         rows.append(row)
@@ -384,7 +393,13 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None,
 def conclusions(tables) -> dict:
     """The numbers the summary's sentences rest on."""
     f = {}
-    uni = [r for r in tables["uniaxial"] if r["converged"] and np.isfinite(r["P11_closed_form"])]
+    uni = [r for r in tables["uniaxial"] if r["converged"] and np.isfinite(r["P11_closed_form"])
+           and r["lateral_spread"] < 1e-8]
+    f["non_homogeneous"] = {f"{r['kind']}/{r['model']}@{r['stretch']}":
+                            {"energy_above_rest": r["energy_above_rest"],
+                             "homogeneous_closed_form": r["energy_above_rest_closed_form"]}
+                            for r in tables["uniaxial"]
+                            if r["converged"] and r["lateral_spread"] >= 1e-8}
     f["uniaxial_max_rel_error"] = {
         f"{k}/{m}": max((abs(r["P11"] - r["P11_closed_form"]) / max(abs(r["P11_closed_form"]), 1e-12)
                          for r in uni if r["kind"] == k and r["model"] == m), default=np.nan)
@@ -419,4 +434,10 @@ def conclusions(tables) -> dict:
         c["median_iterations"] = float(np.median(its)) if its else np.nan
         c["max_iterations"] = int(max(its)) if its else 0
     f["inversion"] = inv
+    reasons = {}
+    for r in tables["inversion"]:
+        if r["outcome"] == "failed":
+            key = f"{r['kind']}/{r['model']}: {r['reason'].split(' (')[0]}"
+            reasons[key] = reasons.get(key, 0) + 1
+    f["inversion_failures"] = reasons
     return f

@@ -194,6 +194,9 @@ def conclusion_sentences(f, models) -> list[str]:
                                       for o in ("inverted", "collapsed", "stressed", "failed",
                                                 "refused")
                                       if any(part[m][o] for m in best)) + ".")
+    if f.get("inversion_failures"):
+        out.append("* Failed inversion solves, by reason: " + ", ".join(
+            f"{k} × {n}" for k, n in f["inversion_failures"].items()) + ".")
     rot = f["rotation_max_energy_above_rest"]
     worst = max(rot.values()) if rot else np.nan
     out.append(f"* Rotation invariance: the largest |energy above rest| of a rigidly turned bar "
@@ -202,7 +205,14 @@ def conclusion_sentences(f, models) -> list[str]:
     if err:
         k, v = max(err.items(), key=lambda kv: kv[1])
         out.append(f"* Uniaxial P₁₁ matches each closed form to {v:.1e} (worst: {k}) wherever "
-                   "the solve converged and a traction-free state exists.")
+                   "the solve converged to a homogeneous state and a traction-free state exists.")
+    nonh = f.get("non_homogeneous", {})
+    if nonh:
+        out.append("* Non-homogeneous equilibria (the mesh found a state below the homogeneous "
+                   "closed form, so the closed form is not the minimiser there): "
+                   + ", ".join(f"{k} energy {v['energy_above_rest']:.4g} < "
+                               f"{v['homogeneous_closed_form']:.4g}" for k, v in nonh.items())
+                   + ".")
     comp = f["compression_10pct"]
     if comp:
         desc = ", ".join(f"{k} J = {c['J']:.3f}" for k, c in comp.items() if k.startswith("tet"))
