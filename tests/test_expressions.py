@@ -232,10 +232,16 @@ TEST_SCENE_KEY = re.compile(r"\b(where|displacement|weights|angle|\w*_stiffness)
                             r"(\[(?:[^\]\"\n]|\"[^\"\n]*\")*\]|\"[^\"\n]*\")")
 
 
+# Test files whose scene expressions are wrong on purpose (they test the refusals).
+DELIBERATELY_BAD = {"test_bad_input.py", "test_expressions.py"}
+
+
 def _scene_keys_of_tests():
     """Tables {key: value} for the scene keys written in tests/*.py; fragments that are Python
     format templates (holding '{') are not expressions and are skipped."""
     for path in sorted((ROOT / "tests").glob("*.py")):
+        if path.name in DELIBERATELY_BAD:
+            continue
         for key, rhs in TEST_SCENE_KEY.findall(path.read_text()):
             if "{" in rhs:
                 continue
