@@ -53,6 +53,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from meshes.procedural import smoothstep
+
 from fem_skin.schema import SceneError
 
 MAX_LENGTH = 2000
@@ -67,8 +69,7 @@ POSITION_TIME = {"x": "vector", "t": "scalar"}
 
 
 def _smoothstep(edge0, edge1, v):
-    s = np.clip((v - edge0) / (edge1 - edge0), 0.0, 1.0)
-    return s * s * (3.0 - 2.0 * s)
+    return smoothstep((v - edge0) / (edge1 - edge0))
 
 
 FUNCTIONS: dict[str, tuple[Callable, int]] = {

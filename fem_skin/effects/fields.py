@@ -8,9 +8,9 @@ from fem_skin import expressions
 from fem_skin.schema import SceneError
 
 # The names an expression of a field may use: rest positions x (x[0] = X …) and time t.
-OF_X = {"x": "vector"}
-OF_T = {"t": "scalar"}
-OF_X_T = {"x": "vector", "t": "scalar"}
+OF_X = expressions.POSITION
+OF_T = expressions.TIME
+OF_X_T = expressions.POSITION_TIME
 
 
 def check(text, where: str, names: dict) -> None:
