@@ -8,17 +8,19 @@ reference answers (studies.md §1, §2, §4–6).
 Problems and their references:
 
 * **Cook's membrane** (E = 1, ν = 1/3, thickness 1, dead shear load F = 0.5 in two load steps,
-  SNH): u_y at (48, 52). Plane-stress membranes and tet plates (one hex layer), n = 4 … 32 per
+  SNH): u_y at (48, 52). Plane-stress membranes and tet plates (one hex layer, z = 0 a symmetry
+  plane), n = 4 … 32 per
   edge (64 with ``--full``); reference: Richardson extrapolation of the three finest meshes of the
   same element kind. Check: at F = 10⁻³ (linear regime) the membrane's extrapolated u_y / F
   against the small-strain literature value 23.96.
 * **Cantilever under its own weight** (L = 1, square section h = L/12, ν = 0, β = ρgAL³/EI = 4,
   four load steps): tip deflection v/L. Meshes (12k, k, k) hexes × 6 tets, k = 1 … 4 (6 with
-  ``--full``); reference: extrapolation of the FE sequence; check: the elastica value 0.42516.
+  ``--full``); reference: the elastica value 0.42516 (the 3D answer differs by O((h/L)²));
+  check: extrapolation of the FE sequence (P1 tets are far from asymptotic in bending).
   The model knob runs here, where every rotation-invariant model with the same small-strain E
   tends to the same answer.
 * **Activated bicep** (scenes/bicep.toml, a = 0.4): origin–insertion length ratio L/L0 at mesh
-  sizes h = 0.08, 0.06, 0.045 (and 0.03375 with ``--full``); reference: extrapolation.
+  sizes h = 0.03, 0.0225, 0.016875 (and 0.0127 with ``--full``); reference: extrapolation.
 * **Swinging bar** (dynamic, backward Euler): a stiff bar hinged at one end edge, released
   horizontally; the time its centre of mass passes under the hinge (a quarter period) at frame
   dt = 0.04 s with 1 … 8 substeps (16 with ``--full``); reference: extrapolation in the step;
@@ -54,7 +56,10 @@ COOK_LINEAR_N = [8, 16, 32, 64]        # linear membranes are cheap: one level f
 BETA, SLENDERNESS, CANTILEVER_STEPS = 4.0, 12, 4
 CANTILEVER_K, CANTILEVER_K_FULL, KNOB_K = [1, 2, 3, 4], [6], 3
 ELASTICA_TIP = 0.42516          # v/L at β = 4 (studies.md §2)
-BICEP_H, BICEP_H_FULL, KNOB_BICEP_H = [0.08, 0.06, 0.045], [0.03375], 0.06
+# The bicep generator meshes its tendons at min(h, 0.75 · tendon radius) = 0.03 and the belly
+# points are shared with them, so any h ≥ 0.03 gives the same mesh (measured: 4,874 tets at
+# h = 0.08, 0.06, 0.045): the levels start at 0.03, ratio 4/3.
+BICEP_H, BICEP_H_FULL, KNOB_BICEP_H = [0.03, 0.0225, 0.016875], [0.01265625], 0.03
 SWING_SUBSTEPS, SWING_SUBSTEPS_FULL = [1, 2, 4, 8], [16]
 SWING = dict(length=1.0, height=0.1, dt=0.04, E=1e9, density=1000.0, g=9.81)
 LOCKING_NU = [0.3, 0.45, 0.49, 0.499, 0.4999]
@@ -99,6 +104,11 @@ def solve_cook(spec):
     p.add_dirichlet(np.flatnonzero(np.isclose(X[:, 0], 0.0)).astype(np.int32), np.zeros(3))
     if kind == "membrane" or spec.get("plane_strain"):
         p.add_dirichlet_component(2, np.arange(len(X)), 0.0)
+    else:
+        # z = 0 is a symmetry plane (half of a plate of twice the thickness): the plate thins
+        # freely (plane stress) but cannot buckle out of its plane under the shear load, which
+        # it does when free (measured: Newton then lands on different equilibria per setting).
+        p.add_dirichlet_component(2, np.flatnonzero(X[:, 2] < 1e-9), 0.0)
     p.compile(projected_newton=spec.get("newton", "adaptive"))
     solver = Solver(p, options(spec))
     steps = spec.get("steps", COOK_STEPS)
@@ -143,6 +153,23 @@ def solve_cantilever(spec):
             "h": h / k}
 
 
+def scene_frames(sim, total: dict):
+    """Yield each completed frame of `sim`, summing its Newton iterations and time split into
+    `total`; a failed frame marks `total` failed and ends the loop."""
+    total.update(iterations=0, assembly_s=0.0, linear_s=0.0, total_s=0.0, converged=True,
+                 reason="CONVERGED")
+    for res in sim.frames():
+        if not res.ok:
+            total.update(converged=False, reason=res.failure["reason"])
+            return
+        t = res.record["time"]
+        total["iterations"] += res.record["newton_iterations"]
+        total["assembly_s"] += t["assembly"]
+        total["linear_s"] += t["linear_solve"]
+        total["total_s"] += t["total"]
+        yield res
+
+
 # -- activated bicep -------------------------------------------------------------------------------
 
 def _bicep_overrides(spec):
@@ -157,17 +184,9 @@ def solve_bicep(spec):
     sim = Simulation(load_scene(SCENES / "bicep.toml", _bicep_overrides(spec)), MPI.COMM_SELF)
     mesh = sim.mesh
     L0 = np.ptp(gather_input_order(mesh, mesh.X)[:, 0])
-    total = {"iterations": 0, "assembly_s": 0.0, "linear_s": 0.0, "total_s": 0.0,
-             "converged": True, "reason": "CONVERGED"}
-    for res in sim.frames():
-        if not res.ok:
-            total.update(converged=False, reason=res.failure["reason"])
-            break
-        t = res.record["time"]
-        total["iterations"] += res.record["newton_iterations"]
-        total["assembly_s"] += t["assembly"]
-        total["linear_s"] += t["linear_solve"]
-        total["total_s"] += t["total"]
+    total = {}
+    for _ in scene_frames(sim, total):
+        pass
     x = gather_input_order(mesh, mesh.X + sim.problem.u_blocks)
     value = float(np.ptp(x[:, 0]) / L0) if total["converged"] else np.nan
     return {**total, "value": value, "cells": len(mesh.data.cells), "dofs": 3 * mesh.num_dofs,
@@ -226,18 +245,9 @@ def solve_swing(spec, scene_dir: Path):
     mesh = sim.mesh
     X = gather_input_order(mesh, mesh.X)
     quarter, m = pendulum_quarter_period(X, mesh.data.cells)
-    total = {"iterations": 0, "assembly_s": 0.0, "linear_s": 0.0, "total_s": 0.0,
-             "converged": True, "reason": "CONVERGED"}
+    total = {}
     t_prev, x_prev, crossing = 0.0, float((m * X[:, 0]).sum() / m.sum()), np.nan
-    for res in sim.frames():
-        if not res.ok:
-            total.update(converged=False, reason=res.failure["reason"])
-            break
-        t = res.record["time"]
-        total["iterations"] += res.record["newton_iterations"]
-        total["assembly_s"] += t["assembly"]
-        total["linear_s"] += t["linear_solve"]
-        total["total_s"] += t["total"]
+    for res in scene_frames(sim, total):
         x = gather_input_order(mesh, mesh.X + sim.problem.u_blocks)
         x_com, t_now = float((m * x[:, 0]).sum() / m.sum()), (res.frame + 1) * SWING["dt"]
         if x_com <= 0.0:

@@ -44,25 +44,38 @@ def rows_with_errors(cases: dict, results: dict):
                      "h": r["h"], "reference": r.get("reference", np.nan)})
     refs = {}
     for series in dict.fromkeys(r["series"] for r in rows):
-        hs = [r for r in rows if r["series"] == series and r["knob"] == "h"]
+        hs = [r for r in rows if r["series"] == series and r["knob"] in ("h", "substeps")]
         if len(hs) >= 3:
-            ref, order = richardson([r["h"] for r in hs], [r["value"] for r in hs])
-            refs[series] = {"value": ref, "order": order, "levels": len(hs)}
+            ext, order = richardson([r["h"] for r in hs], [r["value"] for r in hs])
+            refs[series] = {"value": ext, "source": "Richardson, three finest", "extrapolated": ext,
+                            "order": order, "levels": len(hs)}
     swing = [r for r in rows if r["series"] == "swing/tet"]
     if "swing/tet" in refs and swing:
-        refs["swing/tet"]["check"] = results[swing[0]["case"]]["check"]
-        refs["swing/tet"]["check_name"] = "rigid lumped-mass pendulum K(k)/ω [s]"
+        refs["swing/tet"].update(check=results[swing[0]["case"]]["check"],
+                                 check_name="rigid lumped-mass pendulum K(k)/ω [s]")
     if "cantilever/tet" in refs:
-        refs["cantilever/tet"].update(check=0.42516, check_name="elastica v/L at β = 4")
+        from studies.accuracy import ELASTICA_TIP
+        # P1 tets are far from their asymptotic range in bending (order ≈ 1 from 22 % off), so
+        # the elastica, not the extrapolation, is the reference; the extrapolation is the check.
+        refs["cantilever/tet"].update(value=ELASTICA_TIP, source="elastica, β = 4 (studies.md §2)",
+                                      check=refs["cantilever/tet"]["extrapolated"],
+                                      check_name="Richardson extrapolation of the FE sequence")
     if "cook_linear/membrane" in refs:
         from studies.accuracy import COOK_LINEAR_FORCE
         per_force = refs["cook_linear/membrane"]["value"] / COOK_LINEAR_FORCE
         refs["cook_linear/membrane"].update(per_unit_force=per_force, check=LITERATURE_COOK,
                                             check_name="small-strain literature u_y/F")
+    from studies.accuracy import KNOB_BICEP_H, KNOB_K, KNOB_N
+    knob_mesh = {"cook/tet": KNOB_N, "cantilever/tet": KNOB_K, "bicep/tet": KNOB_BICEP_H}
+    baseline = {r["series"]: r["value"] for r in rows
+                if r["knob"] == "h" and knob_mesh.get(r["series"]) == r["setting"]}
     for r in rows:
         ref = r["reference"] if np.isfinite(r["reference"]) else refs.get(r["series"], {}).get("value", np.nan)
         r["reference"] = ref
         r["error"] = abs(r["value"] - ref) / abs(ref) if np.isfinite(r["value"]) else np.nan
+        # A solver knob's own error: against the default-settings run on the same mesh.
+        base = baseline.get(r["series"], np.nan) if r["knob"] not in ("h", "nu") else np.nan
+        r["algebraic_error"] = abs(r["value"] - base) / abs(base) if np.isfinite(r["value"]) else np.nan
     return rows, refs
 
 
@@ -122,24 +135,27 @@ def plot(out: Path, rows, refs):
     _plot_locking(out, rows)
 
 
-def cook_runs(rows):
-    return [r for r in rows if r["series"] in ("cook/tet", "cook/membrane") and r["converged"]]
+PARETO_SERIES = ("cook/tet", "cook/membrane")
+
+
+def series_runs(rows, series):
+    return [r for r in rows if r["series"] == series and r["converged"]]
 
 
 def _plot_pareto(ax, rows):
-    runs = cook_runs(rows)
-    pts = [(r["total_s"], r["error"]) for r in runs]
-    front = set(pareto(pts))
-    for i, r in enumerate(runs):
-        mark = "o" if r["series"] == "cook/tet" else "s"
-        ax.loglog(r["total_s"], max(r["error"], 1e-16), mark,
-                  color="tab:red" if i in front else "0.6", ms=5)
-        ax.annotate(f"{r['knob']}={r['setting']}", (r["total_s"], max(r["error"], 1e-16)),
-                    fontsize=5, color="tab:red" if i in front else "0.4")
-    f = sorted(front, key=lambda i: pts[i][0])
-    ax.loglog([pts[i][0] for i in f], [pts[i][1] for i in f], "-", color="tab:red", lw=1,
-              label="Pareto front (red); grey: never worth it")
-    ax.set_title("Pareto front, Cook (circles tets, squares membranes)", fontsize=9)
+    for series, mark, col in zip(PARETO_SERIES, ("o", "s"), ("tab:red", "tab:blue")):
+        runs = series_runs(rows, series)
+        pts = [(r["total_s"], r["error"]) for r in runs]
+        front = set(pareto(pts))
+        for i, r in enumerate(runs):
+            ax.loglog(r["total_s"], max(r["error"], 1e-16), mark,
+                      color=col if i in front else "0.65", ms=5)
+            ax.annotate(f"{r['knob']}={r['setting']}", (r["total_s"], max(r["error"], 1e-16)),
+                        fontsize=5, color=col if i in front else "0.45")
+        f = sorted(front, key=lambda i: pts[i][0])
+        ax.loglog([pts[i][0] for i in f], [pts[i][1] for i in f], "-", color=col, lw=1,
+                  label=f"{series}: Pareto front")
+    ax.set_title("Pareto fronts, Cook (grey: never worth it)", fontsize=9)
     ax.set_xlabel("solver wall time [s]")
     ax.set_ylabel("relative error vs reference")
     ax.grid(alpha=0.3, which="both")
@@ -173,17 +189,20 @@ def summary_lines(rows, refs, meta):
          f"{meta['wall_s']:.0f} s{', --full' if meta['full'] else ''})", "",
          "Relative error against each problem's reference; time is the solver's (assembly, "
          "linear solve, other), one run per setting.", "", "## References", "",
-         "| series | reference | observed order (Richardson) | levels | check | check value |",
+         "| series | reference | source | Richardson f∞ (order, levels) | check | check value |",
          "|---|---|---|---|---|---|"]
     for s, r in refs.items():
         val = r.get("per_unit_force", r["value"])
         name = s + (" (u_y / F)" if "per_unit_force" in r else "")
-        L.append(f"| {name} | {_g(val)} | {_g(r['order'])} | {r['levels']} | "
-                 f"{r.get('check_name', '—')} | {_g(r.get('check', '—'))} |")
-    L += ["", "## Runs", "", "| case | value | error | iterations | assembly s | linear s | "
-          "other s | total s | cells |", "|---|---|---|---|---|---|---|---|---|"]
+        L.append(f"| {name} | {_g(val)} | {r['source']} | {_g(r['extrapolated'])} "
+                 f"({_g(r['order'])}, {r['levels']}) | {r.get('check_name', '—')} | "
+                 f"{_g(r.get('check', '—'))} |")
+    L += ["", "## Runs", "", "| case | value | error | error vs same-mesh default | iterations | "
+          "assembly s | linear s | other s | total s | cells |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        L.append(f"| {r['case']} | {_g(r['value'])} | {_g(r['error'])} | {r['iterations']} | "
+        L.append(f"| {r['case']} | {_g(r['value'])} | {_g(r['error'])} | "
+                 f"{_g(r['algebraic_error'])} | {r['iterations']} | "
                  f"{r['assembly_s']:.3f} | {r['linear_s']:.3f} | {r['other_s']:.3f} | "
                  f"{r['total_s']:.3f} | {r['cells']} |"
                  + ("" if r["converged"] else f" failed: {r['reason']}"))
@@ -199,13 +218,16 @@ def conclusions(rows, refs):
     out = []
     for s in ("cook/membrane", "cook/tet", "cantilever/tet", "bicep/tet", "swing/tet"):
         if s in refs:
-            hs = sorted(_by(rows, s, "h"), key=lambda r: -r["h"])
+            hs = sorted(_by(rows, s, "substeps" if s == "swing/tet" else "h"),
+                        key=lambda r: -r["h"])
+            ref = refs[s]
             what = "time-step" if s == "swing/tet" else "mesh"
-            out.append(f"* {s}: observed {what} order {refs[s]['order']:.2f}; error "
+            out.append(f"* {s}: observed {what} order {ref['order']:.2f}; error vs the "
+                       f"{ref['source']} reference {ref['value']:.5g}: "
                        + " → ".join(f"{r['error']:.2g}" for r in hs) + " for solver time "
                        + " → ".join(f"{r['total_s']:.2g} s" for r in hs)
-                       + (f"; extrapolated {refs[s]['value']:.5g} vs {refs[s]['check_name']} "
-                          f"{refs[s]['check']:.5g}" if "check" in refs[s] else "") + ".")
+                       + (f"; check: {ref['check_name']} {ref['check']:.5g}"
+                          if "check" in ref else "") + ".")
     if "cook_linear/membrane" in refs:
         r = refs["cook_linear/membrane"]
         out.append(f"* Small-strain Cook check: membranes extrapolate to u_y/F = "
@@ -221,14 +243,17 @@ def conclusions(rows, refs):
                    f"cell, so any rule integrates Ψ exactly); solver times "
                    + ", ".join(f"{r['total_s']:.2f} s" for r in q) + ".")
     nr = sorted(_by(rows, "cook/tet", "newton_rtol"), key=lambda r: -r["setting"])
-    if nr:
-        floor = min(r["error"] for r in nr if np.isfinite(r["error"]))
+    errors = [r["error"] for r in nr if np.isfinite(r["error"])]
+    if errors:
+        floor = min(errors)
         enough = next((r for r in nr if np.isfinite(r["error"]) and r["error"] <= 1.01 * floor), None)
         if enough:
             out.append(f"* Newton rtol: the error reaches the discretisation floor "
                        f"{floor:.2g} at rtol = {enough['setting']:g} ({enough['iterations']} "
                        f"iterations, {enough['total_s']:.2f} s); tighter tolerances only cost "
-                       "time.")
+                       "time. Against the default run on the same mesh (the solver's own "
+                       "error): " + ", ".join(f"rtol {r['setting']:g} {r['algebraic_error']:.1e}"
+                                              for r in nr) + ".")
     lr = sorted(_by(rows, "cook/tet", "linear_rtol"), key=lambda r: -r["setting"])
     if lr:
         out.append("* Linear-solver rtol (CG + BoomerAMG, inexact Newton): "
@@ -237,7 +262,9 @@ def conclusions(rows, refs):
                                + ("" if r["converged"] else f" ({r['reason']})") for r in lr) + ".")
     for s in ("cook/tet", "cantilever/tet", "bicep/tet"):
         nm = _by(rows, s, "newton")
-        base = [r for r in _by(rows, s, "h") if r["setting"] in (16, 3, 0.06)]
+        from studies.accuracy import KNOB_BICEP_H, KNOB_K, KNOB_N
+        base = [r for r in _by(rows, s, "h") if r["setting"] == {"cook/tet": KNOB_N,
+                "cantilever/tet": KNOB_K, "bicep/tet": KNOB_BICEP_H}[s]]
         if nm:
             out.append(f"* Newton variants on {s}: "
                        + "; ".join(f"{_newton_name(r, s)}: {r['iterations']} iterations, "
@@ -258,15 +285,16 @@ def conclusions(rows, refs):
                    f"(u_y {t[-1]['value'] / t[-1]['reference']:.2f}× the P2 reference): P1 locks "
                    "near incompressibility"
                    + (f"; plane-stress membranes stay at {m[-1]['error']:.1%}" if m else "") + ".")
-    runs = cook_runs(rows)
-    front = pareto([(r["total_s"], r["error"]) for r in runs])
-    if runs:
-        never = [f"{runs[i]['series']} {runs[i]['knob']}={runs[i]['setting']}"
-                 for i in range(len(runs)) if i not in front]
-        out.append("* Pareto front (Cook): " + ", ".join(f"{runs[i]['series']} {runs[i]['knob']}="
-                                                        f"{runs[i]['setting']}" for i in front)
-                   + ". Never worth it (another run is both faster and more accurate): "
-                   + ", ".join(never) + ".")
+    for series in PARETO_SERIES:
+        runs = series_runs(rows, series)
+        front = pareto([(r["total_s"], r["error"]) for r in runs])
+        if runs:
+            never = [f"{runs[i]['knob']}={runs[i]['setting']}" for i in range(len(runs))
+                     if i not in front]
+            out.append(f"* Pareto front ({series}): "
+                       + ", ".join(f"{runs[i]['knob']}={runs[i]['setting']}" for i in front)
+                       + ". Never worth it (another run is both faster and more accurate): "
+                       + (", ".join(never) or "none") + ".")
     return out
 
 
