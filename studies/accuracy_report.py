@@ -9,6 +9,7 @@ import numpy as np
 from studies.common import richardson
 
 LITERATURE_COOK = 23.96          # linear plane stress u_y(48, 52) / F (studies.md §1)
+SOLVER_KNOBS = ("quadrature", "newton_rtol", "linear_rtol")
 KNOB_TITLES = {"h": "mesh size h", "quadrature": "quadrature degree (Cook, tets n = 16)",
                "newton_rtol": "Newton rtol (Cook, tets n = 16)",
                "linear_rtol": "linear-solver rtol, CG + BoomerAMG (Cook, tets n = 16)",
@@ -103,6 +104,7 @@ def plot(out: Path, rows, refs):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     knobs = ["h", "quadrature", "newton_rtol", "linear_rtol", "newton", "model", "substeps"]
     fig, axes = plt.subplots(2, 4, figsize=(19, 8.5), dpi=90)
@@ -112,20 +114,32 @@ def plot(out: Path, rows, refs):
             if knob == "h":
                 sel.sort(key=lambda r: -r["h"])
             t = [r["total_s"] for r in sel]
-            e = [max(r["error"], 1e-16) for r in sel]
+            # Solver knobs: their own error (against the default run on the same mesh), with
+            # the discretisation error of that mesh as the floor worth converging to.
+            own = knob in SOLVER_KNOBS
+            e = [max(r["algebraic_error"] if own else r["error"], 1e-16) for r in sel]
             label = series
             if knob in ("h", "substeps") and series in refs:
                 label += (f": p = {refs[series]['order']:.2f} in h, "
                           f"{_loglog_order(t, e):.2f} in time")
             ax.loglog(t, e, "o-" if knob in ("h", "substeps", "newton_rtol", "linear_rtol",
                                             "quadrature") else "o", ms=4, label=label)
-            for r in sel:
-                ax.annotate(str(r["setting"]), (r["total_s"], max(r["error"], 1e-16)), fontsize=6)
+            for r, ei in zip(sel, e):
+                ax.annotate(str(r["setting"]), (r["total_s"], ei), fontsize=6)
+            if knob in SOLVER_KNOBS and sel:
+                floor = sel[0]["reference"] and abs(sel[0]["value"] - sel[0]["reference"]) / \
+                    abs(sel[0]["reference"])
+                ax.axhline(floor, color="k", ls="--", lw=1,
+                           label=f"discretisation error of this mesh ({floor:.2g})")
         ax.set_title(KNOB_TITLES[knob], fontsize=9)
         ax.set_xlabel("solver wall time [s]")
-        ax.set_ylabel("relative error vs reference")
+        ax.set_ylabel("relative error vs same-mesh default run (floor 1e-16)"
+                      if knob in SOLVER_KNOBS else "relative error vs reference")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=6)
+        # Narrow log ranges otherwise print every minor tick as a crowded label.
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     _plot_pareto(axes.ravel()[-1], rows)
     fig.suptitle("What accuracy costs: error against time per knob (labels: the knob's setting)",
                  fontsize=11)
@@ -227,7 +241,9 @@ def conclusions(rows, refs):
                        + " → ".join(f"{r['error']:.2g}" for r in hs) + " for solver time "
                        + " → ".join(f"{r['total_s']:.2g} s" for r in hs)
                        + (f"; check: {ref['check_name']} {ref['check']:.5g}"
-                          if "check" in ref else "") + ".")
+                          if "check" in ref else "")
+                       + ("" if ref["order"] >= 0.8 else
+                          " (order < 0.8: not yet asymptotic, the extrapolation is rough)") + ".")
     if "cook_linear/membrane" in refs:
         r = refs["cook_linear/membrane"]
         out.append(f"* Small-strain Cook check: membranes extrapolate to u_y/F = "
@@ -271,11 +287,18 @@ def conclusions(rows, refs):
                                    f"{r['total_s']:.2f} s" + ("" if r["converged"]
                                                               else f" ({r['reason']})")
                                    for r in base + nm) + ".")
-    ms = _by(rows, "cantilever/tet", "model")
-    if ms and "cantilever/tet" in refs:
-        out.append("* Models on the self-weight cantilever (k = 3, error vs the SNH-extrapolated "
-                   "reference): " + "; ".join(f"{r['setting']} {r['error']:.2g} in {r['total_s']:.2f} s"
-                                              for r in ms) + ".")
+    from studies.accuracy import KNOB_K
+    ms = [r for r in _by(rows, "cantilever/tet", "h") if r["setting"] == KNOB_K] + \
+        _by(rows, "cantilever/tet", "model")
+    if len(ms) > 1 and "cantilever/tet" in refs:
+        vals = [r["value"] for r in ms if np.isfinite(r["value"])]
+        out.append(f"* Models on the self-weight cantilever (k = {KNOB_K}, ν = 0, error vs the "
+                   f"{refs['cantilever/tet']['source']}): "
+                   + "; ".join(f"{r['setting'] if r['knob'] == 'model' else 'snh'} "
+                               f"{r['error']:.3g} in {r['total_s']:.2f} s" for r in ms)
+                   + f". The models differ by {(max(vals) - min(vals)) / np.mean(vals):.1e} "
+                   "relative: at small strain and large rotation the mesh, not the model, "
+                   "sets the error.")
     lk = {s: sorted(_by(rows, s, "nu"), key=lambda r: r["setting"])
           for s in ("locking/tet", "locking/membrane")}
     if lk["locking/tet"]:
