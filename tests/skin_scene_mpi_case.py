@@ -66,8 +66,11 @@ def gather_cells(mesh, values):
 def load(kind, size, frames, comm):
     output = {"xdmf": False, "png_frames": []}
     if kind == "raccoon":
+        # A direct linear solve: the default GMRES + block-Jacobi ILU follows the partition, so
+        # the runs then agree only to the Newton tolerance (bary 3e-7 at rtol 1e-7, measured);
+        # with MUMPS only the anchor update could tell them apart.
         return load_scene(RACCOON, {"mesh": {"params": {"n_triangles": size}}, "time": {"frames": frames},
-                                    "output": output})
+                                    "solver": {"linear_solver": "mumps"}, "output": output})
     d = comm.bcast(Path(tempfile.mkdtemp()) if comm.rank == 0 else None, root=0)
     if comm.rank == 0:
         (d / "folded.toml").write_text(FOLDED.format(size=size, frames=frames))
