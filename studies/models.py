@@ -306,6 +306,10 @@ def solve_inversion(name, spec):
         p.u_blocks[vid] = x - Xr
         p.u.x.scatter_forward()
         rec = solve_record(solver, f"inverted sample {i}")
+        if not rec["converged"] and rec["reason"] != "NONFINITE_START":
+            # A failed factorisation can leave the KSP unusable (later solves report
+            # ITERATING): every sample after a failure starts with a fresh solver.
+            solver = Solver(p, options())
         outcome = "refused" if rec["reason"] == "NONFINITE_START" else "failed"
         J = np.nan
         if rec["converged"]:
