@@ -238,3 +238,32 @@ def test_skin_two_ranks_equal_serial(tmp_path):
     assert np.array_equal(a["face"], b["face"])
     assert np.abs(a["bary"] - b["bary"]).max() < 1e-8
     assert np.abs(a["u"]).max() > 1e-3          # the skin really moved
+
+
+def test_wrong_segment_counts_anchors_moved_deep_into_the_other_segment(tmp_path):
+    """Raccoon-class limb (torso and leg segments): at rest no anchor is on the wrong segment;
+    vertex anchors moved onto the leg face farthest from the seam count one each, anchors moved
+    onto a leg face touching the seam (inside the seam band) do not."""
+    from scipy.spatial import cKDTree
+    sc = scene(tmp_path, """
+        [mesh]
+        generator = "raccoon_limb"
+        params = { n_triangles = 800, nframes = 3 }
+        [effects.skin]
+        """, frames=1)
+    skin = Simulation(sc).effects["skin"]
+    assert skin.wrong_segment() == 0
+    lab, faces, nb = skin.labels, skin.faces, skin.neighbors
+    seam_faces = np.flatnonzero(np.any((nb >= 0) & (lab[np.maximum(nb, 0)] != lab[:, None]), axis=1))
+    seam = cKDTree(skin.K0[np.unique(faces[seam_faces])])
+    leg = np.flatnonzero(lab == 1)
+    depth, _ = seam.query(skin.K0[faces[leg]].mean(1))
+    deep_leg, seam_leg = leg[np.argmax(depth)], np.intersect1d(leg, seam_faces)[0]
+    assert depth.max() > 3.0 * skin.h                  # the leg reaches past the band
+    torso = np.flatnonzero((lab[skin.va.face] == 0) & skin.va.owned)
+    skin.va.face[torso[:5]] = deep_leg
+    skin.va.bary[torso[:5]] = 1 / 3
+    assert skin.wrong_segment() == 5
+    skin.va.face[torso[5:9]] = seam_leg
+    skin.va.bary[torso[5:9]] = 1 / 3
+    assert skin.wrong_segment() == 5
