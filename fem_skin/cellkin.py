@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-# A cell with |σ| below this is treated as collapsed when building frames (no NaN).
+# Denominators σ_i ± σ_j (and σ_i on membranes) smaller than this are held at ±this, so a
+# collapsed cell's rotation terms stay finite.
 COLLAPSE_EPS = 1e-12
+# σ_i and σ_j closer than this (relative) are equal: the flip eigenvalue takes its limit there.
+EQUAL_SIGMA_REL = 1e-8
 
 
 def _normalize(v):
@@ -138,7 +141,7 @@ class CellKinematics:
                 ssum, sdiff = sig[:, i] + sig[:, j], sig[:, i] - sig[:, j]
                 lam_t = (dpsi[:, i] + dpsi[:, j]) / _safe(ssum)
                 limit = 0.5 * (d2psi[:, i, i] + d2psi[:, j, j]) - d2psi[:, i, j]
-                close = np.abs(sdiff) < 1e-8 * np.maximum(1.0, np.abs(sig[:, i]))
+                close = np.abs(sdiff) < EQUAL_SIGMA_REL * np.maximum(1.0, np.abs(sig[:, i]))
                 lam_f = np.where(close, limit, (dpsi[:, i] - dpsi[:, j]) / _safe(sdiff))
                 add(twist, lam_t)
                 add(flip, lam_f)
@@ -150,5 +153,5 @@ class CellKinematics:
         return out
 
 
-def _safe(x, eps=1e-12):
+def _safe(x, eps=COLLAPSE_EPS):
     return np.where(np.abs(x) < eps, np.where(x < 0, -eps, eps), x)

@@ -52,10 +52,6 @@ def create_mesh(comm: MPI.Comm, cells: np.ndarray, x: np.ndarray, cell: str) -> 
     return dmesh.create_mesh(comm, cells, x, domain)
 
 
-def cpp_mesh(msh):
-    return msh._mesh if LEGACY else msh._cpp_object
-
-
 def _as_2d(adj, n: int) -> np.ndarray:
     arr = adj.array if hasattr(adj, "array") and not isinstance(adj, np.ndarray) else adj
     return np.asarray(arr).reshape(n, -1)
