@@ -51,6 +51,21 @@ def boundary_triangles(cells: np.ndarray) -> np.ndarray:
     return faces[counts[inv.ravel()] == 1]
 
 
+def lambert(tri: np.ndarray, ambient: float) -> np.ndarray:
+    """Per-triangle brightness in [ambient, 1] from a fixed light (two-sided: |n·l|)."""
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return ambient + (1 - ambient) * np.abs(n @ np.array([0.3, -0.4, 0.86]))
+
+
+def fit_axes(ax, points: np.ndarray) -> None:
+    """Equal scales on a 3D axes, fitted around ``points``."""
+    lo, hi = points.min(0), points.max(0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(c[0] - r, c[0] + r); ax.set_ylim(c[1] - r, c[1] + r); ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+
+
 def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str,
                color: np.ndarray | None = None, view=(25.0, -60.0), label: str = "",
                overlays=()):
@@ -64,10 +79,7 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     ax = fig.add_subplot(111, projection="3d")
     tri = points[triangles]
     if color is None:
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-        shade = 0.35 + 0.65 * np.abs(n @ np.array([0.3, -0.4, 0.86]))
-        fc = plt.cm.bone(0.25 + 0.6 * shade)
+        fc = plt.cm.bone(0.25 + 0.6 * lambert(tri, ambient=0.35))
         coll = Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0)
     else:
         face_val = np.asarray(color)[triangles].mean(axis=1)
@@ -78,10 +90,7 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     ax.add_collection3d(coll)
     for draw in overlays:
         draw(ax)
-    lo, hi = points.min(0), points.max(0)
-    c, r = (lo + hi) / 2, (hi - lo).max() / 2
-    ax.set_xlim(c[0] - r, c[0] + r); ax.set_ylim(c[1] - r, c[1] + r); ax.set_zlim(c[2] - r, c[2] + r)
-    ax.set_box_aspect((1, 1, 1))
+    fit_axes(ax, points)
     ax.view_init(*view)
     ax.set_xlabel("x"); ax.set_ylabel("y"); ax.set_zlabel("z")
     ax.set_title(title, fontsize=10)

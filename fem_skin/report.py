@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.output import gather_input_order
+from fem_skin.output import fit_axes, gather_input_order, lambert
 from fem_skin.scene import load_scene
 from fem_skin.simulation import Simulation
 from fem_skin.solver import SolverError
@@ -206,17 +206,10 @@ def _renders(out: Path, runs, frames):
             skin, _ = v
             faces = runs[m]["faces"]
             tri = skin[faces]
-            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-            shade = 0.55 + 0.45 * np.abs(n @ np.array([0.3, -0.4, 0.86]))
-            off = offsets[m, f][faces].mean(axis=1)
-            fc = cmap(norm(off))
-            fc[:, :3] *= shade[:, None]
+            fc = cmap(norm(offsets[m, f][faces].mean(axis=1)))
+            fc[:, :3] *= lambert(tri, ambient=0.55)[:, None]
             ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none"))
-            lo, hi = skin.min(0), skin.max(0)
-            c, r = (lo + hi) / 2, (hi - lo).max() / 2
-            ax.set_xlim(c[0] - r, c[0] + r); ax.set_ylim(c[1] - r, c[1] + r); ax.set_zlim(c[2] - r, c[2] + r)
-            ax.set_box_aspect((1, 1, 1))
+            fit_axes(ax, skin)
             ax.view_init(35, -70)
             ax.set_axis_off()
             rec = runs[m]["frames"][f]
