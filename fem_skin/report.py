@@ -206,7 +206,8 @@ def _renders(out: Path, runs, frames):
             skin, _ = v
             faces = runs[m]["faces"]
             tri = skin[faces]
-            fc = cmap(norm(offsets[m, f][faces].mean(axis=1)))
+            off = offsets[m, f][faces].mean(axis=1)
+            fc = cmap(norm(off))
             fc[:, :3] *= lambert(tri, ambient=0.55)[:, None]
             ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none"))
             fit_axes(ax, skin)
