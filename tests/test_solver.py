@@ -221,3 +221,20 @@ def test_bad_solver_options_are_refused_before_work(options, match):
     p.compile()
     with pytest.raises(ValueError, match=match):
         Solver(p, SolverOptions(**options))
+
+
+def test_near_incompressible_failure_names_the_cause_and_the_remedy(scene_file, capsys):
+    """SNH at ν = 0.49999999 on P1 tets: Newton cannot converge (locking, a tangent conditioned
+    like 1/(1 − 2ν)); the run stops with exit 2 and says why and what to do, keeping the record."""
+    import json
+    from fem_skin.cli import main
+    path = scene_file({"mesh": {"generator": "grid_box", "params": {"n": [3, 2, 2]}},
+                       "materials": [{"model": "snh", "youngs_modulus": 1.0, "poisson_ratio": 0.49999999}],
+                       "effects": {"attachments": [{"where": "x[0] < 1e-9"},
+                                                   {"where": "x[0] > 1 - 1e-9", "components": [0],
+                                                    "displacement": ["0.2 * t"]}]}})
+    out = path.parent / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "nearly incompressible" in err and "0.499" in err and "Traceback" not in err
+    assert json.loads((out / "stats.json").read_text())["failure"]["frame"] == 0
