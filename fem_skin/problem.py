@@ -85,6 +85,7 @@ class Problem:
         self.dx_vertex = ufl.Measure("dx", domain=msh,
                                      metadata={"quadrature_rule": "vertex", "quadrature_degree": 1})
         self.energies: dict[str, ufl.Form] = {}
+        self.elastic_terms: set[str] = set()      # energies whose tangent comes from element Hessians
         self.python_terms: list[PythonTerm] = []
         self.updaters: list[Callable[[np.ndarray], None]] = []
         self.bcs: list = []
@@ -176,6 +177,7 @@ class Problem:
             volume = self.comm.allreduce(float(self.cellkin.measure[cells].sum()), op=MPI.SUM)
             self.energy_scale += mat.youngs_modulus * volume
         self.add_energy(name, total)
+        self.elastic_terms.add(name)
 
     def add_dirichlet(self, dofs: np.ndarray, values: fem.Function | np.ndarray):
         """Fix whole displacement blocks `dofs` (local block indices) to `values`."""
@@ -231,7 +233,7 @@ class Problem:
         part then comes from element Hessians). Both have the sparsity of the P1 cell stencils."""
         if numpy_elastic not in self._jacobian_forms:
             if numpy_elastic:
-                rest = [e for n, e in self.energies.items() if n != "elasticity"]
+                rest = [e for n, e in self.energies.items() if n not in self.elastic_terms]
                 # Keep the full sparsity even if no other term contributes.
                 zero = fem.Constant(self.mesh.msh, 0.0) * ufl.inner(self.du, self.v) * self.dx_cellwise
                 J = zero if not rest else ufl.derivative(
