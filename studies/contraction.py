@@ -118,7 +118,7 @@ def plot(path: Path, results: dict):
     axes[0].annotate("1 − a", (a[-1], 1 - a[-1]), xytext=(4, -2), textcoords="offset points",
                      fontsize=8, zorder=10)
     axes[1].plot(a, 1 - a, ls=":", label="1 − a (no lateral)", **on_top)
-    axes[1].annotate("1 − a (no lateral)", (a[-1], 1 - a[-1]), xytext=(-70, -12),
+    axes[1].annotate("1 − a (no lateral)", (a[-1], 1 - a[-1]), xytext=(-100, 4),
                      textcoords="offset points", fontsize=8, zorder=10)
     axes[1].axhline(1.0, ls="--", label="1 (isochoric)", **on_top)
     for name, res in results.items():

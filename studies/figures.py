@@ -43,7 +43,8 @@ def _commit() -> str:
 
 def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
     stamp = f"{time.strftime('%Y-%m-%d')}, {machine()}, commit {_commit()}"
-    lines = ["# Figures", "", f"Made by `make figures` on {stamp}.", "",
+    lines = ["# Figures", "", "Copied from the outputs of `make figures` by "
+             f"`python -m studies.figures` on {stamp}.", "",
              "| docs file | from | command |", "|---|---|---|"]
     missing = []
     docs.mkdir(exist_ok=True)
