@@ -55,18 +55,18 @@ def rows_with_errors(cases: dict, results: dict):
         refs["swing/tet"].update(check=results[swing[0]["case"]]["check"],
                                  check_name="rigid lumped-mass pendulum K(k)/ω [s]")
     if "cantilever/tet" in refs:
-        from studies.accuracy import ELASTICA_TIP
+        from studies.accuracy_levels import ELASTICA_TIP
         # P1 tets are far from their asymptotic range in bending (order ≈ 1 from 22 % off), so
         # the elastica, not the extrapolation, is the reference; the extrapolation is the check.
         refs["cantilever/tet"].update(value=ELASTICA_TIP, source="elastica, β = 4 (studies.md §2)",
                                       check=refs["cantilever/tet"]["extrapolated"],
                                       check_name="Richardson extrapolation of the FE sequence")
     if "cook_linear/membrane" in refs:
-        from studies.accuracy import COOK_LINEAR_FORCE
+        from studies.accuracy_levels import COOK_LINEAR_FORCE
         per_force = refs["cook_linear/membrane"]["value"] / COOK_LINEAR_FORCE
         refs["cook_linear/membrane"].update(per_unit_force=per_force, check=LITERATURE_COOK,
                                             check_name="small-strain literature u_y/F")
-    from studies.accuracy import KNOB_BICEP_H, KNOB_K, KNOB_N
+    from studies.accuracy_levels import KNOB_BICEP_H, KNOB_K, KNOB_N
     knob_mesh = {"cook/tet": KNOB_N, "cantilever/tet": KNOB_K, "bicep/tet": KNOB_BICEP_H}
     baseline = {r["series"]: r["value"] for r in rows
                 if r["knob"] == "h" and knob_mesh.get(r["series"]) == r["setting"]}
@@ -278,7 +278,7 @@ def conclusions(rows, refs):
                                + ("" if r["converged"] else f" ({r['reason']})") for r in lr) + ".")
     for s in ("cook/tet", "cantilever/tet", "bicep/tet"):
         nm = _by(rows, s, "newton")
-        from studies.accuracy import KNOB_BICEP_H, KNOB_K, KNOB_N
+        from studies.accuracy_levels import KNOB_BICEP_H, KNOB_K, KNOB_N
         base = [r for r in _by(rows, s, "h") if r["setting"] == {"cook/tet": KNOB_N,
                 "cantilever/tet": KNOB_K, "bicep/tet": KNOB_BICEP_H}[s]]
         if nm:
@@ -287,7 +287,7 @@ def conclusions(rows, refs):
                                    f"{r['total_s']:.2f} s" + ("" if r["converged"]
                                                               else f" ({r['reason']})")
                                    for r in base + nm) + ".")
-    from studies.accuracy import KNOB_K
+    from studies.accuracy_levels import KNOB_K
     ms = [r for r in _by(rows, "cantilever/tet", "h") if r["setting"] == KNOB_K] + \
         _by(rows, "cantilever/tet", "model")
     if len(ms) > 1 and "cantilever/tet" in refs:
