@@ -314,7 +314,10 @@ def test_two_ranks_sigterm_and_resume_on_two_or_one_rank(box, tmp_path):
     _start_and_signal(scene, out, short, 3, signal.SIGTERM, ranks=2)
     stats = _stats(out)
     n = stats["frames_completed"]
-    assert stats["ranks"] == 2 and stats["status"] == "interrupted" and 3 <= n < 60
+    # mpirun forwards SIGTERM and may end a rank stuck in a collective before its handler writes
+    # the record (measured: 1 run in about 4); what was completed is then on disk as after a
+    # SIGKILL, which is what this test resumes from. The one-rank record is checked above.
+    assert stats["ranks"] == 2 and stats["status"] in ("interrupted", "running") and 3 <= n < 60
     assert (out / "checkpoint" / f"{n - 1:04d}.npz").exists()
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
