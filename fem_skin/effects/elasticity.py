@@ -34,7 +34,8 @@ def von_mises(sigma):
 
 
 class Elasticity(Effect):
-    """Handles: ``fields`` (name → DG0 Function: J, energy_density, von_mises on tets)."""
+    """Handles: ``fields`` (name → DG0 Function: J, energy_density, von_mises on tets), built
+    the first time they are written or read."""
     NAME = "elasticity"
     SCHEMA = Table({}, {})
     ORDER = 30
@@ -44,37 +45,49 @@ class Elasticity(Effect):
         p = self.problem = ctx.problem
         rest_map = compose_rest_maps(ctx.rest_maps)
         p.add_elasticity(ctx.materials, rest_map=rest_map, reference_normal=ctx.reference_normal)
-        self.mesh = mesh = ctx.mesh
+        self.mesh, self._ctx, self._rest_map = ctx.mesh, ctx, rest_map
+        self._fields = None            # built when first written: a run without XDMF compiles none
+
+    @property
+    def fields(self) -> dict:
+        """name → DG0 Function, evaluated at the current state (built on first use)."""
+        if self._fields is None:
+            self._build_fields()
+            self.after_frame(-1)
+        return self._fields
+
+    def _build_fields(self):
+        ctx, mesh, rest_map = self._ctx, self.mesh, self._rest_map
         W = compat.function_space(mesh.msh, "DG", 0)
         self._dofs = compat.cell_dofs(W)[:, 0]
         names = ["J", "energy_density"] + (["von_mises"] if mesh.dim == 3 else [])
-        self.fields = {n: fem.Function(W, name=n) for n in names}
+        self._fields = {n: fem.Function(W, name=n) for n in names}
         self._exprs = []           # (cells, {name: fem.Expression}) per material
         for mat in ctx.materials:
             model = models.get(mat.model)
-            k = p.kinematics(model.needs_svd(mesh.dim), ctx.reference_normal)
+            k = self.problem.kinematics(model.needs_svd(mesh.dim), ctx.reference_normal)
             par = mat.parameters(mesh.dim)
             Fr = rest_map if rest_map is not None else ufl.Identity(3)
             Jr = ufl.det(Fr) if rest_map is not None else 1.0
             Fe = ufl.variable(k.F * ufl.inv(Fr)) if rest_map is not None else ufl.variable(k.F)
-            ke = k.with_F(Fe)
-            psi = model.psi(ke, par)
+            psi = model.psi(k.with_F(Fe), par)
             exprs = {"J": k.J, "energy_density": Jr * psi}
             if mesh.dim == 3:
                 P = ufl.diff(psi, Fe)
                 exprs["von_mises"] = von_mises(P * Fe.T / ufl.det(Fe))
             cells = mesh.region_cells(mat.region)
             self._exprs.append((cells, {n: compat.expression(e, W) for n, e in exprs.items()}))
-        self.after_frame(-1)
 
     def after_frame(self, frame):
+        if self._fields is None:
+            return
         for cells, exprs in self._exprs:
             if len(cells) == 0:
                 continue
             for name, expr in exprs.items():
                 vals = compat.eval_expression(expr, self.mesh.msh, cells).reshape(len(cells), -1)[:, 0]
-                self.fields[name].x.array[self._dofs[cells]] = vals
-        for f in self.fields.values():
+                self._fields[name].x.array[self._dofs[cells]] = vals
+        for f in self._fields.values():
             f.x.scatter_forward()
 
     def output_fields(self):
