@@ -42,13 +42,20 @@ def gather_input_order(mesh, values: np.ndarray) -> np.ndarray | None:
 
 def boundary_triangles(cells: np.ndarray) -> np.ndarray:
     """Surface triangles of a tet mesh (faces used once), or the triangles themselves."""
+    return boundary_faces(cells)[0]
+
+
+def boundary_faces(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(surface triangles, the cell each belongs to) of a tet mesh; triangles map to themselves."""
     if cells.shape[1] == 3:
-        return cells
+        return cells, np.arange(len(cells))
     faces = np.concatenate([cells[:, [1, 2, 3]], cells[:, [0, 3, 2]],
                             cells[:, [0, 1, 3]], cells[:, [0, 2, 1]]])
+    owner = np.tile(np.arange(len(cells)), 4)
     key = np.sort(faces, axis=1)
     _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return faces[counts[inv.ravel()] == 1]
+    once = counts[inv.ravel()] == 1
+    return faces[once], owner[once]
 
 
 def lambert(tri: np.ndarray, ambient: float) -> np.ndarray:
@@ -66,10 +73,16 @@ def fit_axes(ax, points: np.ndarray) -> None:
     ax.set_box_aspect((1, 1, 1))
 
 
+# Shading of coloured renders: enough to read the shape, little enough to read the colour bar.
+FIELD_AMBIENT = 0.7
+
+
 def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str,
-               color: np.ndarray | None = None, view=(25.0, -60.0), label: str = "",
-               overlays=()):
-    """A shaded 3D view of a surface, optionally coloured by a per-vertex field."""
+               face_color: np.ndarray | None = None, color_range=None, view=(25.0, -60.0),
+               label: str = "", overlays=(), bounds: np.ndarray | None = None):
+    """A shaded 3D view of a surface, optionally coloured by a per-triangle field on the fixed
+    ``color_range`` (default: the field's min … max), in axes fitted around ``bounds`` (points
+    of every frame of a run, so all its renders share the axes; default ``points``)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -78,19 +91,21 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     fig = plt.figure(figsize=(6.4, 5.2), dpi=110)
     ax = fig.add_subplot(111, projection="3d")
     tri = points[triangles]
-    if color is None:
+    if face_color is None:
         fc = plt.cm.bone(0.25 + 0.6 * lambert(tri, ambient=0.35))
-        coll = Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0)
     else:
-        face_val = np.asarray(color)[triangles].mean(axis=1)
-        norm = plt.Normalize(np.nanmin(face_val), np.nanmax(face_val) + 1e-300)
-        coll = Poly3DCollection(tri, facecolors=plt.cm.viridis(norm(face_val)), edgecolors="none")
-        sm = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
-        fig.colorbar(sm, ax=ax, shrink=0.6, label=label)
-    ax.add_collection3d(coll)
+        val = np.asarray(face_color, float)
+        lo, hi = color_range if color_range is not None else (np.nanmin(val), np.nanmax(val))
+        norm = plt.Normalize(lo, hi if hi > lo else lo + 1e-300)
+        fc = plt.cm.viridis(norm(val))
+        fc[:, :3] *= lambert(tri, ambient=FIELD_AMBIENT)[:, None]
+        fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=ax, shrink=0.6, label=label)
+    ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0))
+    if overlays:
+        ax.computed_zorder = False      # overlays (glyphs) over the surface, in the order drawn
     for draw in overlays:
         draw(ax)
-    fit_axes(ax, points)
+    fit_axes(ax, points if bounds is None else bounds)
     ax.view_init(*view)
     ax.set_xlabel("x"); ax.set_ylabel("y"); ax.set_zlabel("z")
     ax.set_title(title, fontsize=10)

@@ -55,6 +55,7 @@ SOLVER = Table(required={}, optional={
     "method": choice("newtonls", "newtontr"), "line_search": choice("backtracking", "bt", "l2", "cp", "basic"),
     "linear_solver": choice("auto", "mumps", "mumps-cholesky", "cg-gamg", "cg-hypre", "gmres-ilu"),
     "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
+    "update_rtol": number(0, 1, lo_open=True),
     "max_iterations": number(1, integer=True),
     "projected_newton": choice(True, False, "adaptive"),
     "hessian_projection": choice("clamp", "abs"),
@@ -67,9 +68,21 @@ TIME = Table(required={}, optional={
 MESH = Table(required={}, optional={
     "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
 
+# Fields a render can be coloured by (fem_skin.renders.FIELDS says where each comes from).
+PNG_FIELDS = ("displacement", "J", "energy_density", "von_mises", "activation", "spring_offset")
+
+
+def value_range(v):
+    lo, hi = vector(2)(v)
+    if not hi > lo:
+        raise ValueError(f"expected [lo, hi] with lo < hi, got {v!r}")
+    return [lo, hi]
+
+
 OUTPUT = Table(required={}, optional={
     "xdmf": of_type(bool), "png_frames": list_of(number(integer=True)),
-    "png_view": vector(2)})
+    "png_view": vector(2), "png_field": choice(*PNG_FIELDS), "png_range": value_range})
+
 
 def scene_schema(effect_names, file: str) -> Table:
     """The schema of a scene that names ``effect_names``: built per scene from the effects

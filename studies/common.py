@@ -8,6 +8,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_skin.output import boundary_triangles
+from fem_skin.renders import cell_gradients  # noqa: F401 (the studies' name for it)
 
 
 def prepare_meshes(meshes, comm: MPI.Comm):
@@ -35,13 +36,6 @@ def run_cases(cases: dict, solve, comm: MPI.Comm, meshes=()) -> dict:
         return None
     merged = {k: v for p in parts for k, v in p.items()}
     return {name: merged[name] for name in cases}
-
-
-def cell_gradients(X_cells: np.ndarray, x_cells: np.ndarray) -> np.ndarray:
-    """Deformation gradient per P1 tet from rest and current vertex positions (n, 4, 3)."""
-    Dm = np.transpose(X_cells[:, 1:] - X_cells[:, :1], (0, 2, 1))
-    Ds = np.transpose(x_cells[:, 1:] - x_cells[:, :1], (0, 2, 1))
-    return Ds @ np.linalg.inv(Dm)
 
 
 def tet_volumes(x_cells: np.ndarray) -> np.ndarray:
