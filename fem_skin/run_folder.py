@@ -197,7 +197,7 @@ class RunFolder:
         The checkpoint before stays until the next commit: a kill between the two replaces
         leaves stats.json naming the frame before."""
         self.comm.barrier()
-        if self.comm.rank == 0:
+        if self.comm.rank == 0 and index_args is not None:      # None: the scene writes no XDMF
             self.write_index(*index_args)
         write_json(self.stats_path, stats, self.comm)
         done = stats["frames_completed"]

@@ -25,8 +25,9 @@ from fem_skin.effects.context import BuildContext
 from fem_skin.effects.registry import build_order, effect_class
 from fem_skin.mesh import SimMesh
 from fem_skin.meshing import mesh_from_scene
-from fem_skin.output import boundary_triangles, gather_input_order, render_png, write_json
+from fem_skin.output import gather_input_order, write_json
 from fem_skin.problem import Material, Problem
+from fem_skin.renders import FrameRenders
 from fem_skin.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
 from fem_skin.scene import Scene, SceneError, load_scene
 from fem_skin.solver import Solver, SolverError, SolverOptions
@@ -202,6 +203,7 @@ class Simulation:
         sc = self.scene
         frames = sc.time["frames"]
         folder = RunFolder(out_dir, sc.name, self.comm)
+        renders = FrameRenders(self, folder.dir, resume)    # a png_field the scene lacks stops here
         key = scene_hash(sc)
         prev = folder.open(resume)
         if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:
@@ -219,7 +221,6 @@ class Simulation:
             print(_build_summary(self.build), file=sys.stderr)
         if start == 0:
             write_json(folder.stats_path, self._stats_record("running", None), self.comm)
-        png = {f % frames for f in sc.output["png_frames"]}
         failure = None
         from tqdm import tqdm
         try:
@@ -234,12 +235,12 @@ class Simulation:
                     ti = time.perf_counter()
                     t = float(self.ctx.time.value)
                     res.record["sim_time"] = t
-                    self._write_frame(folder, layouts, res.frame, t,
-                                      png_title=f"{sc.name}: frame {res.frame}" if res.frame in png else None)
+                    self._write_frame(folder, layouts, res.frame, t)
+                    renders.keep(res.frame)
                     folder.save_checkpoint(res.frame, self.checkpoint(), self.mesh)
                     res.record["time"]["io"] = time.perf_counter() - ti
                     folder.commit(self._stats_record("running", None),
-                                  self._index_args(layouts))
+                                  self._index_args(layouts) if layouts else None)
                     self._renew_solver()
                     bar.update(1)
                     if on_frame is not None:
@@ -252,6 +253,7 @@ class Simulation:
             folder.record_interrupt(name, sc.path, {**self._stats_record("running", None),
                                                     "frames_completed": 0, "frames": []})
             raise
+        renders.finish()            # every kept frame on one colour range and one set of axes
         for eff in self.effects.values():
             eff.finish(folder.dir, len(self.stats))
         complete = failure is None
@@ -301,19 +303,13 @@ class Simulation:
         frames = [(r["frame"], r["sim_time"]) for r in self.stats]
         return data.cells.shape, len(data.points), [fl for _, fl in layouts], frames
 
-    def _write_frame(self, folder: RunFolder, layouts, frame: int, t: float, png_title):
+    def _write_frame(self, folder: RunFolder, layouts, frame: int, t: float):
         if layouts:
             data = self.mesh.data
             counts = {"Node": len(data.points), "Cell": len(data.cells)}
             arrays = {fl.name: gather_field(fl, f, self.comm, counts[fl.center]) for f, fl in layouts}
             if self.comm.rank == 0:
                 folder.write_frame(frame, t, arrays)
-        if png_title:
-            pts = gather_input_order(self.mesh, self.mesh.X + self.problem.u_blocks)
-            if self.comm.rank == 0:
-                tris = boundary_triangles(self.mesh.data.cells)
-                render_png(folder.dir / f"{self.scene.name}_frame{frame:04d}.png", pts, tris, png_title,
-                           view=tuple(self.scene.output.get("png_view", (25.0, -60.0))))
 
     # -- checkpoints -----------------------------------------------------------------------------
     def checkpoint(self) -> dict:

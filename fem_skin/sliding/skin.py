@@ -400,7 +400,7 @@ class Skin(Effect):
     def finish(self, out_dir, frames_done: int):
         # The kinematic surface the skin slid on goes next to the skin's XDMF (ParaView opens both).
         from fem_skin.output import write_surface_series
-        if self.comm.rank == 0:
+        if self.comm.rank == 0 and self.scene.output["xdmf"]:
             n = max(frames_done, 1)
             write_surface_series(out_dir / f"{self.scene.name}_kinematic.xdmf", self.K0, self.faces,
                                  [self.surface.positions(k) for k in range(n)], self.scene.time["dt"])
