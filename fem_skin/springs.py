@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
+from fem_skin import spring_kernels as kern
+
 
 @dataclass
 class SpringState:
@@ -44,22 +46,14 @@ class SpringState:
     k_tangent: np.ndarray  # (n,) effective tangent stiffness (map × area weight)
 
 
-def spring_matrices(normal: np.ndarray, k_normal: np.ndarray, k_tangent: np.ndarray) -> np.ndarray:
-    """K = k_n n nᵀ + k_t (I − n nᵀ), (n, 3, 3)."""
-    K = (k_normal - k_tangent)[:, None, None] * normal[:, :, None] * normal[:, None, :]
-    K[:, [0, 1, 2], [0, 1, 2]] += k_tangent[:, None]
-    return K
-
-
-def spring_forces(state: SpringState, delta: np.ndarray, rows=slice(None)) -> np.ndarray:
-    """K δ = k_t δ + (k_n − k_t)(n·δ) n for the anchors `rows`, without forming K."""
-    n, kn, kt = state.normal[rows], state.k_normal[rows], state.k_tangent[rows]
-    dn = np.einsum("ij,ij->i", n, delta)
-    return kt[:, None] * delta + ((kn - kt) * dn)[:, None] * n
+def _kernel_args(state: SpringState):
+    return (np.ascontiguousarray(state.point, np.float64), np.ascontiguousarray(state.normal, np.float64),
+            np.ascontiguousarray(state.k_normal, np.float64), np.ascontiguousarray(state.k_tangent, np.float64))
 
 
 class ProjectionSprings:
-    """The Python-layer term (``Problem.add_python_term``) of all projection springs."""
+    """The Python-layer term (``Problem.add_python_term``) of all projection springs; the loops
+    over anchors are compiled (``fem_skin.spring_kernels``)."""
 
     name = "projection_springs"
 
@@ -67,20 +61,29 @@ class ProjectionSprings:
         """``vertex_blocks``: local dof blocks with a vertex anchor (all local dofs, ghosts
         included); ``face_cells``: local cells with a face anchor (or None for vertex anchors only)."""
         self.mesh = mesh
+        self.X = np.ascontiguousarray(mesh.X, np.float64)
         self.vertex_blocks = np.asarray(vertex_blocks, np.int64)
         self.face_cells = None if face_cells is None else np.asarray(face_cells, np.int64)
         self.face_dofs = None if face_cells is None else mesh.cell_dofs[self.face_cells].astype(np.int64)
         self.vertex_owned = self.vertex_blocks < mesh.num_dofs_owned
         self.face_owned = (None if face_cells is None
                            else self.face_cells < mesh.num_cells_owned)
-        # The stencils this rank adds (each spring once in total), as index arrays built once.
+        # Stencils of all local anchors, and of those this rank adds (each spring once in
+        # total), with their anchor rows: index arrays built once.
+        self._all = [(np.ascontiguousarray(self.vertex_blocks[:, None]), np.arange(len(self.vertex_blocks)))]
         self._v_rows = np.flatnonzero(self.vertex_owned)
-        self._v_stencils = self.vertex_blocks[self._v_rows, None]
+        self._v_stencils = np.ascontiguousarray(self.vertex_blocks[self._v_rows, None])
+        owned = [(self._v_stencils, self._v_rows)]
         if face_cells is not None:
+            self._all.append((np.ascontiguousarray(self.face_dofs), np.arange(len(self.face_cells))))
             self._f_rows = np.flatnonzero(self.face_owned)
             self._f_stencils = np.ascontiguousarray(self.face_dofs[self._f_rows])
+            owned.append((self._f_stencils, self._f_rows))
+        self._owned = owned
+        self._pattern = kern.BlockPattern(len(self.X), *(s for s, _ in owned))
         self._vertex_state: SpringState | None = None
         self._face_state: SpringState | None = None
+        self._args: list = [None, None]
         # The Hessian is constant in u: Problem caches it per version (bumped by new states).
         self.hessian_version = 0
 
@@ -91,6 +94,7 @@ class ProjectionSprings:
     @vertex_state.setter
     def vertex_state(self, state: SpringState):
         self._vertex_state = state
+        self._args[0] = _kernel_args(state)
         self.hessian_version += 1
 
     @property
@@ -100,7 +104,12 @@ class ProjectionSprings:
     @face_state.setter
     def face_state(self, state: SpringState):
         self._face_state = state
+        self._args[1] = _kernel_args(state)
         self.hessian_version += 1
+
+    def _states(self):
+        """(stencils, rows, kernel args) of the owned springs of each kind."""
+        return [(s, r, a) for (s, r), a in zip(self._owned, self._args)]
 
     # -- skin points -----------------------------------------------------------------------------
     def vertex_points(self, u: np.ndarray) -> np.ndarray:
@@ -112,10 +121,14 @@ class ProjectionSprings:
         return (self.mesh.X[d] + u[d]).mean(axis=1)
 
     def offsets(self, u: np.ndarray):
-        """δ = x − p for vertex anchors and face anchors (None if there are none)."""
-        dv = self.vertex_points(u) - self.vertex_state.point
-        df = None if self.face_dofs is None else self.face_points(u) - self.face_state.point
-        return dv, df
+        """δ = x − p for all local vertex anchors and face anchors (None if there are none)."""
+        u = np.ascontiguousarray(u, np.float64)
+        out = []
+        for (s, rows), args in zip(self._all, self._args):
+            d = np.empty((len(rows), 3))
+            kern.offsets(self.X, u, s, rows, args[0], d)
+            out.append(d)
+        return out[0], (out[1] if len(out) > 1 else None)
 
     # -- energy, gradient, Hessian ---------------------------------------------------------------
     @staticmethod
@@ -127,11 +140,8 @@ class ProjectionSprings:
 
     def energy(self, u: np.ndarray) -> float:
         """Owned anchors only: each spring is counted on exactly one rank."""
-        ev, ef = self.energy_parts(u)
-        e = float(ev[self.vertex_owned].sum())
-        if ef is not None:
-            e += float(ef[self.face_owned].sum())
-        return e
+        u = np.ascontiguousarray(u, np.float64)
+        return float(sum(kern.energy(self.X, u, s, r, *a) for s, r, a in self._states()))
 
     def energy_parts(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Per-anchor energies (vertex, face), all local anchors."""
@@ -142,30 +152,18 @@ class ProjectionSprings:
     def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
         """K δ on each anchored vertex; K δ / 3 on each vertex of an anchored face (∂x_a/∂x_i =
         I/3). Owned anchors only; face anchors of owned cells reach ghost rows, which the
-        residual's reverse scatter sums onto their owners."""
-        rv = self._v_rows
-        dv = self.mesh.X[self._v_stencils[:, 0]] + u[self._v_stencils[:, 0]] - self.vertex_state.point[rv]
-        problem.add_stencil_forces(b, self._v_stencils, spring_forces(self.vertex_state, dv, rv))
-        if self.face_dofs is None:
-            return
-        rf, d = self._f_rows, self._f_stencils
-        df = (self.mesh.X[d] + u[d]).mean(axis=1) - self.face_state.point[rf]
-        problem.add_stencil_forces(b, d, spring_forces(self.face_state, df, rf) / 3.0)
+        residual's reverse scatter sums onto their owners. Dirichlet components untouched."""
+        u = np.ascontiguousarray(u, np.float64)
+        free = ~problem.bc_mask
+        for s, r, a in self._states():
+            kern.add_forces(self.X, u, s, r, *a, free, b)
 
     def add_jacobian(self, problem, u: np.ndarray, A: PETSc.Mat) -> None:
-        sv, rv = self.vertex_state, self._v_rows
-        problem.add_element_matrices(A, self._v_stencils,
-                                     spring_matrices(sv.normal[rv], sv.k_normal[rv], sv.k_tangent[rv]))
-        if self.face_dofs is None:
-            return
-        sf, rf = self.face_state, self._f_rows
-        Kf = spring_matrices(sf.normal[rf], sf.k_normal[rf], sf.k_tangent[rf]) / 9.0
-        add_jacobian_stencil(problem, A, self._f_stencils, Kf)
-
-
-def add_jacobian_stencil(problem, A: PETSc.Mat, dofs: np.ndarray, K: np.ndarray) -> None:
-    """A[d_i, d_j] += K (n, 3, 3) for all pairs i, j of each stencil's blocks ``dofs`` (n, m):
-    the Hessian of a spring on the mean of m points (every block of the stencil gets K)."""
-    n, m = dofs.shape
-    E = np.broadcast_to(K[:, None, :, None, :], (n, m, 3, m, 3))
-    problem.add_element_matrices(A, dofs, E.reshape(n, 3 * m, 3 * m))
+        """Every spring's K / m² on the blocks of its stencil, summed per block pair and inserted
+        at once; Dirichlet rows and columns are left untouched."""
+        pat = self._pattern
+        pat.blocks[:] = 0.0
+        for (s, r, a), pair in zip(self._states(), pat.pair):
+            kern.add_blocks(s, r, pair, *a[1:], pat.blocks)
+        A.setValuesBlockedLocalRCV(pat.entry_rows, pat.entry_cols, pat.values(~problem.bc_mask),
+                                   addv=PETSc.InsertMode.ADD_VALUES)

@@ -1,15 +1,15 @@
 """Anchor metrics: how far anchors jumped, on which body segment they sit, and how many faces
-apart the old and new anchors are (skin-sliding reference §11). Pure numpy/scipy on the kinematic
-mesh, so each has an exact answer on a small mesh."""
+apart the old and new anchors are (skin-sliding reference §11). Each has an exact answer on a
+small mesh; the per-anchor loops and graph searches are compiled (``metric_kernels``)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csr_matrix, diags, identity
-from scipy.sparse.csgraph import shortest_path
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
+from fem_skin.sliding import metric_kernels as K
 from fem_skin.surface import anchor_points
 
 
@@ -65,16 +65,10 @@ def face_adjacency(neighbors: np.ndarray) -> csr_matrix:
 
 
 def face_rings(adjacency: csr_matrix, start: np.ndarray, rings: np.ndarray):
-    """CSR (ptr, faces) of the faces within rings[i] edge-hops of start[i], for all i at once:
-    boolean sparse products with the dual graph, one per ring."""
-    n, nf = len(start), adjacency.shape[0]
-    step = (adjacency + identity(nf, format="csr")).astype(bool).astype(float)
-    S = csr_matrix((np.ones(n, bool), (np.arange(n), start)), shape=(n, nf))
-    for k in range(1, int(rings.max(initial=0)) + 1):
-        grow = diags((rings >= k).astype(float))
-        S = ((grow @ S.astype(float)) @ step + diags((rings < k).astype(float)) @ S).astype(bool).tocsr()
-    S.sort_indices()
-    return S.indptr.astype(np.int64), S.indices.astype(np.int64)
+    """CSR (ptr, faces), faces sorted per row, of the faces within rings[i] edge-hops of
+    start[i]: one breadth-first search per start on the dual graph, cut at its ring."""
+    return K.rings(adjacency.indptr.astype(np.int64), adjacency.indices.astype(np.int64),
+                   np.ascontiguousarray(start, np.int64), np.ascontiguousarray(rings, np.int64))
 
 
 def max_hops(adjacency: csr_matrix, f_old: np.ndarray, f_new: np.ndarray, jump: np.ndarray,
@@ -84,10 +78,11 @@ def max_hops(adjacency: csr_matrix, f_old: np.ndarray, f_new: np.ndarray, jump: 
     moved = np.flatnonzero(f_old != f_new)
     if len(moved) == 0:
         return 0
-    top = moved[np.argsort(jump[moved])[-samples:]]
-    d = shortest_path(adjacency, unweighted=True, indices=f_old[top])
-    h = d[np.arange(len(top)), f_new[top]]
-    return int(np.max(np.where(np.isfinite(h), h, -1)))
+    k = min(samples, len(moved))
+    top = moved[np.argpartition(jump[moved], len(moved) - k)[len(moved) - k:]]
+    h = K.hops(adjacency.indptr.astype(np.int64), adjacency.indices.astype(np.int64),
+               np.ascontiguousarray(f_old[top], np.int64), np.ascontiguousarray(f_new[top], np.int64))
+    return int(h.max())
 
 
 class SegmentCheck:

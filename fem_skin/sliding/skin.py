@@ -39,6 +39,7 @@ from fem_skin import compat
 from fem_skin.closest_point import ClosestPointIndex, closest_among
 from fem_skin.effects.base import Effect
 from fem_skin.schema import SceneError
+from fem_skin.sliding import metric_kernels as MK
 from fem_skin.sliding import metrics as M
 from fem_skin.sliding.canonical import CanonicalNames
 from fem_skin.sliding.sources import load_surface, surface_config
@@ -108,6 +109,8 @@ class Skin(Effect):
         self.solves = 0
         self.frame = 0
         self.adjacency = M.face_adjacency(self.neighbors)
+        self._K0c = np.ascontiguousarray(self.K0, np.float64)
+        self._faces64 = np.ascontiguousarray(self.faces, np.int64)
         self.segments = (None if self.labels is None else
                          M.SegmentCheck(self.K0, self.faces, self.neighbors, self.labels, SEAM_BAND * self.h))
 
@@ -177,7 +180,7 @@ class Skin(Effect):
         arr = self._vec.array
         arr[:] = 0.0
         own = self.cell_owned
-        np.add.at(arr, self.cdofs[own].ravel(), cell_vals[own].ravel())
+        arr += np.bincount(self.cdofs[own].ravel(), cell_vals[own].ravel(), minlength=len(arr))
         compat.scatter_reverse_add(self._vec)
         self._vec.scatter_forward()
         return arr.copy()
@@ -263,7 +266,7 @@ class Skin(Effect):
         self._set_p1("normal_offset", dn)
         self._set_p1("tangent_offset", dt)
         # relaxation for the next solve, against the updated anchors' normals on this frame
-        self.face_normals = unit_face_normals(self.Kt, self.faces)
+        # (self.face_normals: those of Kt, computed before the solve)
         self.problem.reference_normals = self._reference_normals()
         self._update_relaxation(u)
         own = self.cell_owned
@@ -339,13 +342,10 @@ class Skin(Effect):
 
     def _metrics(self, old: Anchors, new: Anchors, res, x, p, n, nan: int, reseated):
         m, h, comm, own = self.metrics, self.h, self.comm, new.owned
-        rest = np.linalg.norm(anchor_points(self.K0, self.faces, new.face, new.bary)
-                              - anchor_points(self.K0, self.faces, old.face, old.bary), axis=1) / h
-        d3 = np.linalg.norm(anchor_points(self.Kt, self.faces, new.face, new.bary) - p, axis=1) / h
-        dvec = x - p
-        tang = dvec - np.einsum("ij,ij->i", n, dvec)[:, None] * n
-        drive = np.linalg.norm(tang, axis=1) / h
-        drive_rest = M.rest_length(self.Kt, self.K0, self.faces, old.face, tang) / h
+        rest, d3, drive, drive_rest = (np.empty(len(own)) for _ in range(4))
+        MK.anchor_jumps(self._K0c, np.ascontiguousarray(self.Kt, np.float64), self._faces64,
+                        old.face, old.bary, new.face, new.bary, np.ascontiguousarray(x),
+                        np.ascontiguousarray(p), np.ascontiguousarray(n), h, rest, d3, drive, drive_rest)
         jump = res.length / h if res.length is not None else rest.copy()
         mx = lambda v: comm.allreduce(float(v[own].max(initial=0.0)), op=MPI.MAX)   # noqa: E731
         sm = lambda v: comm.allreduce(int(np.count_nonzero(v[own])), op=MPI.SUM)    # noqa: E731
