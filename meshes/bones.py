@@ -1,5 +1,5 @@
-"""Bone shapes for contact: closed capsule surfaces (numpy, no gmsh) and a muscle cylinder with a
-capsule-shaped cavity (gmsh OCC) for bones inside the flesh.
+"""Bone shapes for contact: closed capsule and box surfaces (numpy, no gmsh) and a muscle cylinder
+with a capsule-shaped cavity (gmsh OCC) for bones inside the flesh.
 
 A capsule is a surface of revolution about the x axis: a cylinder of ``length`` (between the
 centres of its end caps) and ``radius``, closed by two hemispheres. Its triangles are oriented
@@ -64,6 +64,19 @@ def capsule_surface(length: float = 1.0, radius: float = 0.1, h: float = 0.05,
     axis = np.asarray(axis, float)
     R = _rotation_from_x(axis / np.linalg.norm(axis))
     return pts @ R.T + np.asarray(center, float), tris
+
+
+def box_surface(size, center=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """(8 corners, 12 outward triangles) of an axis-aligned box: a rigid ground or wall. Two
+    triangles a face are enough for IPC (point–triangle distances are exact on a plane)."""
+    size = np.asarray(size, float)
+    if size.shape != (3,) or np.any(size <= 0):
+        raise ValueError(f"box needs three positive sizes (got {size.tolist()})")
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    pts = (corners - 0.5) * size + np.asarray(center, float)
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    tris = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))], np.int64)
+    return pts, tris
 
 
 def _rotation_from_x(d: np.ndarray) -> np.ndarray:

@@ -70,6 +70,9 @@ def bone_from_config(cfg: dict, where: str, scene) -> Bone:
     if "file" in cfg:
         points, faces = read_surface(scene.resolve(cfg["file"]), where + ".file")
         points = points * cfg.get("scale", 1.0)
+    elif "box" in cfg:
+        from meshes.bones import box_surface
+        points, faces = box_surface(cfg["box"]["size"], cfg["box"].get("center", [0.0, 0.0, 0.0]))
     else:
         from meshes.bones import capsule_surface
         c = cfg["capsule"]

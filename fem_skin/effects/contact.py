@@ -26,10 +26,12 @@ BONE = Table({}, {
     "name": of_type(str),
     "capsule": Table({"length": number(0), "radius": number(0, lo_open=True)},
                      {"h": number(0, lo_open=True), "center": vector(3), "axis": vector(3)}),
+    "box": Table({"size": vector(3)}, {"center": vector(3)}),
     "file": of_type(str), "scale": number(0, lo_open=True),
     "motion": Table({}, {"axis": vector(3), "center": vector(3), "angle": of_type(str, int, float),
                          "translation": list_of(of_type(str, int, float)),
                          "keyframes": ListOfTables(KEYFRAME)})})
+SHAPES = ("capsule", "box", "file")
 CONTACT = Table({"dhat": number(0, lo_open=True)}, {
     "bones": ListOfTables(BONE),
     "self_collision": of_type(bool),
@@ -57,8 +59,10 @@ class Contact(Effect):
             raise SceneError(f"{file}: [effects.contact] needs 'bones' or self_collision = true")
         for i, b in enumerate(cfg.get("bones", [])):
             where = f"{file}: effects.contact.bones[{i}]"
-            if ("capsule" in b) == ("file" in b):
-                raise SceneError(f"{where}: needs exactly one of 'capsule' or 'file'")
+            if sum(k in b for k in SHAPES) != 1:
+                raise SceneError(f"{where}: needs exactly one of 'capsule', 'box' or 'file'")
+            if "box" in b and min(b["box"]["size"]) <= 0:
+                raise SceneError(f"{where}.box.size: every size must be positive")
             if "file" in b and not scene.resolve(b["file"]).exists():
                 raise SceneError(f"{where}.file: {scene.resolve(b['file'])} does not exist")
             m = b.get("motion", {})
