@@ -11,8 +11,9 @@ anchors, jumps (3D anchor move > tangential drive + 2 h, reference §11), NaN an
 per anchor (best of three calls).
 
 Part 2, full runs: the raccoon scene (``scenes/raccoon.toml``, first ``RACCOON_FRAMES`` frames,
-covering the first hip-bend peak) and a fast, coarse limb (10 edge lengths and 6° of yaw per frame),
-per method: frames completed, Newton iterations, max_jump.
+covering the first hip-bend peak; ``--full``: all its frames, both bends) and a fast, coarse limb
+(10 edge lengths and 6° of yaw per frame, all its frames), per method: frames completed, Newton
+iterations, max_jump. The runs write no XDMF and no renders (``output.xdmf = false``).
 
 Writes anchors.csv (part 1), runs.csv (part 2), anchors.json, anchors.png and summary.md.
 """
@@ -30,7 +31,7 @@ from fem_skin.raywalk import STOP_NAMES
 from fem_skin.sliding.updaters import make_updater
 from fem_skin.surface import anchor_points, face_neighbors, mean_edge_length, unit_face_normals
 from meshes import procedural as P
-from studies.common import run_cases, write_csv
+from studies.common import machine, run_cases, write_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = ("raywalk", "transport", "projection")
@@ -186,11 +187,13 @@ def run_simulation(name, spec) -> dict:
     from fem_skin.scene import load_scene
     from fem_skin.simulation import Simulation
     from fem_skin.solver import SolverError
-    over = {"effects": {"skin": {"anchor_update": spec["method"]}}, "time": {"frames": spec["frames"]},
-            "output": {"xdmf": False, "png_frames": []}}
+    over = {"effects": {"skin": {"anchor_update": spec["method"]}}, "output": {"xdmf": False, "png_frames": []}}
+    if spec["frames"] is not None:
+        over["time"] = {"frames": spec["frames"]}
     if spec.get("params"):
         over["mesh"] = {"params": spec["params"]}
-    sim = Simulation(load_scene(spec["scene"], over), MPI.COMM_SELF)
+    sc = load_scene(spec["scene"], over)
+    sim = Simulation(sc, MPI.COMM_SELF)
     failure = None
     try:
         sim.run(spec["out"], progress=False)
@@ -198,7 +201,7 @@ def run_simulation(name, spec) -> dict:
         failure = f"frame {e.step}: {e.reason}"
     recs = sim.stats
     newton = [r["newton_iterations"] for r in recs]
-    return {"row": {"run": spec["label"], "method": spec["method"], "frames_requested": spec["frames"],
+    return {"row": {"run": spec["label"], "method": spec["method"], "frames_requested": sc.time["frames"],
                     "frames_completed": len(recs), "failure": failure or "",
                     "newton_mean": float(np.mean(newton)) if newton else float("nan"),
                     "newton_max": int(max(newton)) if newton else 0,
@@ -259,15 +262,16 @@ def _conclusions(rows, runs) -> list[str]:
     return lines
 
 
-def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD):
+def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, full: bool = False):
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
     scenes = synthetic_scenes(rng)
     cases = {f"synthetic:{n}": {"scene": s, "seed": i} for i, (n, s) in enumerate(scenes.items())}
     fast_scene = ROOT / "scenes" / "raccoon.toml"
+    raccoon_frames = None if full else RACCOON_FRAMES         # None: the scene's own frame count
     for m in METHODS:
-        cases[f"raccoon:{m}"] = {"scene": fast_scene, "method": m, "frames": RACCOON_FRAMES, "label": "raccoon",
+        cases[f"raccoon:{m}"] = {"scene": fast_scene, "method": m, "frames": raccoon_frames, "label": "raccoon",
                                  "out": out / "runs" / f"raccoon_{m}"}
         cases[f"fast_limb:{m}"] = {"scene": fast_scene, "method": m, "frames": FAST_LIMB_FRAMES,
                                    "params": FAST_LIMB, "label": "fast_limb", "out": out / "runs" / f"fast_limb_{m}"}
@@ -277,7 +281,7 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD):
     if comm.rank != 0:
         return None
     rows = [r for k, v in res.items() if k.startswith("synthetic") for r in v["rows"]]
-    runs = [v["row"] for k, v in res.items() if not k.startswith("synthetic")]
+    runs = [{**v["row"], "wall_s": v["wall_s"]} for k, v in res.items() if not k.startswith("synthetic")]
     write_csv(out / "anchors.csv", rows)
     write_csv(out / "runs.csv", runs)
     (out / "anchors.json").write_text(json.dumps({"synthetic": rows, "runs": runs,
@@ -287,10 +291,12 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD):
             "jumps", "nan", "crease", "boundary", "us_per_anchor"]
     md = ["# Anchor updates: raywalk vs transport vs projection", "",
           f"{N_ANCHORS} anchors per synthetic scene; distances in mean edge lengths h of each scene. "
-          f"Wall time {time.perf_counter() - t0:.0f} s on {comm.size} rank(s).", ""]
+          f"Wall time {time.perf_counter() - t0:.0f} s on {comm.size} rank(s), {time.strftime('%Y-%m-%d')}, "
+          f"{machine()}"
+          + (" (`--full`: every raccoon frame)." if full else "."), ""]
     md += _table(rows, keys) + [""]
     md += _table(runs, ["run", "method", "frames_requested", "frames_completed", "failure", "newton_mean",
-                        "newton_max", "max_jump_h", "wrong_segment_max", "anchor_update_ms"])
+                        "newton_max", "max_jump_h", "wrong_segment_max", "anchor_update_ms", "wall_s"])
     md += ["", "## What the numbers say", ""] + _conclusions(rows, runs) + ["", "![anchors](anchors.png)", ""]
     (out / "summary.md").write_text("\n".join(md) + "\n")
     print(f"wrote {out}/summary.md, anchors.csv, runs.csv, anchors.json, anchors.png")

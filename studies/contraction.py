@@ -21,7 +21,8 @@ How to read ``contraction.png``:
 
 Renders ``<case>_rest.png`` and ``<case>_contracted.png`` draw the boundary surface with fiber
 glyphs (F d / |F d| at the cell centroids, coloured by alignment with the axis x).
-``contraction.csv`` holds every number of the plots, with Newton iterations and wall times.
+``contraction.csv`` holds every number of the plots, with Newton iterations and wall times;
+``summary.md`` the table of them the README quotes.
 """
 from __future__ import annotations
 
@@ -82,7 +83,10 @@ def solve_case(name: str, spec: dict, out: Path) -> dict:
     fd /= np.linalg.norm(fd, axis=1, keepdims=True)
     render_fibers(out / f"{name}_contracted.png", x_in, cells, fd,
                   f"{name}: a = {rows[-1]['activation']:.2f}, L/L0 = {rows[-1]['length_ratio']:.3f}")
-    return {"rows": rows, "closed_form_length": spec.get("closed_form_length", False)}
+    off_axis = np.degrees(np.arccos(np.clip(np.abs(d_in[:, 0]), 0.0, 1.0)))
+    return {"rows": rows, "closed_form_length": spec.get("closed_form_length", False),
+            "fiber_off_axis_max_deg": float(off_axis.max()),
+            "fiber_off_axis_median_deg": float(np.median(off_axis))}
 
 
 def _activated_rest_energy(sim):
@@ -154,4 +158,23 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None) -> 
         rows = [dict(row, wall_s=res["wall_s"]) for res in results.values() for row in res["rows"]]
         write_csv(out / "contraction.csv", rows)
         plot(out / "contraction.png", results)
+        write_summary(out / "summary.md", results, comm.size)
     return results
+
+
+def write_summary(path: Path, results: dict, ranks: int):
+    """The numbers the README quotes: every frame's L/L0 and V/V0 per case, against 1 − a."""
+    from studies.common import machine
+    lines = ["# Active-strain contraction", "",
+             f"{time.strftime('%Y-%m-%d')}, {machine()}, {ranks} rank(s). Fibers: angle to the axis x "
+             "(median / max) says how far a case is from the homogeneous closed form.", "",
+             "| case | cells | a | L/L0 | 1 − a | V/V0 | energy above rest | Newton | fiber off axis, median / max [°] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, res in results.items():
+        for row in res["rows"][1:]:
+            lines.append(f"| {name} | {row['cells']} | {row['activation']:.2f} | {row['length_ratio']:.5f} | "
+                         f"{1 - row['activation']:.2f} | {row['volume_ratio']:.8f} | {row['elastic_energy']:.3g} | "
+                         f"{row['newton_iterations']} | {res['fiber_off_axis_median_deg']:.2f} / "
+                         f"{res['fiber_off_axis_max_deg']:.2f} |")
+    lines += ["", "![contraction](contraction.png)", ""]
+    path.write_text("\n".join(lines) + "\n")

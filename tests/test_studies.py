@@ -224,3 +224,14 @@ def test_figures_publish_copies_what_exists_and_stamps_it(tmp_path):
     assert "accuracy/accuracy.png" in missing and "models/models.png" not in missing
     text = (docs / "figures.md").read_text()
     assert "docs/models.png" in text and "cores" in text and "commit" in text
+
+
+def test_anchor_study_runs_write_no_xdmf_when_the_study_asks_for_none(tmp_path):
+    """The study's raccoon runs override output.xdmf = false: no index, no kinematic series, no
+    renders; the frame statistics are still recorded."""
+    from studies import anchors
+    out = tmp_path / "run"
+    r = anchors.run_simulation("x", {"scene": anchors.ROOT / "scenes" / "raccoon.toml", "method": "raywalk",
+                                     "frames": 1, "label": "raccoon", "out": out})
+    assert r["row"]["frames_completed"] == 1 and r["row"]["frames_requested"] == 1
+    assert sorted(p.name for p in out.iterdir()) == ["stats.json"]
