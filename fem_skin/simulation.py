@@ -146,6 +146,7 @@ class Simulation:
         t0 = time.perf_counter()
         hook_time = 0.0
         effects = list(self.effects.values())
+        self.solver.new_frame()
         for s in range(sub):
             t = self.load_parameter(frame * sub + s + 1)
             self.ctx.time.value = t
@@ -168,6 +169,7 @@ class Simulation:
             hook_time += time.perf_counter() - th
         rec = {"frame": frame, "newton_iterations": iters, "converged": True,
                "residual": st.residual, "energy": st.energy,
+               "solver": {"linear_solver": st.linear_solver, "stop": st.stop},
                "time": {**agg, "hooks": hook_time, "total": time.perf_counter() - t0}}
         for eff in effects:
             _merge(rec, eff.frame_stats())
@@ -241,7 +243,6 @@ class Simulation:
                     res.record["time"]["io"] = time.perf_counter() - ti
                     folder.commit(self._stats_record("running", None),
                                   self._index_args(layouts) if layouts else None)
-                    self._renew_solver()
                     bar.update(1)
                     if on_frame is not None:
                         on_frame(res)
@@ -328,22 +329,18 @@ class Simulation:
                 state[f"{kind}/{name}.{rest}" if kind else f"{name}.{rest}"] = v
         return state
 
-    def _renew_solver(self, linear_solver: str | None = None, force_scale: float | None = None):
-        """A new Solver for the next frame of a run, so that a frame's result depends only on
-        what a checkpoint holds: Krylov preconditioners keep state across solves that a resumed
-        run cannot rebuild (GAMG reuses its aggregation; measured on a box: 1e-13 drift in u
-        after a resume with it kept, none with a new solver). Carried over: the force scale
-        (the unit of atol, fixed at the first solve) and the linear solver "auto" switched to.
-        ``restore`` passes both from the checkpoint."""
+    def _restore_solver(self, linear_solver: str, force_scale: float | None):
+        """The solver as the uninterrupted run had it after the checkpointed frame: the one
+        Solver of the run is kept across frames (``Solver.new_frame`` drops what a checkpoint
+        cannot hold), so only what it carries is restored: the force scale (the unit of atol,
+        fixed at the first solve) and the linear solver "auto" switched to (a new Solver)."""
         old = self.solver
-        name = linear_solver or old.linear_solver
-        self.solver = Solver(self.problem, old.options)
-        if self.solver.linear_solver != name:       # "auto" had switched to a factorisation
-            self.solver = Solver(self.problem, replace(old.options, linear_solver=name))
-        self.solver._force_scale = old._force_scale if linear_solver is None else force_scale
-        for eff in self.effects.values():
-            for f in eff.line_search_filters():
-                self.solver.add_line_search_filter(f)
+        if old.linear_solver != linear_solver:      # "auto" had switched to a factorisation
+            self.solver = Solver(self.problem, replace(old.options, linear_solver=linear_solver))
+            for eff in self.effects.values():
+                for f in eff.line_search_filters():
+                    self.solver.add_line_search_filter(f)
+        self.solver._force_scale = force_scale
 
     def restore(self, state: dict) -> None:
         """Inverse of ``checkpoint``."""
@@ -351,7 +348,7 @@ class Simulation:
         self.problem.u.x.scatter_forward()
         self.ctx.time.value = float(state["time"])
         fs = state.get("solver.force_scale")
-        self._renew_solver(str(state["solver.linear_solver"]), None if fs is None else float(fs))
+        self._restore_solver(str(state["solver.linear_solver"]), None if fs is None else float(fs))
         for name, eff in self.effects.items():
             mine = {}
             for k, v in state.items():

@@ -37,12 +37,21 @@ both read-only and ghost-updated. It returns the largest admissible fraction in 
 fractions are combined with min, then MIN across ranks, before the first energy evaluation. A
 fraction ≤ 0 stops the solve (DIVERGED_FILTER).
 
-**Convergence** needs a feasible state and ‖R_free‖ ≤ max(rtol·R_ref, atol·f_scale), R_free the
-residual on unconstrained dofs, R_ref its largest norm while the boundary increment is being
-applied (at the start it includes the lifting J_fb·(g − x_b): the load of this solve in force
-units), f_scale = min(1, mean tangent diagonal × mean element size), a typical nodal force: a
-stiffness scale as small as E = 1e-300 cannot pass for convergence. Or a relative step below
-stol.
+**Convergence** needs a feasible state and one of (``SolveStats.stop``):
+
+- ``"residual"``: ‖R_free‖ ≤ max(rtol·R_ref, atol·f_scale), R_free the residual on unconstrained
+  dofs, R_ref its largest norm while the boundary increment is being applied (at the start it
+  includes the lifting J_fb·(g − x_b): the load of this solve in force units), f_scale = min(1,
+  mean tangent diagonal × mean element size), a typical nodal force: a stiffness scale as small
+  as E = 1e-300 cannot pass for convergence;
+- ``"update"``: after a full, exact Newton step δ from a feasible state, once ‖R_free‖ ≤
+  √rtol·R_ref (inside the quadratic regime), the next Newton update predicted without solving,
+  ‖δ_next‖ ≈ ‖δ‖·‖R_free‖/‖R_free,prev‖ (the last step's compliance along the residual; on the
+  bench box it matches the true next update to 1 %), is at most update_rtol (default 10·rtol)
+  of the displacement ‖u‖, like SNES's stol but one solve earlier: the state is then that close
+  to the solution. It saves the last solve of a load step (bench box: 4 + 3 + 3 solves as
+  dolfinx's NewtonSolver, instead of 4 + 4 + 4 by the residual alone);
+- ``"step"``: a relative step below stol.
 
 **Linear solver** ``"auto"`` (default) picks by problem (see ``choose_linear_solver``); the
 choice and its reason are in ``SolveStats``. The matrix keeps its sparsity, so PETSc reuses the
@@ -71,11 +80,15 @@ LINEAR_SOLVERS = ("auto", "mumps", "mumps-cholesky", "cg-gamg", "cg-hypre", "gmr
 METHODS = ("newtonls", "newtontr")
 LINE_SEARCHES = ("backtracking", "bt", "l2", "cp", "basic")
 PETSC_LINE_SEARCHES = ("bt", "l2", "cp")
+STOPS = {"CONVERGED": "residual", "CONVERGED_UPDATE": "update", "CONVERGED_SNORM_RELATIVE": "step",
+         "CONVERGED_FNORM_RELATIVE": "residual", "CONVERGED_FNORM_ABS": "residual"}   # own, SNES
 MAX_HALVINGS = 40          # 2⁻⁴⁰ of the Newton step is ~1e-12: give up and report
 ARMIJO = 1e-4              # sufficient decrease: Π(x + αd) ≤ Π(x) + ARMIJO·α·∇Π·d
 ROUNDOFF = 1e-10           # |ΔΠ| ≤ ROUNDOFF·energy scale: Π cannot tell, ask ‖R‖
 NEAR_INCOMPRESSIBLE = 0.499
-EW_FIRST, EW_GAMMA, EW_MAX = 1e-10, 1e-4, 1e-6  # Eisenstat-Walker forcing (see _forcing)
+# Eisenstat-Walker forcing (see _forcing). EW_MAX 1e-8: at 1e-6 the inexact last step moved the
+# iterate the "update" criterion stops at (bench box error 1.551e-9; 1.543e-9 at 1e-8, LU 1.544e-9).
+EW_FIRST, EW_GAMMA, EW_MAX = 1e-10, 1e-4, 1e-8
 KSP_RTOL_FLOOR = 1e-12
 
 LineSearchFilter = Callable[[np.ndarray, np.ndarray], float]   # (u, du) -> admissible fraction
@@ -117,6 +130,7 @@ class SolverOptions:
     rtol: float = 1e-9
     atol: float = 1e-10
     stol: float = 1e-14
+    update_rtol: float | None = None    # the "update" criterion's tolerance on ‖u‖; None: 10·rtol
     max_iterations: int = 50
     # "adaptive" (exact while full steps are accepted, projected after a shortened one), True
     # (always projected), False (exact; projected only where the exact step is no descent).
@@ -164,6 +178,7 @@ class SolveStats:
     linear_solver_reason: str = ""
     projected_iterations: int = 0       # iterations whose tangent had projected element Hessians
     line_search_cuts: int = 0           # step halvings over the solve
+    stop: str = ""                      # the criterion that ended it: residual, update, step
 
 
 def choose_linear_solver(problem: Problem, requested: str) -> tuple[str, str]:
@@ -194,19 +209,13 @@ class Solver:
         self._prefix = prefix = f"fem_skin_{Solver._count}_"
         self._petsc = opts.method == "newtontr" or opts.line_search in PETSC_LINE_SEARCHES
         ksp_opts = {**KSP_OPTIONS[self.linear_solver], **opts.petsc_options}
-        po = PETSc.Options()
-        for k, v in ksp_opts.items():
-            po[f"{prefix}{k}"] = v
-        self._option_keys = [f"{prefix}{k}" for k in ksp_opts]
+        po = self._insert_options(ksp_opts)
         try:
             if self._petsc:
                 self.snes = self._make_snes(po)
                 self.ksp = self.snes.getKSP()
             else:
-                self.ksp = PETSc.KSP().create(problem.comm)
-                self.ksp.setOptionsPrefix(prefix)
-                self.ksp.setOperators(problem.A)
-                self.ksp.setFromOptions()
+                self.ksp = self._make_ksp()
         except PETSc.Error as e:
             self._release_options()
             raise ValueError(f"solver.petsc_options / linear_solver: PETSc refused the options "
@@ -218,6 +227,37 @@ class Solver:
         self._krylov = (self.ksp.getType() != "preonly" and "ksp_rtol" not in opts.petsc_options
                         and not self._petsc)
         self._force_scale = None
+
+    def new_frame(self) -> None:
+        """Forget the one piece of set-up a resumed run could not rebuild from a checkpoint: the
+        AMG aggregation, which GAMG reuses from the first tangent it saw (kept across frames it
+        drifts u by 1e-13 against a resumed run, measured on a box), by a new KSP for GAMG.
+        Everything else stays: the matrix and its sparsity, the near-nullspace, the KSP of the
+        other solvers and their symbolic factorisation (a function of the sparsity alone); ILU,
+        hypre and numeric factorisations are rebuilt from each tangent anyway. The frame loop
+        calls this before every frame, so the kept solver computes what a new one would."""
+        if self._petsc or self.ksp.getPC().getType() != "gamg":
+            return
+        # A new KSP: PCReset keeps enough of GAMG to differ from a new one by 4e-15 in u.
+        self._insert_options({**KSP_OPTIONS[self.linear_solver], **self.options.petsc_options})
+        self.ksp.destroy()
+        self.ksp = self._make_ksp()
+
+    def _insert_options(self, ksp_opts: dict) -> PETSc.Options:
+        """This solver's options into PETSc's database, under its prefix, until the next solve
+        has set up the KSP (``_release_options``)."""
+        po = PETSc.Options()
+        for k, v in ksp_opts.items():
+            po[f"{self._prefix}{k}"] = v
+        self._option_keys = [f"{self._prefix}{k}" for k in ksp_opts]
+        return po
+
+    def _make_ksp(self) -> PETSc.KSP:
+        ksp = PETSc.KSP().create(self.problem.comm)
+        ksp.setOptionsPrefix(self._prefix)
+        ksp.setOperators(self.problem.A)
+        ksp.setFromOptions()
+        return ksp
 
     def add_line_search_filter(self, f: LineSearchFilter) -> None:
         """Register f(u, du) -> admissible fraction of du in (0, 1] (see the module docstring)."""
@@ -255,7 +295,7 @@ class Solver:
         stats = SolveStats(it, ok, reason, residuals[-1] if residuals else float("nan"), energy,
                            list(residuals), p.timers.assembly, self._t_linear, p.timers.springs,
                            time.perf_counter() - t0, self.linear_solver, self.linear_solver_reason,
-                           self._n_projected, self._n_cuts)
+                           self._n_projected, self._n_cuts, STOPS.get(reason, ""))
         if not ok:
             backup.copy(u_vec)
             p.u.x.scatter_forward()
@@ -288,6 +328,8 @@ class Solver:
         residuals, r_ref = [], None
         self._free_history = []
         e = e0
+        newton_step = None          # (‖δ‖, ‖R_free‖ before it) of a full exact feasible step
+        update_rtol = opts.update_rtol if opts.update_rtol is not None else 10.0 * opts.rtol
         for it in range(opts.max_iterations + 1):
             feasible = self._bc_gap(x) <= self._bc_tol
             r_free = self._free_norm(r)
@@ -301,6 +343,13 @@ class Solver:
             self._free_history.append(r_free)
             if feasible and self._converged(r_free, r_ref):
                 return it, True, "CONVERGED", residuals
+            if (feasible and newton_step is not None and r_free < newton_step[1]
+                    and r_free <= math.sqrt(opts.rtol) * r_ref):
+                # the next update, predicted from this residual and the last step's compliance
+                predicted = newton_step[0] * r_free / newton_step[1]
+                if predicted <= update_rtol * x.norm():
+                    return it, True, "CONVERGED_UPDATE", residuals
+            newton_step = None
             if it == opts.max_iterations:
                 return it, False, "DIVERGED_MAX_IT", residuals
             projected = project_next
@@ -313,8 +362,12 @@ class Solver:
                 descent = ok and (not feasible or slope < 0)
             if not ok:
                 return it, False, f"DIVERGED_LINEAR_SOLVE ({self._ksp_reason()})", residuals
+            # Constrained rows of the step exactly g − x_b: a Krylov solve leaves them off by its
+            # tolerance, which would move a feasible state off g (and out of the energy tests).
+            compat.fpetsc.set_bc(d, p.bcs, x)
             if projected:
                 self._n_projected += 1
+            newton_step = (d.norm(), r_free) if feasible and descent and not projected else None
             if not descent:
                 # Even the projected tangent gives no descent (a Python term's indefinite
                 # Hessian, or round-off): steepest descent, scaled to the Newton step's length.
@@ -333,6 +386,8 @@ class Solver:
                                    "DIVERGED_NONFINITE (every step fraction from the boundary "
                                    "increment gives a non-finite energy)"), residuals
             trial.copy(x)                             # the problem's state is x already
+            if alpha < 1.0:
+                newton_step = None                    # a shortened step: no Newton model
             if not feasible and alpha == 1.0:
                 compat.fpetsc.set_bc(x, p.bcs)        # exactly on g (round-off of x + (g − x))
                 p.set_state(x)

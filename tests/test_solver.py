@@ -164,22 +164,52 @@ def test_an_indefinite_exact_tangent_switches_that_iteration_to_the_projected_on
     assert np.abs(p.u_blocks).max() < 1e-7
 
 
-def test_boundary_increment_through_the_linearised_step_matches_plain_newton():
-    """The SNH box stretched in 3 load steps: fem_skin (boundary values applied by its Newton
-    steps, nothing moved beforehand) reaches the closed-form lateral stretch in no more Newton
-    iterations than dolfinx's NewtonSolver on the same mesh, at equal accuracy."""
-    mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
-    plain = solve_snh_stretch(mesh, 1.0, 0.45, LENGTH, STRETCH, LOAD_STEPS)
+def _exact_stretch(mesh):
+    """The homogeneous closed-form displacement of the stretched box (P1 holds it exactly)."""
+    from forms.lame import lame
+    mu, lam = lame(1.0, 0.45, 3)
+    lam = lam + mu
+    t = np.sqrt((lam * STRETCH + mu * (STRETCH - 1)) / (lam * STRETCH ** 2))
+    return mesh.X * np.array([STRETCH - 1.0, t - 1.0, t - 1.0])
+
+
+def _stretch_box(mesh, **options):
     p, end = _fem_skin_box(mesh)
-    solver = Solver(p, SolverOptions(rtol=1e-8))
-    its = []
+    solver = Solver(p, SolverOptions(**options))
+    stats = []
     for k in range(1, LOAD_STEPS + 1):
         end.value = LENGTH * (STRETCH - 1) * k / LOAD_STEPS
-        its.append(solver.solve(k).iterations)
-    assert sum(its) <= sum(plain["iterations"])
-    err, err_plain = _lateral_error(mesh, p.u_blocks), _lateral_error(mesh, plain["u"])
-    assert err < 1e-7
-    assert err <= 1.1 * err_plain + 1e-12
+        stats.append(solver.solve(k))
+    return p, stats
+
+
+def test_boundary_increment_through_the_linearised_step_matches_plain_newton():
+    """The SNH box stretched in 3 load steps: fem_skin's defaults (boundary values applied by
+    its Newton steps, nothing moved beforehand) reach the closed-form lateral stretch in no more
+    Newton iterations than dolfinx's NewtonSolver on the same mesh."""
+    mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
+    plain = solve_snh_stretch(mesh, 1.0, 0.45, LENGTH, STRETCH, LOAD_STEPS)
+    p, stats = _stretch_box(mesh)
+    assert sum(st.iterations for st in stats) <= sum(plain["iterations"])
+    assert _lateral_error(mesh, p.u_blocks) < 1e-8
+    assert _lateral_error(mesh, plain["u"]) < 1e-8
+
+
+@pytest.mark.parametrize("update_rtol, solves", [(1e-8, 3), (1.5e-9, 4)])
+def test_the_update_criterion_stops_within_its_tolerance_of_the_closed_form(update_rtol, solves):
+    """The "update" criterion (stop when the predicted next Newton update is below update_rtol
+    of ‖u‖) leaves the state that close to the exact homogeneous stretch: ‖u − u_exact‖ ≤
+    1.2·update_rtol·‖u‖. The last load step's third iterate is 2.2e-9 off, so at 1e-8 the
+    criterion stops there (one solve before the residual criterion could) and at 1.5e-9 it
+    must not (a prediction too small would stop 2.2e-9 off). rtol 1e-14 keeps the residual
+    criterion out of the way."""
+    mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
+    p, stats = _stretch_box(mesh, rtol=1e-14, update_rtol=update_rtol, linear_solver="mumps")
+    err = np.linalg.norm(p.u_blocks - _exact_stretch(mesh))
+    assert err <= 1.2 * update_rtol * np.linalg.norm(p.u_blocks)
+    assert stats[-1].iterations == solves
+    if solves == 3:
+        assert stats[-1].stop == "update"
 
 
 def test_convergence_is_relative_to_the_force_scale():
