@@ -88,14 +88,14 @@ def add_blocks(stencils, rows, pair, normal, k_normal, k_tangent, blocks):
 
 
 @numba.njit(cache=True)
-def row_entries(blocks, entry, slot, free_row, free_col, values):
+def row_entries(blocks, entry, slot, row, col, free, values):
     """values[entry[k], p, slot[k], q] = blocks[k, p, q], zero on Dirichlet rows and columns
-    (free_row[k, p], free_col[k, q] false): the blocks laid out as padded block rows."""
+    (free[row[k], p], free[col[k], q] false): the blocks laid out as padded block rows."""
     for k in range(blocks.shape[0]):
-        e, j = entry[k], slot[k]
+        e, j, r, c = entry[k], slot[k], row[k], col[k]
         for p in range(3):
             for q in range(3):
-                values[e, p, j, q] = blocks[k, p, q] if (free_row[k, p] and free_col[k, q]) else 0.0
+                values[e, p, j, q] = blocks[k, p, q] if (free[r, p] and free[c, q]) else 0.0
 
 
 class BlockPattern:
@@ -103,7 +103,7 @@ class BlockPattern:
     (the skin's topology is fixed), so each new spring state is one accumulation into these
     3×3 blocks and one PETSc insertion, not one 9m² insertion per anchor. The insertion takes
     the pairs as block rows of at most ``WIDTH`` columns (one PETSc call per padded row; padding
-    repeats the row's first column with zero values)."""
+    repeats the entry's last column with zero values, so columns stay sorted for PETSc's search)."""
 
     WIDTH = 8
 
@@ -125,12 +125,13 @@ class BlockPattern:
         self.slot = j % self.WIDTH
         heads = np.flatnonzero(new_entry)
         self.entry_rows = np.ascontiguousarray(self.row[heads, None], np.int32)
-        cols = np.repeat(self.col[heads, None], self.WIDTH, axis=1)
+        last = np.append(heads[1:], len(uniq)) - 1
+        cols = np.repeat(self.col[last, None], self.WIDTH, axis=1)
         cols[self.entry, self.slot] = self.col
         self.entry_cols = np.ascontiguousarray(cols, np.int32)
         self._values = np.zeros((len(heads), 3, self.WIDTH, 3))
 
     def values(self, free: np.ndarray) -> np.ndarray:
         """The accumulated blocks with Dirichlet rows and columns zeroed, per padded row."""
-        row_entries(self.blocks, self.entry, self.slot, free[self.row], free[self.col], self._values)
+        row_entries(self.blocks, self.entry, self.slot, self.row, self.col, free, self._values)
         return self._values.reshape(len(self._values), -1)

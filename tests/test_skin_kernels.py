@@ -1,16 +1,18 @@
 """The compiled skin loops equal straightforward numpy/scipy references on a small bumpy mesh:
 spring energy, forces and Hessian blocks (fem_skin.spring_kernels) against the closed forms
 K = k_n n nᵀ + k_t (I − n nᵀ); the anchor jump metrics against anchor_points and rest_length;
-face rings and hop counts against sparse-matrix powers and scipy's shortest paths."""
+face rings and hop counts against sparse-matrix powers and scipy's shortest paths; face normals,
+anchor frames and phi against fem_skin.surface and numpy."""
 import numpy as np
 import pytest
 from scipy.sparse import csr_matrix, identity
 from scipy.sparse.csgraph import shortest_path
 
 from fem_skin import spring_kernels as SK
+from fem_skin.sliding import frame_kernels as FK
 from fem_skin.sliding import metric_kernels as MK
 from fem_skin.sliding import metrics as M
-from fem_skin.surface import anchor_points, face_neighbors
+from fem_skin.surface import anchor_points, face_neighbors, unit_face_normals
 from tests.test_raywalk import grid
 
 
@@ -108,3 +110,30 @@ def test_face_rings_and_hops_equal_sparse_powers_and_shortest_paths(bumpy):
     d = shortest_path(adj, unweighted=True, indices=start)[np.arange(25), dst]
     got = MK.hops(adj.indptr.astype(np.int64), adj.indices.astype(np.int64), start, dst)
     np.testing.assert_array_equal(got, d.astype(int))
+
+
+def test_frame_kernels_equal_the_numpy_geometry(bumpy):
+    X, F, _, rng = bumpy
+    X[F[2]] = X[F[2, 0]]                            # a degenerate face: zero normal
+    F = F.astype(np.int64)
+    fn = np.empty((len(F), 3))
+    FK.unit_face_normals(X, F, fn)
+    np.testing.assert_allclose(fn, unit_face_normals(X, F), atol=1e-15)
+    face, bary = rng.integers(0, len(F), 40), rng.dirichlet(np.ones(3), 40)
+    face[0] = 2
+    p, n = np.empty((40, 3)), np.empty((40, 3))
+    FK.anchor_frames(X, F, fn, face, bary, p, n)
+    np.testing.assert_allclose(p, anchor_points(X, F, face, bary), atol=1e-15)
+    np.testing.assert_array_equal(n, fn[face])
+    rest = rng.normal(size=(40, 3))
+    ref = np.empty((40, 3))
+    FK.reference_normals(n, rest, ref)
+    np.testing.assert_array_equal(ref, np.where(np.linalg.norm(n, axis=1, keepdims=True) > 0, n, rest))
+    u = rng.normal(scale=0.05, size=X.shape)
+    cells = F[:40]
+    area = rng.uniform(0.5, 2.0, 40)
+    phi = np.empty(40)
+    FK.signed_area_ratio(X, u, cells, ref, area, phi)
+    x = (X + u)[cells]
+    want = np.einsum("ij,ij->i", 0.5 * np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), ref) / area
+    np.testing.assert_allclose(phi, want, rtol=1e-13, atol=1e-16)

@@ -39,6 +39,7 @@ from fem_skin import compat
 from fem_skin.closest_point import ClosestPointIndex, closest_among
 from fem_skin.effects.base import Effect
 from fem_skin.schema import SceneError
+from fem_skin.sliding import frame_kernels as FK
 from fem_skin.sliding import metric_kernels as MK
 from fem_skin.sliding import metrics as M
 from fem_skin.sliding.canonical import CanonicalNames
@@ -111,6 +112,7 @@ class Skin(Effect):
         self.adjacency = M.face_adjacency(self.neighbors)
         self._K0c = np.ascontiguousarray(self.K0, np.float64)
         self._faces64 = np.ascontiguousarray(self.faces, np.int64)
+        self._X = np.ascontiguousarray(mesh.X, np.float64)
         self.segments = (None if self.labels is None else
                          M.SegmentCheck(self.K0, self.faces, self.neighbors, self.labels, SEAM_BAND * self.h))
 
@@ -203,14 +205,14 @@ class Skin(Effect):
 
     def _prepare_springs(self):
         """Anchor points and normals on the current kinematic positions, fixed for the solve."""
-        self.face_normals = unit_face_normals(self.Kt, self.faces)
-        self.pv = anchor_points(self.Kt, self.faces, self.va.face, self.va.bary)
-        self.pf = anchor_points(self.Kt, self.faces, self.fa.face, self.fa.bary)
-        self.nv_, nf = self.face_normals[self.va.face], self.face_normals[self.fa.face]
-        self.nf_ = nf
+        Kt = np.ascontiguousarray(self.Kt, np.float64)
+        self.face_normals = np.empty((len(self.faces), 3))
+        FK.unit_face_normals(Kt, self._faces64, self.face_normals)
+        self.pv, self.nv_ = self._anchor_frames(Kt, self.va)
+        self.pf, self.nf_ = self._anchor_frames(Kt, self.fa)
         self.springs.vertex_state = SpringState(self.pv, self.nv_, self.kn_v * self.relax_v, self.kt_v)
         if self.face_anchors:
-            self.springs.face_state = SpringState(self.pf, nf, self.kn_f * self.relax_f, self.kt_f)
+            self.springs.face_state = SpringState(self.pf, self.nf_, self.kn_f * self.relax_f, self.kt_f)
         # Reference normal of each skin cell: its face anchor's kinematic normal (rest normal of
         # the skin cell where the kinematic face is degenerate).
         ref = self._reference_normals()
@@ -218,15 +220,21 @@ class Skin(Effect):
         self.ref_normal.x.scatter_forward()
         self.problem.reference_normals = ref
 
+    def _anchor_frames(self, Kt: np.ndarray, a: Anchors) -> tuple[np.ndarray, np.ndarray]:
+        p, n = np.empty((len(a.face), 3)), np.empty((len(a.face), 3))
+        FK.anchor_frames(Kt, self._faces64, self.face_normals, a.face, a.bary, p, n)
+        return p, n
+
     def _reference_normals(self) -> np.ndarray:
-        nf = self.face_normals[self.fa.face]
-        return np.where(np.linalg.norm(nf, axis=1, keepdims=True) > 0, nf, self.rest_normal)
+        ref = np.empty_like(self.rest_normal)
+        FK.reference_normals(self.face_normals[self.fa.face], self.rest_normal, ref)
+        return ref
 
     def _update_relaxation(self, u: np.ndarray):
         """phi per skin cell against its reference normal; smooth relaxation of normal springs."""
-        x = self.mesh.X[self.cdofs] + u[self.cdofs]
-        a = 0.5 * np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
-        self.phi = np.einsum("ij,ij->i", a, self.problem.reference_normals) / self.rest_area
+        self.phi = np.empty(len(self.cdofs))
+        FK.signed_area_ratio(self._X, np.ascontiguousarray(u), self.cdofs, self.problem.reference_normals,
+                             self.rest_area, self.phi)
         if self.relaxation:
             self.relax_f = smoothstep(self.phi / self.relax_phi)
             lack = self._sum_cells_to_vertices(np.repeat((1 - self.relax_f)[:, None], 3, 1))
