@@ -3,15 +3,17 @@
 1. **Tet bench.** The SNH box (E = 1, ν = 0.45, grid_box n×n/2×n/2 on 2×1×1, roller supports)
    stretched to 1.5× in 3 load steps, solved in one process by ``fem_skin.plain_dolfinx`` (dolfinx
    NonlinearProblem + NewtonSolver defaults, PETSc LU) and by fem_skin's ``Problem`` + ``Solver``
-   (defaults; and with rtol 1e-8, which stops at the same Newton iterates as dolfinx's 1e-9 on
-   its mixed-unit residual). Newton iterations, seconds, and the lateral-stretch error against the
-   closed form for each. 8,748 tets by default; 69,984 with ``--large``.
+   with its defaults, on the same mesh. Newton iterations, solve seconds, and the lateral-stretch
+   error against the closed form for each. 8,748 tets by default; 69,984 more with ``--large``.
 2. **Skin bench.** The raccoon limb scene at about 5k and 19k triangles (and 80k with
    ``--large``), 8 frames each through ``fem-skin run`` (what a user runs, output included):
    seconds per frame and their split (assembly, linear solve, springs, anchor update, other
    hooks, I/O) and the growth exponent of the frame time fitted over the sizes.
+3. **Ranks.** fem_skin's solve of the largest tet box and 8 frames of the raccoon scene, each
+   under ``mpirun -n 1`` and ``-n 2`` (one thread per rank: NUMBA/OpenBLAS/OpenMP pinned to 1,
+   so the ranks do not fight over the 2 cores), and the speed-up.
 
-    fem-skin bench --out DIR            python -m fem_skin.bench --out DIR [--large]
+    fem-skin bench --out DIR [--large]      python -m fem_skin.bench --out DIR [--large] [--no-skin]
 """
 from __future__ import annotations
 
@@ -42,7 +44,13 @@ TET_SIZES_LARGE = [(36, 18, 18)]
 SKIN_TRIANGLES = [5000, 19000]
 SKIN_TRIANGLES_LARGE = [80000]
 SKIN_FRAMES = 8
+RANKS = (1, 2)
 ROOT = Path(__file__).resolve().parents[1]
+RACCOON = ROOT / "scenes" / "raccoon.toml"
+# What the skin rows run: the scene's own solver settings except the linear solver ("auto";
+# the scene file still names MUMPS, see README), no PNG renders.
+RACCOON_SET = ["--set", 'solver.linear_solver="auto"', "--set", "output.png_frames=[]"]
+ONE_THREAD = {"NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
 # -- tets -------------------------------------------------------------------------------------------
@@ -106,7 +114,6 @@ def tet_bench(sizes) -> list[dict]:
             runs.append(dict(solver="plain dolfinx (NewtonSolver + LU)", converged=False,
                              failure=str(e)))
         runs.append(_fem_skin_run(mesh))
-        runs.append(_fem_skin_run(mesh, rtol=1e-8))
         base = runs[0].get("total")
         for r in runs:
             r["cells"] = cells
@@ -128,28 +135,8 @@ def skin_bench(triangles, frames=SKIN_FRAMES) -> list[dict]:
     for n in triangles:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
-            cmd = [sys.executable, "-m", "fem_skin", "run", str(ROOT / "scenes" / "raccoon.toml"),
-                   "--out", str(out), "--set", f"time.frames={frames}",
-                   "--set", f"mesh.params.n_triangles={n}",
-                   "--set", 'solver.linear_solver="auto"']
-            env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-            t0 = time.perf_counter()
-            proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
-            wall = time.perf_counter() - t0
-            row = dict(requested_triangles=n, frames=frames, wall_s=wall, ok=proc.returncode == 0)
-            stats_file = out / "stats.json"
-            if stats_file.exists():
-                stats = json.loads(stats_file.read_text())
-                fr = stats["frames"]
-                row["frames_completed"] = len(fr)
-                if fr:
-                    row["frame_s"] = float(np.mean([f["time"]["total"] for f in fr]))
-                    row["split_s"] = {k: float(np.mean([f["time"].get(k, 0.0) for f in fr]))
-                                      for k in SPLIT}
-                    row["newton_iterations"] = [f.get("newton_iterations") for f in fr]
-                    row["linear_solver"] = fr[-1].get("solver", {}).get("linear_solver")
-            if not row["ok"]:
-                row["failure"] = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
+            row = dict(requested_triangles=n, frames=frames,
+                       **_raccoon_run(out, frames, ["--set", f"mesh.params.n_triangles={n}"]))
             row["triangles"] = _triangles(out, n)
             print(json.dumps(row))
             rows.append(row)
@@ -160,6 +147,91 @@ def skin_bench(triangles, frames=SKIN_FRAMES) -> list[dict]:
         for r in rows:
             r["growth_exponent"] = float(slope)
     return rows
+
+
+def _raccoon_run(out: Path, frames: int, extra: list, ranks: int | None = None) -> dict:
+    """``fem-skin run`` of the raccoon scene into ``out`` (under ``mpirun -n ranks`` when given):
+    wall seconds, success, and from its stats.json the mean frame time and its split."""
+    cmd = [sys.executable, "-m", "fem_skin", "run", str(RACCOON), "--out", str(out), "--quiet",
+           "--set", f"time.frames={frames}", *RACCOON_SET, *extra]
+    t0 = time.perf_counter()
+    proc = subprocess.run(_mpi(cmd, ranks), cwd=ROOT, capture_output=True, text=True,
+                          env=_env(ranks))
+    row = dict(wall_s=time.perf_counter() - t0, ok=proc.returncode == 0)
+    stats_file = out / "stats.json"
+    if stats_file.exists():
+        fr = json.loads(stats_file.read_text())["frames"]
+        row["frames_completed"] = len(fr)
+        if fr:
+            row["frame_s"] = float(np.mean([f["time"]["total"] for f in fr]))
+            row["split_s"] = {k: float(np.mean([f["time"].get(k, 0.0) for f in fr])) for k in SPLIT}
+            row["newton_iterations"] = [f.get("newton_iterations") for f in fr]
+            row["linear_solver"] = fr[-1].get("solver", {}).get("linear_solver")
+    if not row["ok"]:
+        row["failure"] = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
+    return row
+
+
+def _mpi(cmd: list, ranks: int | None) -> list:
+    if ranks is None:
+        return cmd
+    return ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), *cmd]
+
+
+def _env(ranks: int | None) -> dict:
+    """This environment without the parent's MPI wiring (a bench started under mpirun must not
+    hand it to its children), one thread per rank under mpirun."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+    return env if ranks is None else {**env, **ONE_THREAD}
+
+
+# -- ranks ------------------------------------------------------------------------------------------
+def rank_bench(tet_size, frames=SKIN_FRAMES, skin: bool = True) -> list[dict]:
+    """1 vs 2 ranks: fem_skin's solve of the tet box ``tet_size`` and the raccoon scene."""
+    rows = []
+    for ranks in RANKS:
+        cmd = [sys.executable, "-m", "fem_skin.bench", "--tet-run", ",".join(map(str, tet_size))]
+        proc = subprocess.run(_mpi(cmd, ranks), cwd=ROOT, capture_output=True, text=True,
+                              env=_env(ranks))
+        line = next((ln for ln in proc.stdout.splitlines() if ln.startswith(TET_RUN_TAG)), None)
+        row = dict(case=f"tet box {'x'.join(map(str, tet_size))}", ranks=ranks)
+        if proc.returncode == 0 and line:
+            rec = json.loads(line[len(TET_RUN_TAG):])
+            row.update(ok=bool(rec.get("converged")), time_s=rec["total"], cells=rec["cells"],
+                       iterations=rec["iterations"], error=rec.get("error"),
+                       linear_solver=rec["linear_solver"])
+        else:
+            row.update(ok=False, failure=(proc.stderr.strip().splitlines() or ["(no message)"])[-1])
+        rows.append(row)
+        print(json.dumps(row))
+    if skin:
+        for ranks in RANKS:
+            with tempfile.TemporaryDirectory() as tmp:
+                rec = _raccoon_run(Path(tmp) / "run", frames, [], ranks)
+            row = dict(case="raccoon scene", ranks=ranks, ok=rec["ok"], frames=frames,
+                       time_s=rec.get("frame_s"), **{k: rec[k] for k in
+                                                     ("split_s", "newton_iterations", "failure")
+                                                     if k in rec})
+            rows.append(row)
+            print(json.dumps(row))
+    for r in rows:
+        one = next((o for o in rows if o["case"] == r["case"] and o["ranks"] == 1), None)
+        if r.get("ok") and one and one.get("ok") and r.get("time_s"):
+            r["speedup_vs_1_rank"] = one["time_s"] / r["time_s"]
+    return rows
+
+
+TET_RUN_TAG = "TET_RUN "
+
+
+def tet_run(size) -> None:
+    """fem_skin's default solve of the tet box on this communicator (what ``rank_bench`` runs
+    under mpirun); rank 0 prints the record after ``TET_RUN_TAG``."""
+    mesh = SimMesh(grid_box(tuple(size), (LENGTH, 1.0, 1.0)))
+    rec = _fem_skin_run(mesh)
+    rec["cells"] = mesh.comm.allreduce(mesh.num_cells_owned)
+    if mesh.comm.rank == 0:
+        print(TET_RUN_TAG + json.dumps({k: v for k, v in rec.items() if k != "linear_solver_reason"}))
 
 
 def _triangles(run_dir: Path, n_requested: int) -> int:
@@ -178,39 +250,44 @@ def run(out_dir: str | Path, large: bool = False, skin: bool = True) -> dict:
     comm = MPI.COMM_WORLD
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-    tets = tet_bench(TET_SIZES + (TET_SIZES_LARGE if large else []))
+    load_start = os.getloadavg()
+    sizes = TET_SIZES + (TET_SIZES_LARGE if large else [])
+    tets = tet_bench(sizes)
+    serial = comm.rank == 0 and comm.size == 1   # the subprocess benches start their own ranks
     skins = skin_bench(SKIN_TRIANGLES + (SKIN_TRIANGLES_LARGE if large else [])) \
-        if skin and comm.rank == 0 and comm.size == 1 else []
+        if skin and serial else []
+    ranks = rank_bench(sizes[-1], skin=skin) if serial else []
     data = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-            "load_average": os.getloadavg(), "ranks": comm.size, "tets": tets, "skin": skins}
+            "load_average_start": load_start, "load_average_end": os.getloadavg(),
+            "ranks": comm.size, "tets": tets, "skin": skins, "mpi": ranks}
     if comm.rank == 0:
         (out / "bench.json").write_text(json.dumps(data, indent=1))
-        _plot(out, tets, skins)
+        _plot(out, tets, skins, ranks)
         print(f"wrote {out / 'bench.json'} and {out / 'bench.png'}")
     return data
 
 
-def _plot(out, tets, skins):
+def _plot(out, tets, skins, ranks):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.6))
-    labels = sorted({(r["solver"], json.dumps(r.get("options", {}))) for r in tets})
-    for solver, opts in labels:
-        sel = [r for r in tets if r["solver"] == solver and json.dumps(r.get("options", {})) == opts]
-        name = solver + ("" if opts in ("{}", "null") else f" {opts}")
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(17, 5))
+    for solver in sorted({r["solver"] for r in tets}):
+        sel = [r for r in tets if r["solver"] == solver]
         ok = [r for r in sel if r.get("converged")]
-        line, = a.loglog([r["cells"] for r in ok], [r["total"] for r in ok], "o-", label=name)
+        line, = a.loglog([r["cells"] for r in ok], [r["total"] for r in ok], "o-", label=solver)
         for r in ok:
-            a.annotate(f"{sum(r['iterations'])} it, err {r['error']:.1e}", (r["cells"], r["total"]),
-                       fontsize=7)
+            a.annotate(f"{sum(r['iterations'])} it, err {r['error']:.4e}", (r["cells"], r["total"]),
+                       fontsize=7, textcoords="offset points", xytext=(4, -10))
         bad = [r for r in sel if not r.get("converged")]
         if bad:
             a.loglog([r["cells"] for r in bad], [r.get("total", 1.0) for r in bad], "x",
-                     color=line.get_color(), ms=10, label=f"{name}: FAILED")
-    a.set_xlabel("tetrahedra"); a.set_ylabel("solve time, 3 load steps [s]")
-    a.set_title("SNH box to 1.5x: plain dolfinx vs fem_skin"); a.grid(True, which="both", alpha=.3)
+                     color=line.get_color(), ms=10, label=f"{solver}: FAILED")
+    a.set_xlabel("tetrahedra")
+    a.set_ylabel("t = Newton solve time, 3 load steps [s]")
+    a.set_title("SNH box to 1.5x (err: lateral stretch vs closed form)", fontsize=9)
+    a.grid(True, which="both", alpha=.3)
     a.legend(fontsize=7)
     ok = [r for r in skins if r.get("frame_s")]
     x = np.arange(len(skins))
@@ -223,11 +300,30 @@ def _plot(out, tets, skins):
         tag = f"{r.get('frame_s', float('nan')):.2f} s" if r.get("ok") else "FAILED"
         b.annotate(tag, (i, bottom[i]), ha="center", va="bottom", fontsize=8)
     b.set_xticks(x, [f"{r['triangles']} tris" for r in skins])
-    b.set_ylabel("seconds per frame (mean)")
+    if not skins:
+        b.text(0.5, 0.5, "not run (--no-skin)", ha="center", transform=b.transAxes)
+    b.set_ylabel("t = seconds per frame, mean of 8 (I/O stacked on top)")
     expo = ok[0].get("growth_exponent") if ok else None
-    b.set_title("raccoon skin frame" + (f": time ~ n^{expo:.2f}" if expo else ""))
+    b.set_title("raccoon skin, serial" + (f": frame t ~ n^{expo:.2f}" if expo else ""), fontsize=9)
     b.legend(fontsize=7)
-    fig.tight_layout(); fig.savefig(out / "bench.png", dpi=110); plt.close(fig)
+    cases = list(dict.fromkeys(r["case"] for r in ranks))
+    width = 0.8 / max(len(RANKS), 1)
+    for j, n in enumerate(RANKS):
+        sel = [next((r for r in ranks if r["case"] == cs and r["ranks"] == n), {}) for cs in cases]
+        vals = [r.get("time_s") or 0.0 for r in sel]
+        xs = np.arange(len(cases)) + (j - (len(RANKS) - 1) / 2) * width
+        c.bar(xs, vals, width, label=f"{n} rank{'s' if n > 1 else ''}")
+        for xi, r, v in zip(xs, sel, vals):
+            tag = "FAILED" if not r.get("ok") else (
+                f"{r['speedup_vs_1_rank']:.2f}x" if n > 1 and "speedup_vs_1_rank" in r else f"{v:.2f} s")
+            c.annotate(tag, (xi, v), ha="center", va="bottom", fontsize=8)
+    c.set_xticks(np.arange(len(cases)), cases, fontsize=8)
+    c.set_ylabel("t = tet box: solve s; raccoon: s per frame")
+    c.set_title("1 vs 2 MPI ranks (1 thread each)", fontsize=9)
+    c.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "bench.png", dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
@@ -235,5 +331,9 @@ if __name__ == "__main__":
     ap.add_argument("--out", default="out/bench")
     ap.add_argument("--large", action="store_true", help="add the 70k-tet box and 80k-triangle skin")
     ap.add_argument("--no-skin", action="store_true", help="tet bench only")
+    ap.add_argument("--tet-run", metavar="NX,NY,NZ", help=argparse.SUPPRESS)   # rank_bench's child
     args = ap.parse_args()
-    run(args.out, large=args.large, skin=not args.no_skin)
+    if args.tet_run:
+        tet_run([int(v) for v in args.tet_run.split(",")])
+    else:
+        run(args.out, large=args.large, skin=not args.no_skin)

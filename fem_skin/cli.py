@@ -3,7 +3,7 @@
     fem-skin run SCENE --out DIR [--resume] [--anchor-update raywalk|projection] [--set key=value ...]
     fem-skin demo --out DIR
     fem-skin study NAME --out DIR
-    fem-skin bench --out DIR
+    fem-skin bench --out DIR [--large] [--no-skin]
     fem-skin models
 
 Every command runs under ``mpirun -n N`` (the mesh is distributed; studies spread their cases).
@@ -113,7 +113,7 @@ def cmd_study(args):
 
 def cmd_bench(args):
     from fem_skin import bench
-    bench.run(args.out)
+    bench.run(args.out, large=args.large, skin=not args.no_skin)
 
 
 def cmd_models(args):
@@ -158,6 +158,9 @@ def main(argv=None):
     s.set_defaults(func=cmd_study)
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
     b.add_argument("--out", default="out/bench")
+    b.add_argument("--large", action="store_true",
+                   help="add the 69,984-tet box and the 80k-triangle skin (not in `make bench`)")
+    b.add_argument("--no-skin", action="store_true", help="the tet box only")
     b.set_defaults(func=cmd_bench)
     m = sub.add_parser("models", help="list the constitutive models and their sources")
     m.set_defaults(func=cmd_models)
