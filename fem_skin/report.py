@@ -4,7 +4,8 @@
 twice, once per anchor update, each into its own folder (XDMF of skin and kinematic surface,
 stats.json, frame arrays), then writes ``report.md`` with plots of the per-frame anchor figures
 (max_jump, wrong-segment anchors, normal offset, Newton iterations) and renders of chosen frames
-of both runs next to each other. A projection run that collapses (``SolverError``) is recorded —
+of both runs next to each other, coloured on one scale by how far each vertex's anchor has slid
+over the rest surface since frame 0 (anchors that slid more than ``MARK_H`` are circled). A projection run that collapses (``SolverError``) is recorded —
 the frame it reached and why — and the report is still written.
 
 How to read it: the ray walk's ``max_jump`` stays at the skin's own sliding (plus at most one face)
@@ -26,6 +27,7 @@ from fem_skin.output import fit_axes, gather_input_order, lambert
 from fem_skin.scene import load_scene
 from fem_skin.simulation import Simulation
 from fem_skin.solver import SolverError
+from fem_skin.surface import anchor_points
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_SCENE = ROOT / "scenes" / "raccoon.toml"
@@ -49,12 +51,14 @@ def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, fram
     build = time.perf_counter() - t0
     skin = sim.effects["skin"]
     kept = {}
+    start = anchor_points(skin.K0, skin.faces, skin.va.face, skin.va.bary)
 
     def keep(res):
         if res.ok and res.frame in keep_frames:
             pts = gather_input_order(sim.mesh, sim.mesh.X + sim.problem.u_blocks)
+            slide = gather_input_order(sim.mesh, anchor_slide(skin, start, len(sim.mesh.X)))
             if comm.rank == 0:
-                kept[res.frame] = (pts, skin.Kt.copy())
+                kept[res.frame] = (pts, slide)
         if res.ok and progress and comm.rank == 0:
             a = res.record["anchors"]
             print(f"[{anchor_update}] frame {res.frame:3d}: newton {res.record['newton_iterations']:3d}  "
@@ -72,7 +76,17 @@ def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, fram
                "mean_edge": skin.h,
                "skin_triangles": int(len(sim.mesh.data.cells)) if comm.rank == 0 else None}
     return {"frames": sim.stats, "failure": failure, "positions": kept, "summary": summary,
-            "faces": sim.mesh.data.cells if comm.rank == 0 else None, "kinematic_faces": skin.faces}
+            "faces": sim.mesh.data.cells if comm.rank == 0 else None}
+
+
+def anchor_slide(skin, start: np.ndarray, n_blocks: int) -> np.ndarray:
+    """Per local vertex block: how far its anchor has moved over the rest kinematic surface since
+    the run began, in mean edges h. Skin slides a little and smoothly; an anchor that jumped to
+    another leaf is many h from where it began."""
+    out = np.zeros(n_blocks)
+    now = anchor_points(skin.K0, skin.faces, skin.va.face, skin.va.bary)
+    out[skin.vblocks] = np.linalg.norm(now - start, axis=1) / skin.h
+    return out
 
 
 def run_demo(out_dir="out/demo", scene=DEMO_SCENE, frames: int | None = None, comm=MPI.COMM_WORLD,
@@ -122,8 +136,10 @@ def summarise(run) -> dict:
 
 
 COLORS = {"raywalk": "tab:blue", "transport": "tab:green", "projection": "tab:red"}
-# Offsets of the skin from the kinematic surface are drawn on one fixed scale for every render.
-OFFSET_CMAP = "magma_r"
+# Anchor slides are drawn on one scale for every render; slides past MARK_H (no skin slides that
+# far in a few frames: a jump to another leaf) are also marked, since they are few vertices.
+SLIDE_CMAP = "magma_r"
+MARK_H = 5.0
 
 
 def _plots(out: Path, runs):
@@ -164,31 +180,16 @@ def _plots(out: Path, runs):
     plt.close(fig)
 
 
-def _surface_offsets(runs, frames) -> dict:
-    """Distance of each skin vertex to the kinematic surface (closest point), in mean edges h, per
-    (method, frame) that was kept."""
-    from fem_skin.closest_point import ClosestPointIndex
-    off = {}
-    for m, run in runs.items():
-        for f in frames:
-            v = run["positions"].get(f)
-            if v is not None:
-                skin, kin = v
-                d = ClosestPointIndex(kin, run["kinematic_faces"]).query(skin).distance
-                off[m, f] = d / run["summary"]["mean_edge"]
-    return off
-
-
 def _renders(out: Path, runs, frames):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-    offsets = _surface_offsets(runs, frames)
-    # one colour scale for both runs and every frame: 0 .. the largest 99th-percentile offset (>= 1 h)
-    vmax = max([1.0] + [float(np.percentile(v, 99)) for v in offsets.values()])
+    slides = {(m, f): v[1] for m, run in runs.items() for f, v in run["positions"].items() if f in frames}
+    # one colour scale for both runs and every frame: 0 .. the largest slide of any of them (>= MARK_H)
+    vmax = max([MARK_H] + [float(v.max()) for v in slides.values()])
     norm = plt.Normalize(0.0, vmax)
-    cmap = plt.get_cmap(OFFSET_CMAP)
+    cmap = plt.get_cmap(SLIDE_CMAP)
     paths = []
     for f in frames:
         have = {m: run["positions"].get(f) for m, run in runs.items()}
@@ -203,21 +204,24 @@ def _renders(out: Path, runs, frames):
                 ax.set_title(f"{m}: collapsed at frame {fail['frame'] if fail else '?'}", fontsize=10)
                 ax.set_axis_off()
                 continue
-            skin, _ = v
+            skin, slide = v
             faces = runs[m]["faces"]
             tri = skin[faces]
-            off = offsets[m, f][faces].mean(axis=1)
-            fc = cmap(norm(off))
+            fc = cmap(norm(slide[faces].mean(axis=1)))
             fc[:, :3] *= lambert(tri, ambient=0.55)[:, None]
+            ax.computed_zorder = False          # the marks over the surface
             ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none"))
+            far = slide > MARK_H
+            ax.scatter(*skin[far].T, s=90, facecolors="none", edgecolors="tab:blue", linewidths=1.6)
             fit_axes(ax, skin)
+            ax.set_box_aspect((1, 1, 1), zoom=1.5)      # the long body fills the panel
             ax.view_init(35, -70)
             ax.set_axis_off()
             rec = runs[m]["frames"][f]
-            ax.set_title(f"{m}, frame {f}\nwrong-segment anchors {rec['anchors']['wrong_segment']}, "
-                         f"faces > 1 h off the surface {int(np.count_nonzero(off > 1.0))}", fontsize=9)
+            ax.set_title(f"{m}, frame {f}\nwrong-segment anchors: {rec['anchors']['wrong_segment']}\n"
+                         f"vertex anchors slid > {MARK_H:g} h (circled): {int(far.sum())}", fontsize=9)
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="skin distance to the kinematic surface [h]")
+        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="anchor slide over the rest surface since frame 0 [h]")
         p = out / f"side_by_side_frame{f:03d}.png"
         fig.savefig(p)
         plt.close(fig)

@@ -3,7 +3,8 @@
     python -m studies.figures OUT      # OUT: the folder ``make figures`` wrote (out/figures)
 
 Every image the README shows comes from a study, bench or demo output under OUT; this copies
-each one that exists to its docs/ name and writes docs/figures.md (and OUT/figures.md) with the
+each one that exists to its docs/ name (and each study's summary table to docs/summaries/) and
+writes docs/figures.md (and OUT/figures.md) with the
 date, the machine, the git commit and the command that made it, so a figure in the README is
 never older than the numbers beside it without saying so.
 """
@@ -31,6 +32,15 @@ FIGURES = {
     "skin_raywalk_vs_projection.png": ("demo/anchor_metrics.png", "fem-skin demo"),
     "skin_side_by_side_frame009.png": ("demo/side_by_side_frame009.png", "fem-skin demo"),
 }
+# The tables the README quotes, copied beside the figures (docs/summaries/), so every number in it
+# can be traced to the run that printed it.
+SUMMARIES = {
+    "models.md": ("models/summary.md", "fem-skin study models"),
+    "accuracy.md": ("accuracy/summary.md", "fem-skin study accuracy"),
+    "contraction.md": ("contraction/summary.md", "fem-skin study contraction"),
+    "anchors.md": ("anchors/summary.md", "fem-skin study anchors"),
+    "demo.md": ("demo/report.md", "fem-skin demo"),
+}
 
 
 def _commit() -> str:
@@ -48,7 +58,9 @@ def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
              "| docs file | from | command |", "|---|---|---|"]
     missing = []
     docs.mkdir(exist_ok=True)
-    for name, (source, command) in FIGURES.items():
+    (docs / "summaries").mkdir(exist_ok=True)
+    for name, (source, command) in [*FIGURES.items(),
+                                    *((f"summaries/{k}", v) for k, v in SUMMARIES.items())]:
         src = out / source
         if not src.exists():
             missing.append(source)
@@ -68,5 +80,5 @@ if __name__ == "__main__":
     if len(sys.argv) != 2:
         raise SystemExit("usage: python -m studies.figures OUT")
     missing = publish(Path(sys.argv[1]))
-    print(f"docs/figures.md written; {len(FIGURES) - len(missing)} figures copied"
+    print(f"docs/figures.md written; {len(FIGURES) + len(SUMMARIES) - len(missing)} files copied"
           + (f", missing: {', '.join(missing)}" if missing else ""))
