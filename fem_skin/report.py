@@ -248,7 +248,8 @@ def write_report(out: Path, runs, render_frames, scene):
             ("max normal offset [h]", "max_normal_offset", "{:.3f}"), ("min phi", "min_phi", "{:.2f}")]
     lines = [f"# Skin sliding on a self-intersecting raccoon-class limb: 2D ray walk vs projection", "",
              f"Scene `{scene.path.name}`: {runs['raywalk']['summary'].get('skin_triangles')} skin triangles, "
-             f"{scene.time['frames']} frames × {scene.time['substeps']} substeps, "
+             f"{runs['raywalk']['summary'].get('frames_requested', scene.time['frames'])} frames × "
+             f"{scene.time['substeps']} substeps, "
              f"{runs['raywalk']['summary']['ranks']} MPI rank(s). Lengths in mean kinematic edge lengths h.", "",
              "| | raywalk | projection |", "|---|---|---|"]
     for label, key, fmt in rows:
