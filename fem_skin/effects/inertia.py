@@ -1,17 +1,36 @@
-"""``inertia``: backward-Euler incremental potential ½ρ|u − u_n − h v_n|²/h² (forms/inertia.py)."""
+"""``inertia``: backward-Euler incremental potential ½ρ|u − u_n − h v_n|²/h² (forms/inertia.py).
+
+Scene keys (``[effects.inertia]``)::
+
+    mass = "lumped"          # or "consistent"
+    predictor = "inertial"   # Newton's first iterate: "inertial" u_n + h v_n (the minimiser
+                             # without forces), "previous" u_n, "extrapolate" u_n + h (2 v_n − v_{n−1})
+                             # (quadratic through the last three states), or "surface" u_n + the
+                             # motion of the kinematic surface under each vertex's anchor (an effect
+                             # built before this one that drives the mesh, e.g. skin)
+
+The predictor only changes where Newton starts, never the solution it converges to (up to the
+solver's tolerance). Measured 2026-12-18 (Newton iterations, whole run): the raccoon skin, 36
+frames: inertial 115, previous 84, surface 79; a clamped SNH bar swinging under gravity, 24 frames:
+inertial 64, previous 72, extrapolate 52 (README, Benchmarks).
+"""
 from __future__ import annotations
 
 from dolfinx import fem
 
 from fem_skin.effects.base import Effect
-from fem_skin.schema import Table, choice
+from fem_skin.schema import SceneError, Table, choice
 from forms import inertia as inertia_forms
+
+PREDICTORS = ("inertial", "previous", "extrapolate", "surface")
 
 
 class Inertia(Effect):
-    """Handles: ``u_prev`` (displacement at the last step), ``velocity`` (v_n)."""
+    """Handles: ``u_prev`` (displacement at the last step), ``velocity`` (v_n), ``velocity_prev``
+    (v_{n−1}, for extrapolation), ``drivers`` (effects whose ``predicted_motion()`` the surface
+    predictor adds)."""
     NAME = "inertia"
-    SCHEMA = Table({}, {"mass": choice("lumped", "consistent")})
+    SCHEMA = Table({}, {"mass": choice("lumped", "consistent"), "predictor": choice(*PREDICTORS)})
     ORDER = 40
 
     def __init__(self, ctx, cfg):
@@ -20,17 +39,33 @@ class Inertia(Effect):
         self.dt = ctx.dt
         self.u_prev = fem.Function(p.V, name="u_prev")
         self.velocity = fem.Function(p.V, name="velocity")
+        self.velocity_prev = fem.Function(p.V, name="velocity_prev")
+        self.predictor = cfg.get("predictor", "inertial")
+        self.drivers = [e for e in ctx.effects.values() if hasattr(e, "predicted_motion")]
+        if self.predictor == "surface" and not self.drivers:
+            raise SceneError(f"{ctx.where('effects.inertia.predictor')}: 'surface' needs an effect that "
+                             f"drives the mesh along a kinematic surface (e.g. [effects.skin])")
         # Lumped mass = vertex quadrature on P1 (exactly diagonal); consistent = degree-2 rule.
         dx = p.dx_vertex if cfg.get("mass", "lumped") == "lumped" else p.dx
         p.add_energy("inertia", inertia_forms.incremental_inertia(
             ctx.density, p.u, self.u_prev, self.velocity, ctx.dt) * dx)
 
     def before_solve(self, t):
-        # Start Newton from the inertial prediction u_n + h v_n (the minimiser without forces).
-        self.problem.u.x.array[:] = self.u_prev.x.array + self.dt.value * self.velocity.x.array
+        # Newton's first iterate (the drivers' before_solve hooks ran first: lower ORDER).
+        u, un, v, h = self.problem.u.x.array, self.u_prev.x.array, self.velocity.x.array, self.dt.value
+        if self.predictor == "inertial":
+            u[:] = un + h * v
+        elif self.predictor == "extrapolate":
+            u[:] = un + h * (2.0 * v - self.velocity_prev.x.array)
+        else:
+            u[:] = un
+            if self.predictor == "surface":
+                for d in self.drivers:
+                    u += d.predicted_motion().ravel()
 
     def after_solve(self, t):
         u = self.problem.u.x.array
+        self.velocity_prev.x.array[:] = self.velocity.x.array
         self.velocity.x.array[:] = (u - self.u_prev.x.array) / self.dt.value
         self.u_prev.x.array[:] = u
 
@@ -39,10 +74,13 @@ class Inertia(Effect):
 
     def checkpoint(self):
         return {"vertex/u_prev": self.u_prev.x.array.reshape(-1, 3).copy(),
-                "vertex/velocity": self.velocity.x.array.reshape(-1, 3).copy()}
+                "vertex/velocity": self.velocity.x.array.reshape(-1, 3).copy(),
+                "vertex/velocity_prev": self.velocity_prev.x.array.reshape(-1, 3).copy()}
 
     def restore(self, state):
         self.u_prev.x.array[:] = state["vertex/u_prev"].ravel()
         self.velocity.x.array[:] = state["vertex/velocity"].ravel()
+        # checkpoints written before extrapolation existed: v_{n−1} = v_n (a linear start)
+        self.velocity_prev.x.array[:] = state.get("vertex/velocity_prev", state["vertex/velocity"]).ravel()
 
 EFFECT = Inertia

@@ -173,6 +173,7 @@ class Skin(Effect):
         self.phi = np.ones(nc)
         self.metrics = M.FrameMetrics()
         self._prepare_springs()
+        self._pv_start = self.pv            # vertex anchor points when the last solve started
         self._update_relaxation(self.problem.u_blocks)
 
     # -- helpers -------------------------------------------------------------------------------
@@ -244,9 +245,17 @@ class Skin(Effect):
 
     # -- hooks ---------------------------------------------------------------------------------
     def before_solve(self, t):
+        self._pv_before = self._pv_start
         self.Kt, self.frame, _ = self.kinematic_positions(self.solves)
         self.solves += 1
         self._prepare_springs()
+        self._pv_start = self.pv
+
+    def predicted_motion(self) -> np.ndarray:
+        """Where each vertex anchor went since the last solve: its point on the surface now minus
+        its point when the last solve started (the surface's motion plus the anchor's own slide,
+        which the last update made): inertia's ``predictor = "surface"``."""
+        return self.pv - self._pv_before
 
     def after_solve(self, t):
         t0 = time.perf_counter()
@@ -418,7 +427,8 @@ class Skin(Effect):
         return {"vertex/va_face": self.va.face.copy(), "vertex/va_bary": self.va.bary.copy(),
                 "cell/fa_face": self.fa.face.copy(), "cell/fa_bary": self.fa.bary.copy(),
                 "vertex/relax_v": self.relax_v.copy(), "cell/relax_f": self.relax_f.copy(),
-                "cell/phi": self.phi.copy(), "solves": self.solves, "frame": self.frame}
+                "cell/phi": self.phi.copy(), "vertex/pv_start": self._pv_start.copy(),
+                "solves": self.solves, "frame": self.frame}
 
     def restore(self, state: dict) -> None:
         self.va.face[:], self.va.bary[:] = state["vertex/va_face"], state["vertex/va_bary"]
@@ -428,6 +438,7 @@ class Skin(Effect):
         self.solves, self.frame = int(state["solves"]), int(state["frame"])
         self.Kt = self.kinematic_positions(self.solves - 1)[0] if self.solves else self.K0
         self._prepare_springs()
+        self._pv_start = np.asarray(state["vertex/pv_start"]) if "vertex/pv_start" in state else self.pv
 
     def rebind(self):
         """Re-anchor every skin point to its closest point on the current kinematic positions and
