@@ -184,7 +184,7 @@ def measure_scene(name, spec) -> dict:
 # -- full runs ----------------------------------------------------------------------------------------------
 
 def run_simulation(name, spec) -> dict:
-    from fem_skin.scene import load_scene
+    from fem_skin.scene import SceneError, load_scene
     from fem_skin.simulation import Simulation
     from fem_skin.solver import SolverError
     over = {"effects": {"skin": {"anchor_update": spec["method"]}}, "output": {"xdmf": False, "png_frames": []}}
@@ -192,8 +192,14 @@ def run_simulation(name, spec) -> dict:
         over["time"] = {"frames": spec["frames"]}
     if spec.get("params"):
         over["mesh"] = {"params": spec["params"]}
-    sc = load_scene(spec["scene"], over)
-    sim = Simulation(sc, MPI.COMM_SELF)
+    try:
+        sc = load_scene(spec["scene"], over)
+        sim = Simulation(sc, MPI.COMM_SELF)
+    except SceneError as e:      # one unusable case is a row of the table, not the end of the study
+        return {"row": {"run": spec["label"], "method": spec["method"], "frames_requested": spec["frames"] or 0,
+                        "frames_completed": 0, "failure": f"scene error: {e}"[:300], "newton_mean": float("nan"),
+                        "newton_max": 0, "max_jump_h": float("nan"), "wrong_segment_max": 0,
+                        "anchor_update_ms": float("nan")}}
     failure = None
     try:
         sim.run(spec["out"], progress=False)
