@@ -154,7 +154,7 @@ def main(argv=None):
     else:
         s.add_argument("name")
     s.add_argument("--out", required=True)
-    s.add_argument("--full", action="store_true", help="the bigger variant (models, accuracy)")
+    s.add_argument("--full", action="store_true", help="the bigger variant (models, accuracy, anchors)")
     s.set_defaults(func=cmd_study)
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
     b.add_argument("--out", default="out/bench")
