@@ -271,15 +271,15 @@ class Skin(Effect):
             reseat_f = self._reseat_relaxed(self.fa, xf, self.relax_f < 1.0)
         self._name_anchors(self.face_normals)       # the normals of this solve's surface (Kt)
         m.anchor_update += time.perf_counter() - t0
-        # metrics (not part of the timed update)
-        self._metrics(old_v, self.va, res_v, xv, self.pv, self.nv_, nan_v, reseat_v)
-        self._metrics(old_f, self.fa, res_f, xf, self.pf, self.nf_, nan_f, reseat_f)
+        # metrics (not part of the timed update): this rank's parts, reduced in two collectives
+        tot = _Totals()
+        self._metrics(tot, old_v, self.va, res_v, xv, self.pv, self.nv_, nan_v, reseat_v)
+        self._metrics(tot, old_f, self.fa, res_f, xf, self.pf, self.nf_, nan_f, reseat_f)
         dv, _ = self.springs.offsets(u)
-        m.spring_energy = self.comm.allreduce(self.springs.energy(u), op=MPI.SUM)
+        tot.add("spring_energy", self.springs.energy(u))
         dn = np.einsum("ij,ij->i", self.nv_, dv)
         dt = np.linalg.norm(dv - dn[:, None] * self.nv_, axis=1)
-        m.max_normal_offset = max(m.max_normal_offset,
-                                  self.comm.allreduce(float(np.abs(dn).max(initial=0.0)), op=MPI.MAX) / self.h)
+        tot.max("max_normal_offset", np.abs(dn).max(initial=0.0) / self.h)
         self._set_p1("normal_offset", dn)
         self._set_p1("tangent_offset", dt)
         # relaxation for the next solve, against the updated anchors' normals on this frame
@@ -287,11 +287,22 @@ class Skin(Effect):
         self.problem.reference_normals = self._reference_normals()
         self._update_relaxation(u)
         own = self.cell_owned
-        m.min_phi = min(m.min_phi, self.comm.allreduce(float(self.phi[own].min(initial=1.0)), op=MPI.MIN))
-        m.inverted = max(m.inverted, self.comm.allreduce(int(np.count_nonzero(self.phi[own] <= 0)),
-                                                         op=MPI.SUM))
-        m.relaxed = max(m.relaxed, self.comm.allreduce(
-            int(np.count_nonzero(self.relax_v[self.va.owned] < 1)), op=MPI.SUM))
+        tot.max("neg_min_phi", -self.phi[own].min(initial=1.0))
+        tot.add("inverted", np.count_nonzero(self.phi[own] <= 0))
+        tot.add("relaxed", np.count_nonzero(self.relax_v[self.va.owned] < 1))
+        mx, sm = tot.reduce(self.comm)
+        for k in ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "max_drive_rest",
+                  "faces_crossed_max", "max_normal_offset"):
+            if k in mx:
+                setattr(m, k, max(getattr(m, k), mx[k]))
+        m.max_hops = max(m.max_hops, int(mx["max_hops"]))
+        for k in ("reseated", "excess_jumps", "faces_crossed", "nan", *WALK_STOPS.values()):
+            if k in sm:
+                setattr(m, k, getattr(m, k) + int(sm[k]))
+        m.spring_energy = sm["spring_energy"]
+        m.min_phi = min(m.min_phi, -mx["neg_min_phi"])
+        m.inverted = max(m.inverted, int(sm["inverted"]))
+        m.relaxed = max(m.relaxed, int(sm["relaxed"]))
         m.updates += 1
 
     def _update_anchors(self, xv: np.ndarray, xf: np.ndarray):
@@ -357,37 +368,31 @@ class Skin(Effect):
         a.face[idx[ok]], a.bary[idx[ok]] = q.face[ok], q.bary[ok]
         return idx[ok]
 
-    def _metrics(self, old: Anchors, new: Anchors, res, x, p, n, nan: int, reseated):
-        m, h, comm, own = self.metrics, self.h, self.comm, new.owned
+    def _metrics(self, tot: "_Totals", old: Anchors, new: Anchors, res, x, p, n, nan: int, reseated):
+        h, own = self.h, new.owned
         rest, d3, drive, drive_rest = (np.empty(len(own)) for _ in range(4))
         MK.anchor_jumps(self._K0c, np.ascontiguousarray(self.Kt, np.float64), self._faces64,
                         old.face, old.bary, new.face, new.bary, np.ascontiguousarray(x),
                         np.ascontiguousarray(p), np.ascontiguousarray(n), h, rest, d3, drive, drive_rest)
         jump = res.length / h if res.length is not None else rest.copy()
-        mx = lambda v: comm.allreduce(float(v[own].max(initial=0.0)), op=MPI.MAX)   # noqa: E731
-        sm = lambda v: comm.allreduce(int(np.count_nonzero(v[own])), op=MPI.SUM)    # noqa: E731
-        was_reseated = np.zeros(len(own), bool)
         if reseated is not None:
-            was_reseated[reseated] = True
             jump[reseated] = np.maximum(jump[reseated], rest[reseated])
-        m.reseated += sm(was_reseated)
-        m.max_jump = max(m.max_jump, mx(jump))
-        m.max_jump_rest = max(m.max_jump_rest, mx(rest))
-        m.max_jump_3d = max(m.max_jump_3d, mx(d3))
-        m.max_drive = max(m.max_drive, mx(drive))
-        m.max_drive_rest = max(m.max_drive_rest, mx(drive_rest))
-        m.excess_jumps += sm(rest > drive_rest + 1.0)
+        tot.add("reseated", 0 if reseated is None else np.count_nonzero(own[reseated]))
+        for k, v in (("max_jump", jump), ("max_jump_rest", rest), ("max_jump_3d", d3), ("max_drive", drive),
+                     ("max_drive_rest", drive_rest)):
+            tot.max(k, v[own].max(initial=0.0))
+        tot.add("excess_jumps", np.count_nonzero((rest > drive_rest + 1.0)[own]))
         if res.faces_crossed is not None:
-            m.faces_crossed += comm.allreduce(int(res.faces_crossed[own].sum()), op=MPI.SUM)
-            m.faces_crossed_max = max(m.faces_crossed_max, mx(res.faces_crossed.astype(float)))
+            tot.add("faces_crossed", res.faces_crossed[own].sum())
+            tot.max("faces_crossed_max", res.faces_crossed[own].max(initial=0))
         else:
-            m.faces_crossed += sm(new.face != old.face)
+            tot.add("faces_crossed", np.count_nonzero((new.face != old.face)[own]))
         if res.stop is not None:
+            stop = res.stop[own]
             for code, name in WALK_STOPS.items():
-                setattr(m, name, getattr(m, name) + sm(res.stop == code))
-        m.nan += comm.allreduce(nan, op=MPI.SUM)
-        hops = M.max_hops(self.adjacency, old.face[own], new.face[own], rest[own], HOP_SAMPLES)
-        m.max_hops = max(m.max_hops, comm.allreduce(hops, op=MPI.MAX))
+                tot.add(name, np.count_nonzero(stop == code))
+        tot.add("nan", nan)
+        tot.max("max_hops", M.max_hops(self.adjacency, old.face[own], new.face[own], rest[own], HOP_SAMPLES))
 
     def wrong_segment(self) -> int:
         """Owned anchors on another body segment than at rest, past the seam band (all ranks)."""
@@ -452,6 +457,31 @@ class Skin(Effect):
         self._name_anchors(unit_face_normals(self.Kt, self.faces))
         self._prepare_springs()
         self._update_relaxation(u)
+
+
+class _Totals:
+    """One solve's metric parts on this rank (maxima and sums by name), reduced over the ranks
+    in two collectives instead of one per metric (each is a synchronisation of all ranks). Every
+    rank adds the same names in the same order; counts stay exact in float64."""
+
+    def __init__(self):
+        self.maxima: dict[str, float] = {}
+        self.sums: dict[str, float] = {}
+
+    def max(self, name: str, value) -> None:
+        self.maxima[name] = max(self.maxima.get(name, -np.inf), float(value))
+
+    def add(self, name: str, value) -> None:
+        self.sums[name] = self.sums.get(name, 0.0) + float(value)
+
+    def reduce(self, comm) -> tuple[dict, dict]:
+        out = []
+        for d, op in ((self.maxima, MPI.MAX), (self.sums, MPI.SUM)):
+            vals = np.array(list(d.values()), dtype=np.float64)
+            if comm.size > 1:
+                comm.Allreduce(MPI.IN_PLACE, vals, op=op)
+            out.append(dict(zip(d, vals.tolist())))
+        return out[0], out[1]
 
 
 def _scatter_result(r, moving: np.ndarray, face: np.ndarray, bary: np.ndarray):
