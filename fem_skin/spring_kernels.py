@@ -135,3 +135,16 @@ class BlockPattern:
         """The accumulated blocks with Dirichlet rows and columns zeroed, per padded row."""
         row_entries(self.blocks, self.entry, self.slot, self.row, self.col, free, self._values)
         return self._values.reshape(len(self._values), -1)
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) every kernel for the types the springs pass, so the
+    cost is set-up time, not the first frame's."""
+    X, v, i = np.zeros((1, 3)), np.zeros(1), np.zeros(1, np.int64)
+    st = np.zeros((1, 1), np.int64)
+    free = np.ones((1, 3), bool)
+    offsets(X, X, st, i, X, np.zeros((1, 3)))
+    energy(X, X, st, i, X, X, v, v)
+    add_forces(X, X, st, i, X, X, v, v, free, np.zeros((1, 3)))
+    add_blocks(st, i, np.zeros((1, 1, 1), np.int64), X, v, v, np.zeros((1, 3, 3)))
+    row_entries(np.zeros((1, 3, 3)), i, i, i, i, free, np.zeros((1, 3, 1, 3)))

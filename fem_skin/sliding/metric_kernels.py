@@ -137,3 +137,13 @@ def rings(indptr, indices, start, depth):
         out[lo:tail] = np.sort(out[lo:tail])
         ptr[s + 1] = tail
     return ptr, out[:ptr[-1]].copy()
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the kernels at set-up, not in the first frame."""
+    X, F, i = np.zeros((3, 3)), np.array([[0, 1, 2]], np.int64), np.zeros(1, np.int64)
+    b, v = np.full((1, 3), 1 / 3), np.zeros(1)
+    anchor_jumps(X, X, F, i, b, i, b, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), 1.0, v, v, v, v)
+    ptr = np.zeros(2, np.int64)
+    hops(ptr, np.zeros(0, np.int64), i, i)
+    rings(ptr, np.zeros(0, np.int64), i, i)

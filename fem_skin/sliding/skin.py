@@ -35,7 +35,7 @@ import dolfinx.la as dla
 from dolfinx import fem
 from mpi4py import MPI
 
-from fem_skin import compat
+from fem_skin import compat, spring_kernels
 from fem_skin.closest_point import ClosestPointIndex, closest_among
 from fem_skin.effects.base import Effect
 from fem_skin.schema import SceneError
@@ -148,6 +148,8 @@ class Skin(Effect):
         self.names = CanonicalNames(self.faces, self.neighbors, len(self.K0))
         self._name_anchors(unit_face_normals(self.K0, self.faces))
         self.updater = make_updater(self.method, self.faces, self.neighbors, len(self.K0), cfg)
+        MK.compile_kernels()                      # set-up, not the first frame's time
+        spring_kernels.compile_kernels()
 
         # Springs, reference normals, output fields.
         self.springs = ProjectionSprings(mesh, self.vblocks, np.arange(nc) if self.face_anchors else None)
