@@ -44,13 +44,15 @@ fraction ≤ 0 stops the solve (DIVERGED_FILTER).
   includes the lifting J_fb·(g − x_b): the load of this solve in force units), f_scale = min(1,
   mean tangent diagonal × mean element size), a typical nodal force: a stiffness scale as small
   as E = 1e-300 cannot pass for convergence;
-- ``"update"``: after a full, exact Newton step δ from a feasible state, once ‖R_free‖ ≤
-  √rtol·R_ref (inside the quadratic regime), the next Newton update predicted without solving,
-  ‖δ_next‖ ≈ ‖δ‖·‖R_free‖/‖R_free,prev‖ (the last step's compliance along the residual; on the
-  bench box it matches the true next update to 1 %), is at most update_rtol (default 10·rtol)
-  of the displacement ‖u‖, like SNES's stol but one solve earlier: the state is then that close
-  to the solution. It saves the last solve of a load step (bench box: 4 + 3 + 3 solves as
-  dolfinx's NewtonSolver, instead of 4 + 4 + 4 by the residual alone);
+- ``"update"``: after a full, exact Newton step δ from a feasible state, ‖R_free‖ ≤
+  update_rtol·R_ref (default update_rtol = 10·rtol) and the next Newton update predicted
+  without solving, ‖δ_next‖ ≈ ‖δ‖·‖R_free‖/‖R_free,prev‖ (the last step's compliance along the
+  residual; on the bench box it matches the true next update to 1 %), at most update_rtol·‖u‖:
+  the state is then about that close to the solution, which the residual alone does not tell
+  (at a degenerate minimum it falls far faster than the error). It saves the last solve of a
+  load step (bench box: 4 + 3 + 3 solves as dolfinx's NewtonSolver, instead of 4 + 4 + 4).
+  Measured on the raccoon (36 frames, rtol 1e-7): a residual bound of √rtol instead drifted u by
+  2e-2 against the residual criterion alone; with update_rtol it is 3e-6 (117 iterations, 128);
 - ``"step"``: a relative step below stol.
 
 **Linear solver** ``"auto"`` (default) picks by problem (see ``choose_linear_solver``); the
@@ -130,7 +132,7 @@ class SolverOptions:
     rtol: float = 1e-9
     atol: float = 1e-10
     stol: float = 1e-14
-    update_rtol: float | None = None    # the "update" criterion's tolerance on ‖u‖; None: 10·rtol
+    update_rtol: float | None = None    # the "update" criterion (on R and on ‖u‖); None: 10·rtol
     max_iterations: int = 50
     # "adaptive" (exact while full steps are accepted, projected after a shortened one), True
     # (always projected), False (exact; projected only where the exact step is no descent).
@@ -344,7 +346,7 @@ class Solver:
             if feasible and self._converged(r_free, r_ref):
                 return it, True, "CONVERGED", residuals
             if (feasible and newton_step is not None and r_free < newton_step[1]
-                    and r_free <= math.sqrt(opts.rtol) * r_ref):
+                    and r_free <= update_rtol * r_ref):
                 # the next update, predicted from this residual and the last step's compliance
                 predicted = newton_step[0] * r_free / newton_step[1]
                 if predicted <= update_rtol * x.norm():

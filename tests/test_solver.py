@@ -195,21 +195,35 @@ def test_boundary_increment_through_the_linearised_step_matches_plain_newton():
     assert _lateral_error(mesh, plain["u"]) < 1e-8
 
 
-@pytest.mark.parametrize("update_rtol, solves", [(1e-8, 3), (1.5e-9, 4)])
-def test_the_update_criterion_stops_within_its_tolerance_of_the_closed_form(update_rtol, solves):
-    """The "update" criterion (stop when the predicted next Newton update is below update_rtol
-    of ‖u‖) leaves the state that close to the exact homogeneous stretch: ‖u − u_exact‖ ≤
-    1.2·update_rtol·‖u‖. The last load step's third iterate is 2.2e-9 off, so at 1e-8 the
-    criterion stops there (one solve before the residual criterion could) and at 1.5e-9 it
-    must not (a prediction too small would stop 2.2e-9 off). rtol 1e-14 keeps the residual
-    criterion out of the way."""
+def test_the_update_criterion_stops_within_its_tolerance_of_the_closed_form():
+    """The "update" criterion (residual within update_rtol of the load and the predicted next
+    Newton update within update_rtol of ‖u‖) leaves the box that close to the exact homogeneous
+    stretch, and stops the last load step at its third iterate (residual 1.2e-8 of the load,
+    2.2e-9 off), one solve before the residual criterion could. rtol 1e-14 and atol 0 keep the
+    residual criterion out of the way."""
     mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
-    p, stats = _stretch_box(mesh, rtol=1e-14, update_rtol=update_rtol, linear_solver="mumps")
+    update_rtol = 2e-8
+    p, stats = _stretch_box(mesh, rtol=1e-14, atol=0.0, update_rtol=update_rtol,
+                            linear_solver="mumps")
     err = np.linalg.norm(p.u_blocks - _exact_stretch(mesh))
     assert err <= 1.2 * update_rtol * np.linalg.norm(p.u_blocks)
-    assert stats[-1].iterations == solves
-    if solves == 3:
-        assert stats[-1].stop == "update"
+    assert stats[-1].stop == "update" and stats[-1].iterations == 3
+
+
+def test_at_a_degenerate_minimum_the_update_criterion_holds_where_the_residual_does_not():
+    """E = (u − 1)⁴/4 from u = 0: Newton converges only linearly (error ×2/3 per step) and the
+    residual (u − 1)³ falls far faster than the error, so ‖R‖ ≤ 1e-6 of the load stops 1e-2 off.
+    The update criterion's predicted next update stays in step with the error (to the factor 7
+    of linear convergence): at update_rtol 1e-6 the state is within 1e-5 of u = 1."""
+    quartic = (lambda s: (s - 2) ** 4 / 4, lambda s: (s - 2) ** 3, lambda s: 3 * (s - 2) ** 2)
+    for options, bound, stop in (({"rtol": 1e-6}, 2e-2, "residual"),
+                                 ({"rtol": 1e-30, "update_rtol": 1e-6}, 1e-5, "update")):
+        p, a, _ = one_dof_problem(lambda a, b: ScalarTerm(*quartic, a))
+        st = Solver(p, SolverOptions(atol=0.0, max_iterations=80, **options)).solve("quartic")
+        err = abs(p.u_blocks[a, 0] - 1.0)
+        assert st.stop == stop and err <= bound
+        if stop == "residual":
+            assert err > 1e-3            # what the residual alone lets through
 
 
 def test_convergence_is_relative_to_the_force_scale():
