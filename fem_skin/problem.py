@@ -87,6 +87,7 @@ class Problem:
         self.energies: dict[str, ufl.Form] = {}
         self.elastic_terms: set[str] = set()      # energies whose tangent comes from element Hessians
         self.python_terms: list[PythonTerm] = []
+        self.tangent_projected = False    # the tangent being assembled projects (Python terms may follow)
         self.updaters: list[Callable[[np.ndarray], None]] = []
         self.bcs: list = []
         self._elastic_densities: list[tuple[np.ndarray, fem.Expression]] = []
@@ -308,6 +309,7 @@ class Problem:
         """The tangent at the current state: exact, or with every indefinite element Hessian
         projected to positive semi-definite (``projected=True``; see element_hessians)."""
         t0 = time.perf_counter()
+        self.tangent_projected = projected
         numpy_elastic = projected or self.hessians.needs_rotation_terms
         A.zeroEntries()
         fpetsc.assemble_matrix(A, self._jacobian_form(numpy_elastic), self.bcs)

@@ -131,6 +131,22 @@ def test_barrier_derivatives_by_finite_differences(friction):
     assert exact_min < -1e-6 * lam.max()           # the projection did something
 
 
+def test_adaptive_projection_follows_the_solver_tangent():
+    """hessian_projection = "adaptive" (default): the exact barrier Hessian while the solver
+    assembles its exact tangent, the per-pair PSD (CLAMP) one while it projects its own."""
+    p, used, faces = small_problem()
+    bone, bf = capsule_surface(0.6, 0.1, 0.05, center=[0.5, 0.5, 1.13])
+    term = ContactTerm(p, used, faces, [bone], [bf], 0.05, True, 1.0, stiffness=10.0)
+    u = 0.01 * np.random.default_rng(0).standard_normal((p.mesh.num_dofs, 3))
+    lowest = {}
+    for projected in (False, True):
+        p.tangent_projected = projected
+        H = term.hessian(u).toarray()
+        lowest[projected] = np.linalg.eigvalsh(0.5 * (H + H.T)).min() / np.abs(H).max()
+    p.tangent_projected = False
+    assert lowest[False] < -1e-6 and lowest[True] > -1e-9
+
+
 def test_dirichlet_rows_untouched():
     p, used, faces = small_problem()
     bottom = np.flatnonzero(np.isclose(p.mesh.X[:, 2], 1.0))

@@ -8,13 +8,17 @@ One ipctk CollisionMesh holds the flesh (or skin) collision vertices first, in t
 ipctk evaluates b on squared distances; its gradient and Hessian are row-major (x0, y0, z0, x1 …)
 like the P1 blocks, so rows 3i … 3i+2 of collision vertex i < n_flesh go to block ``blocks[i]``.
 Bone rows are dropped: a bone is kinematic (fixed during a solve), so the flesh block is the exact
-partial derivative. The Hessian is projected per pair to PSD (ipctk's CLAMP by default).
+partial derivative. The Hessian follows the solver's tangent ("adaptive", default): exact while
+the solver assembles its exact tangent, projected per pair to PSD (ipctk's CLAMP) in the
+iterations where it projects its element Hessians (after a shortened step, or where the exact
+step is no descent direction); "none", "clamp", "abs" fix it for every iteration.
 
 Which pairs exist is a CollisionFilter: bone–bone never; flesh–flesh only with self-collision;
 start-state exclusions (vertex patches) on top.
 
-Stiffness: κ_min of ipctk's ``initial_barrier_stiffness`` for a nodal stiffness scale m̄ (E·h̄ of
-the stiffest material: the quasi-static analogue of IPC's nodal mass), doubled by
+Stiffness: κ_min of ipctk's ``initial_barrier_stiffness`` for a nodal stiffness scale m̄ (E·h̄,
+E averaged over the collision surface by area: the quasi-static analogue of IPC's average nodal
+mass), doubled by
 ``update_barrier_stiffness`` (up to κ_max = 100 κ_min) when the minimum distance keeps shrinking
 below 1e-9·bbox; or a fixed κ from the scene.
 
@@ -32,14 +36,18 @@ import scipy.sparse as sp
 from petsc4py import PETSc
 
 PROJECTIONS = {"clamp": ipctk.PSDProjectionMethod.CLAMP, "abs": ipctk.PSDProjectionMethod.ABS,
-               "none": ipctk.PSDProjectionMethod.NONE}
+               "none": ipctk.PSDProjectionMethod.NONE, "adaptive": None}
 
 
-def boundary_faces(cells: np.ndarray) -> np.ndarray:
-    """Faces used by exactly one tet (outer boundary and cavity walls), outward oriented."""
+def boundary_faces(cells: np.ndarray, return_cells: bool = False):
+    """Faces used by exactly one tet (outer boundary and cavity walls), outward oriented; with
+    ``return_cells`` also the tet each face bounds."""
     F = np.vstack([cells[:, [1, 2, 3]], cells[:, [0, 3, 2]], cells[:, [0, 1, 3]], cells[:, [0, 2, 1]]])
     _, inv, cnt = np.unique(np.sort(F, 1), axis=0, return_inverse=True, return_counts=True)
-    return F[cnt[inv.ravel()] == 1]
+    once = cnt[inv.ravel()] == 1
+    if return_cells:
+        return F[once], np.flatnonzero(once) % len(cells)
+    return F[once]
 
 
 class ContactTerm:
@@ -53,7 +61,7 @@ class ContactTerm:
 
     def __init__(self, problem, blocks, faces, bone_vertices: list, bone_faces: list, dhat: float,
                  self_collision: bool, stiffness_scale: float, stiffness: float | None = None,
-                 projection: str = "clamp", friction: float = 0.0, friction_eps: float = 1e-4):
+                 projection: str = "adaptive", friction: float = 0.0, friction_eps: float = 1e-4):
         self.problem, self.mesh = problem, problem.mesh
         self.blocks = np.asarray(blocks, np.int64)
         self.n_flesh = n = len(self.blocks)
@@ -164,12 +172,24 @@ class ContactTerm:
             g = g + self.friction.gradient(self.tangential, self.cm, X - self.x_lag)
         return g.reshape(-1, 3)[: self.n_flesh]
 
+    def current_projection(self):
+        """The PSD projection of this assembly: fixed, or ("adaptive") CLAMP exactly when the
+        solver projects its own tangent: an exact contact Hessian inside a projected tangent can
+        keep the step from descending, a projected one inside an exact tangent slows Newton
+        (measured on bicep_bone, README)."""
+        if self.projection is not None:
+            return self.projection
+        return (ipctk.PSDProjectionMethod.CLAMP if self.problem.tangent_projected
+                else ipctk.PSDProjectionMethod.NONE)
+
     def hessian(self, u: np.ndarray) -> sp.csr_matrix:
-        """∂²E/∂x² of the flesh collision vertices (3 n_flesh square), PSD-projected per pair."""
+        """∂²E/∂x² of the flesh collision vertices (3 n_flesh square), PSD-projected per pair as
+        ``current_projection`` says."""
         X = self.positions(u)
-        H = self.kappa * self.barrier.hessian(self.collisions(X), self.cm, X, self.projection)
+        proj = self.current_projection()
+        H = self.kappa * self.barrier.hessian(self.collisions(X), self.cm, X, proj)
         if self.tangential is not None:
-            H = H + self.friction.hessian(self.tangential, self.cm, X - self.x_lag, self.projection)
+            H = H + self.friction.hessian(self.tangential, self.cm, X - self.x_lag, proj)
         m = 3 * self.n_flesh
         return sp.csr_matrix(H)[:m, :m]
 

@@ -37,7 +37,7 @@ CONTACT = Table({"dhat": number(0, lo_open=True)}, {
     "self_collision": of_type(bool),
     "surface": choice("boundary", "all"),
     "stiffness": number(0, lo_open=True),
-    "hessian_projection": choice("clamp", "abs", "none"),
+    "hessian_projection": choice("adaptive", "clamp", "abs", "none"),
     "friction": number(0),
     "friction_eps": number(0, lo_open=True),
     "start_intersections": choice("refuse", "exclude"),
@@ -97,19 +97,20 @@ class Contact(Effect):
         self.bones = [bone_from_config(b, f"{file}: effects.contact.bones[{i}]", ctx.scene)
                       for i, b in enumerate(cfg.get("bones", []))]
         cells = mesh.cell_dofs[: mesh.num_cells]
-        faces_dofs = boundary_faces(cells) if mesh.dim == 3 else cells
+        faces_dofs, face_cells = boundary_faces(cells, return_cells=True) if mesh.dim == 3 else \
+            (cells, np.arange(len(cells)))
         used = np.unique(faces_dofs) if cfg.get("surface", "boundary") == "boundary" \
             else np.arange(mesh.num_dofs)
         index = np.full(mesh.num_dofs, -1, np.int64)
         index[used] = np.arange(len(used))
         self.h = h = _mean_edge(mesh.X, faces_dofs)
-        E_max = max(m.youngs_modulus for m in ctx.materials)
+        E_surface = _surface_modulus(mesh, ctx.materials, faces_dofs, face_cells)
         self.t = 0.0
         self.term = ContactTerm(p, used, index[faces_dofs], [b.vertices(0.0) for b in self.bones],
                                 [b.faces for b in self.bones], self.dhat,
-                                cfg.get("self_collision", False), stiffness_scale=E_max * h,
+                                cfg.get("self_collision", False), stiffness_scale=E_surface * h,
                                 stiffness=cfg.get("stiffness"),
-                                projection=cfg.get("hessian_projection", "none"),
+                                projection=cfg.get("hessian_projection", "adaptive"),
                                 friction=cfg.get("friction", 0.0),
                                 friction_eps=cfg.get("friction_eps", 1e-3 * h))
         # -- the start state (frame 0): CCD must never start from a crossing state -------------
@@ -221,6 +222,18 @@ class _FrameTimer:
 
     def add(self, seconds):
         self.hook_s += seconds
+
+
+def _surface_modulus(mesh, materials, faces: np.ndarray, face_cells: np.ndarray) -> float:
+    """Young's modulus averaged over the collision surface by area: the stiffness the barrier
+    meets (IPC scales κ by the average nodal mass). The maximum over all materials made κ 6x
+    too stiff for the bicep's soft belly (its tendons are 100x stiffer), README "Contact"."""
+    E = np.zeros(mesh.num_cells)
+    for m in materials:
+        E[mesh.region_cells(m.region)] = m.youngs_modulus
+    P = mesh.X[faces]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    return float((E[face_cells] * area).sum() / max(area.sum(), 1e-300))
 
 
 def _mean_edge(X: np.ndarray, faces: np.ndarray) -> float:
