@@ -99,12 +99,22 @@ def run_demo(out_dir="out/demo", scene=DEMO_SCENE, frames: int | None = None, co
         render_frames = sorted({n // 4, n // 2, (3 * n) // 4, n - 1})
     runs = {}
     for m in METHODS:
-        runs[m] = run_scene(scene, m, out / m, comm, frames=frames, keep_frames=set(render_frames))
+        # every frame kept (a few MB): the worst projection frame is known only after the run
+        runs[m] = run_scene(scene, m, out / m, comm, frames=frames, keep_frames=set(range(n)))
     report = out / "report.md"
     if comm.rank == 0:
-        write_report(out, runs, render_frames, sc)
+        worst = worst_frame(runs["projection"]["frames"])
+        write_report(out, runs, sorted(set(render_frames) | ({worst} if worst is not None else set())), sc,
+                     worst=worst)
     comm.barrier()
     return report
+
+
+def worst_frame(records) -> int | None:
+    """The frame with the most wrong-segment anchors (then the largest rest-surface jump)."""
+    if not records:
+        return None
+    return max(records, key=lambda r: (r["anchors"]["wrong_segment"], r["anchors"]["max_jump_rest"]))["frame"]
 
 
 # -- report -------------------------------------------------------------------------------------------
@@ -212,7 +222,8 @@ def _renders(out: Path, runs, frames):
             ax.computed_zorder = False          # the marks over the surface
             ax.add_collection3d(Poly3DCollection(tri, facecolors=fc, edgecolors="none"))
             far = slide > MARK_H
-            ax.scatter(*skin[far].T, s=90, facecolors="none", edgecolors="tab:blue", linewidths=1.6)
+            ax.scatter(*skin[far].T, s=90, facecolors="none", edgecolors="tab:blue", linewidths=1.6,
+                       depthshade=False)
             fit_axes(ax, skin)
             ax.set_box_aspect((1, 1, 1), zoom=1.5)      # the long body fills the panel
             ax.view_init(35, -70)
@@ -229,9 +240,14 @@ def _renders(out: Path, runs, frames):
     return paths
 
 
-def write_report(out: Path, runs, render_frames, scene):
+def write_report(out: Path, runs, render_frames, scene, worst: int | None = None):
+    """report.md, summary.json, anchor_metrics.png and the side-by-side renders; the render of
+    ``worst`` (projection's worst frame) is also side_by_side_worst.png, the README's figure."""
+    import shutil
     _plots(out, runs)
     pngs = _renders(out, runs, render_frames)
+    if worst is not None and (out / f"side_by_side_frame{worst:03d}.png").exists():
+        shutil.copyfile(out / f"side_by_side_frame{worst:03d}.png", out / "side_by_side_worst.png")
     s = {m: summarise(r) for m, r in runs.items()}
     (out / "summary.json").write_text(json.dumps(s, indent=1))
     rows = [("frames completed", "frames_completed", "{}"), ("mean frame time [s]", "mean_frame_time", "{:.2f}"),
@@ -263,6 +279,10 @@ def write_report(out: Path, runs, render_frames, scene):
         lines.append("")
         lines.append(f"**{m}**: " + ("completed every frame." if f is None else
                                         f"collapsed at frame {f['frame']} ({f['reason']}): {f['message'][:300]}"))
+    if worst is not None:
+        rec = runs["projection"]["frames"][worst]["anchors"]
+        lines += ["", f"Projection's worst frame: {worst} ({rec['wrong_segment']} wrong-segment anchors, largest "
+                      f"rest-surface jump {rec['max_jump_rest']:.1f} h): `side_by_side_worst.png`."]
     lines += ["", "![anchor metrics](anchor_metrics.png)", ""]
     for p in pngs:
         lines += [f"![{p.stem}]({p.name})", ""]

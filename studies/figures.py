@@ -30,7 +30,7 @@ FIGURES = {
     "anchors.png": ("anchors/anchors.png", "fem-skin study anchors"),
     "bench_solvers.png": ("bench/bench.png", "fem-skin bench"),
     "skin_raywalk_vs_projection.png": ("demo/anchor_metrics.png", "fem-skin demo"),
-    "skin_side_by_side_frame009.png": ("demo/side_by_side_frame009.png", "fem-skin demo"),
+    "skin_side_by_side_worst.png": ("demo/side_by_side_worst.png", "fem-skin demo"),
 }
 # The tables the README quotes, copied beside the figures (docs/summaries/), so every number in it
 # can be traced to the run that printed it.

@@ -46,7 +46,14 @@ def test_report_of_a_collapsed_run_names_the_frame_and_draws_both_runs(tmp_path)
                                                         "message": "frame 1 diverged"},
                            "positions": {0: (K0, far)}, "summary": {"ranks": 1}, "faces": faces}}
     scene = SimpleNamespace(path=tmp_path / "s.toml", time={"frames": 2, "substeps": 1})
-    report.write_report(tmp_path, runs, [0], scene)
+    report.write_report(tmp_path, runs, [0], scene, worst=report.worst_frame(runs["projection"]["frames"]))
     text = (tmp_path / "report.md").read_text()
-    assert "collapsed at frame 1 (DIVERGED_MAX_IT)" in text
+    assert "collapsed at frame 1 (DIVERGED_MAX_IT)" in text and "worst frame: 0" in text
+    assert (tmp_path / "side_by_side_worst.png").read_bytes() == (tmp_path / "side_by_side_frame000.png").read_bytes()
     assert (tmp_path / "side_by_side_frame000.png").exists() and (tmp_path / "anchor_metrics.png").exists()
+
+
+def test_worst_frame_has_the_most_wrong_segment_anchors_then_the_largest_jump():
+    rec = lambda f, w, j: {"frame": f, "anchors": {"wrong_segment": w, "max_jump_rest": j}}  # noqa: E731
+    assert report.worst_frame([rec(0, 0, 9.0), rec(1, 3, 1.0), rec(2, 3, 2.0), rec(3, 1, 30.0)]) == 2
+    assert report.worst_frame([]) is None
