@@ -10,9 +10,10 @@ Scene keys (``[effects.inertia]``)::
                              # built before this one that drives the mesh, e.g. skin)
 
 The predictor only changes where Newton starts, never the solution it converges to (up to the
-solver's tolerance). Measured 2026-12-18 (Newton iterations, whole run): the raccoon skin, 36
-frames: inertial 115, previous 84, surface 79; a clamped SNH bar swinging under gravity, 24 frames:
-inertial 64, previous 72, extrapolate 52 (README, Benchmarks).
+solver's tolerance). Measured 2026-12-18, Newton iterations of a whole run, with the solver of
+commit 0f9dcad (and of b66be4f): the raccoon skin, 36 frames: inertial 118 (115), previous 100 (84),
+surface 117 (79); a clamped SNH bar swinging under gravity, 24 frames: inertial 72 (64), previous
+(72), extrapolate 72 (52). The ranking moves with the solver's stopping rule; measure per scene.
 """
 from __future__ import annotations
 
