@@ -147,7 +147,9 @@ def _best_of_candidates(X, faces, P, ptr, idx, out_face, out_bary, out_d2):
 class ClosestPointIndex:
     """Spatial index of one frame of a triangle mesh for repeated closest-point queries."""
 
-    def __init__(self, X, faces, backend: str = "auto"):
+    def __init__(self, X, faces, backend: str = "auto", used: np.ndarray | None = None):
+        """``used``: the vertices that faces reference (``np.unique(faces)``), for callers that
+        index every frame of one topology (built here if not given)."""
         self.X = np.ascontiguousarray(X, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         if backend == "auto":
@@ -158,7 +160,8 @@ class ClosestPointIndex:
             raise ValueError(f"unknown closest_point backend {backend!r}")
         self.backend = backend
         if backend == "kdtree":
-            used = np.unique(self.faces)  # unreferenced vertices are not on the surface
+            if used is None:
+                used = np.unique(self.faces)  # unreferenced vertices are not on the surface
             self._used = used
             self._vertex_tree = cKDTree(self.X[used])
             tri = self.X[self.faces]
