@@ -328,3 +328,29 @@ def test_two_ranks_sigterm_and_resume_on_two_or_one_rank(box, tmp_path):
     r = _run(scene, copy, "--resume", *short)
     assert r.returncode == 0, r.stderr
     _assert_frames_equal(copy, serial, range(60), tol=1e-9)
+
+
+def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
+    """The run keeps one Solver across frames; a resumed run starts with a new one. Both must
+    take the next frame to the same bits: ``Solver.new_frame`` drops GAMG's aggregation of the
+    earlier tangents (kept, u differs by 1e-12 here)."""
+    from fem_skin.bench import _fem_skin_box
+    from fem_skin.mesh import SimMesh, grid_box
+    from fem_skin.solver import Solver, SolverOptions
+    mesh = SimMesh(grid_box((10, 5, 5), (2.0, 1.0, 1.0)))
+    p, end = _fem_skin_box(mesh)
+    kept = Solver(p, SolverOptions())
+    assert kept.linear_solver == "cg-gamg"
+    end.value = 1 / 3
+    kept.solve(1)
+    u1 = p.u.x.array.copy()
+    results = []
+    for solver in (kept, Solver(p, SolverOptions())):
+        p.u.x.array[:] = u1
+        p.u.x.scatter_forward()
+        solver._force_scale = kept._force_scale       # what the checkpoint carries
+        solver.new_frame()
+        end.value = 2 / 3
+        solver.solve(2)
+        results.append(p.u.x.array.copy())
+    assert np.array_equal(results[0], results[1])
