@@ -79,7 +79,7 @@ FIELD_AMBIENT = 0.7
 
 def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str,
                face_color: np.ndarray | None = None, color_range=None, view=(25.0, -60.0),
-               label: str = "", overlays=(), bounds: np.ndarray | None = None):
+               label: str = "", overlays=(), bounds: np.ndarray | None = None, metadata=None):
     """A shaded 3D view of a surface, optionally coloured by a per-triangle field on the fixed
     ``color_range`` (default: the field's min … max), in axes fitted around ``bounds`` (points
     of every frame of a run, so all its renders share the axes; default ``points``)."""
@@ -111,7 +111,7 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     tmp = Path(path).with_name(Path(path).name + ".tmp")
-    fig.savefig(tmp, format="png")
+    fig.savefig(tmp, format="png", metadata=metadata)
     plt.close(fig)
     os.replace(tmp, path)
 

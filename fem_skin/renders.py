@@ -3,16 +3,16 @@
 the scene activates muscle.
 
 Every render needs the range of all rendered frames, so a frame is *kept* when it completes
-(``DIR/png/NNNN.npz``: deformed points and the field, input order) and all are *drawn* when the run
-ends (completed or failed). A resumed run finds the frames kept before the interruption on disk, so
-it draws the same colour range and axes as an uninterrupted run; an interrupted run draws nothing
-until it is resumed. ``png_range = [lo, hi]`` fixes the bar instead of the run's min/max.
+(``DIR/checkpoint/png/NNNN.npz``: deformed points and the field, input order) and all are *drawn*
+when the run ends (completed or failed). A resumed run finds the frames kept before the interruption
+beside its checkpoints, so it draws the same colour range and axes as an uninterrupted run; an
+interrupted run draws nothing until it is resumed; a completed run drops them with the checkpoints.
+``png_range = [lo, hi]`` fixes the bar instead of the run's min/max. Each PNG names its field and
+range in its metadata (``Description``).
 """
 from __future__ import annotations
 
 import json
-import shutil
-from pathlib import Path
 
 import numpy as np
 
@@ -31,7 +31,7 @@ FIELDS = {
     "activation": ("activation", "activation", "activation a [-]"),
     "spring_offset": ("skin", "normal_offset", "skin offset along the kinematic normal [scene length unit]"),
 }
-KEPT = "png"                 # the folder of kept frames inside the run folder
+KEPT = "png"                 # the folder of kept frames inside the run's checkpoint folder
 
 
 def cell_gradients(X_cells: np.ndarray, x_cells: np.ndarray) -> np.ndarray:
@@ -45,20 +45,18 @@ class FrameRenders:
     """The renders of one run. Built before the first frame: an unavailable ``png_field`` is a
     SceneError naming the key. ``keep(frame)`` is collective; drawing happens on rank 0."""
 
-    def __init__(self, sim, out_dir: Path, resume: bool):
+    def __init__(self, sim, folder):
         sc, self.comm, self.mesh = sim.scene, sim.comm, sim.mesh
         cfg = sc.output
         frames = sc.time["frames"]
         self.frames = {f % frames for f in cfg["png_frames"]}
         self.name, self.view = sc.name, tuple(cfg.get("png_view", (25.0, -60.0)))
-        self.dir = Path(out_dir) / KEPT
+        self.out, self.dir = folder.dir, folder.ckpt_dir / KEPT    # a fresh run's open() clears it
         self.field = cfg.get("png_field")
         self.range = cfg.get("png_range")
         self.sim = sim
         self._fn, self._label = self._field_function(sim) if self.field else (None, "")
         self._fiber = getattr(sim.effects.get("activation"), "fiber", None)
-        if self.comm.rank == 0 and not resume:
-            shutil.rmtree(self.dir, ignore_errors=True)     # a fresh run: the old run's frames go
 
     def _field_function(self, sim):
         effect, fname, label = FIELDS[self.field]
@@ -99,7 +97,7 @@ class FrameRenders:
             np.savez(tmp, **data)
             tmp.replace(self.dir / f"{frame:04d}.npz")
 
-    def finish(self) -> list[Path]:
+    def finish(self) -> list:
         """Rank 0: draw every kept frame on the run's shared colour range and axes."""
         if self.comm.rank != 0 or not self.dir.is_dir():
             return []
@@ -112,8 +110,7 @@ class FrameRenders:
         X0 = self.mesh.data.points
         lo, hi = self.shared_range(kept)
         box = np.concatenate([v["points"] for v in kept.values()])
-        (self.dir / "range.json").write_text(json.dumps({"field": self.field, "range": [lo, hi],
-                                                         "frames": sorted(kept)}))
+        meta = {"Description": json.dumps({"field": self.field, "range": [lo, hi], "frames": sorted(kept)})}
         paths = []
         for f, v in kept.items():
             color = None
@@ -122,10 +119,10 @@ class FrameRenders:
                 color = val[cell_of] if str(v["center"]) == "Cell" else val[tris].mean(axis=1)
             overlays = ([self._glyphs(X0, v["points"], cells, tris, cell_of, v["fiber"], self.view)]
                         if "fiber" in v else [])
-            p = Path(self.dir.parent) / f"{self.name}_frame{f:04d}.png"
+            p = self.out / f"{self.name}_frame{f:04d}.png"
             render_png(p, v["points"], tris, f"{self.name}: frame {f}", face_color=color,
                        color_range=(lo, hi), label=self._label, view=self.view, overlays=overlays,
-                       bounds=box)
+                       bounds=box, metadata=meta)
             paths.append(p)
         return paths
 

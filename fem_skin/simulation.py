@@ -205,7 +205,7 @@ class Simulation:
         sc = self.scene
         frames = sc.time["frames"]
         folder = RunFolder(out_dir, sc.name, self.comm)
-        renders = FrameRenders(self, folder.dir, resume)    # a png_field the scene lacks stops here
+        renders = FrameRenders(self, folder)    # a png_field the scene lacks stops here
         key = scene_hash(sc)
         prev = folder.open(resume)
         if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:

@@ -18,6 +18,13 @@ ROLLERS = [{"where": "x[0] < 1e-9", "components": [0]}, {"where": "x[1] < 1e-9",
            {"where": "x[0] > 1 - 1e-9", "components": [0], "displacement": ["0.3 * t"]}]
 
 
+def _range(png):
+    """The field, colour range and rendered frames a render records in its PNG metadata."""
+    from PIL import Image
+    with Image.open(png) as im:
+        return json.loads(im.text["Description"])
+
+
 def _stretch(scene_file, output, frames=3):
     return scene_file({"effects": {"attachments": ROLLERS}, "time": {"frames": frames},
                        "output": output})
@@ -47,7 +54,7 @@ def test_homogeneous_stretch_colour_range_is_the_runs_J_min_max(scene_file, tmp_
     of the run spans J of the first rendered frame to J of the last (read back from the XDMF)."""
     out = tmp_path / "out"
     Simulation(_stretch(scene_file, {"png_field": "J", "png_frames": [0, -1]})).run(out, progress=False)
-    rng = json.loads((out / "png" / "range.json").read_text())
+    rng = _range(out / "scene_frame0002.png")
     assert rng["frames"] == [0, 2]
     with h5py.File(out / "frames" / "0000.h5") as a, h5py.File(out / "frames" / "0002.h5") as b:
         J0, J2 = a["J"][()], b["J"][()]
@@ -72,10 +79,11 @@ def test_a_resumed_run_renders_on_the_same_range_as_a_straight_run(scene_file, t
     with pytest.raises(KeyboardInterrupt):
         Simulation(scene).run(cut, progress=False, on_frame=stop_after_1)
     assert not list(cut.glob("*.png"))                 # nothing drawn before the run ends
+    assert len(list((cut / "checkpoint" / "png").glob("*.npz"))) == 2      # frames 0 and 1 kept
     Simulation(scene).run(cut, progress=False, resume=True)
-    a = json.loads((straight / "png" / "range.json").read_text())
-    b = json.loads((cut / "png" / "range.json").read_text())
+    a, b = _range(straight / "scene_frame0003.png"), _range(cut / "scene_frame0003.png")
     assert b["frames"] == a["frames"] == [0, 1, 3]
+    assert not (cut / "checkpoint").exists()            # a completed run keeps no frames
     assert b["range"] == pytest.approx(a["range"], rel=1e-9)
     with h5py.File(straight / "frames" / "0003.h5") as last:         # |u| is largest at the end
         assert a["range"] == pytest.approx([0.0, np.linalg.norm(last["displacement"][()], axis=1).max()],
