@@ -405,3 +405,45 @@ def test_scene_without_contact_imports_none_of_it():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        cwd=HERE.parent, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+DROP = """
+name = "drop"
+[mesh]
+generator = "grid_box"
+params = { n = [3, 3, 1], size = [0.2, 0.2, 0.05], origin = [-0.1, -0.1, 0.03] }
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.3
+density = 100.0
+[time]
+mode = "dynamic"
+frames = 6
+dt = 0.02
+[effects.elasticity]
+[effects.inertia]
+[effects.gravity]
+g = [0.0, 0.0, -200.0]
+[effects.contact]
+dhat = 0.005
+[[effects.contact.bones]]
+name = "ground"
+box = { size = [1.0, 1.0, 0.1], center = [0.0, 0.0, -0.05] }
+"""
+
+
+def test_inertial_predictor_does_not_tunnel(tmp_path):
+    """A block dropped onto a rigid ground: by impact inertia's predictor x_n + h v jumps 0.08
+    per step, beyond the block's height above the ground, with no CCD on that jump. The contact
+    effect falls back to the last solved state, so the block lands on the ground, never in it."""
+    sim = Simulation(write_scene(tmp_path, DROP))
+    c = sim.effects["contact"]
+    ground = c.bones[0]
+    for res in sim.frames():
+        assert res.ok, res.failure
+        x = deformed(sim)
+        assert winding_number(x, ground.vertices(c.t), ground.faces).max() < 0.5
+        assert not res.record["contact"]["intersecting"]
+    assert np.all(deformed(sim)[:, 2] > 0.0)
+    assert res.record["contact"]["active_pairs"] > 0

@@ -138,42 +138,63 @@ class Contact(Effect):
         self.force = fem.Function(p.V, name="contact_force")
         self.history: list[dict] = []
         self._frame = _FrameTimer()
+        self.u_solved = None          # the state after the last solve: collision free
 
     # -- around each solve -----------------------------------------------------------------------
     def before_solve(self, t):
-        from fem_skin.contact.ccd import carry_with_bones, step_is_free
         t0 = time.perf_counter()
         self._frame.start(t0)
         p, term = self.problem, self.term
-        u = p.u_blocks
-        if self.bones and t != self.t:
-            old = [(b.vertices(self.t), lambda x, b=b, t0=self.t: b.carry(x, t0, t)) for b in self.bones]
-            new = [b.vertices(t) for b in self.bones]
-            X0 = term.positions(u)
-            largest = max(np.linalg.norm(n - o, axis=1).max() for (o, _), n in zip(old, new))
-            free = ~p.bc_mask
-            # Widen the carried region until the kinematic jump is collision free.
-            for extra in (0.0, 1.0, 3.0):
-                du = carry_with_bones(self.mesh.X + u, old, new, self.dhat + self.h + extra * largest)
-                u_new = u + du * free
-                term.set_bones(np.vstack(new))
-                if step_is_free(term, X0, term.positions(u_new), self.tolerance):
-                    break
-            else:
-                term.set_bones(X0[term.n_flesh:])
-                raise RuntimeError(f"{self.file}: contact: the bones' motion to t = {t:g} cannot be "
-                                   f"made collision free by carrying the flesh along; use more "
-                                   f"time.substeps")
+        u = p.u_blocks.copy()
+        # Effects before this one may have moved the state (inertia's predictor x_n + h v): that
+        # jump is no Newton step, so no CCD saw it. Start from the last solved (collision-free)
+        # state instead when the predicted one cannot be reached without a collision.
+        safe = self.u_solved if self.u_solved is not None else u
+        X0 = term.positions(safe)                       # bones still at their last pose
+        bases = [u] if safe is u or np.array_equal(safe, u) else [u, safe]
+        for base in bases:
+            u_new = self._carry(base, t, X0)
+            if u_new is not None:
+                break
+        else:
+            raise RuntimeError(f"{self.file}: contact: the bones' motion to t = {t:g} cannot be "
+                               f"made collision free by carrying the flesh along; use more "
+                               f"time.substeps")
+        if self.bones:
+            self.t = t
+        if u_new is not u:
             p.u.x.array[:] = u_new.ravel()
             p.u.x.scatter_forward()
-            self.t = t
         term.begin_step(p.u_blocks)
         self.ccd.min_step = 1.0
         self._frame.add(time.perf_counter() - t0)
 
+    def _carry(self, u, t, X0):
+        """u with the flesh near each bone carried along the bones' motion to t (bones set to
+        their pose at t), the carried region widened until the jump from X0 (the last solved
+        state, bones at their last pose) is collision free; None if nothing makes it free."""
+        from fem_skin.contact.ccd import carry_with_bones, step_is_free
+        term, p = self.term, self.problem
+        if not self.bones or t == self.t:
+            X1 = term.positions(u)
+            return u if np.array_equal(X1, X0) or step_is_free(term, X0, X1, self.tolerance) else None
+        old = [(b.vertices(self.t), lambda x, b=b, t0=self.t: b.carry(x, t0, t)) for b in self.bones]
+        new = [b.vertices(t) for b in self.bones]
+        largest = max(np.linalg.norm(n - o, axis=1).max() for (o, _), n in zip(old, new))
+        free = ~p.bc_mask
+        term.set_bones(np.vstack(new))
+        for extra in (0.0, 1.0, 3.0):
+            du = carry_with_bones(self.mesh.X + u, old, new, self.dhat + self.h + extra * largest)
+            u_new = u + du * free
+            if step_is_free(term, X0, term.positions(u_new), self.tolerance):
+                return u_new
+        term.set_bones(X0[term.n_flesh:])
+        return None
+
     def after_solve(self, t):
         t0 = time.perf_counter()
         u = self.problem.u_blocks
+        self.u_solved = u.copy()
         self.term.end_step(u)
         rep = self.term.state_report(u)
         rep["ccd_step_min"] = self.ccd.min_step
