@@ -447,3 +447,27 @@ def test_inertial_predictor_does_not_tunnel(tmp_path):
         assert not res.record["contact"]["intersecting"]
     assert np.all(deformed(sim)[:, 2] > 0.0)
     assert res.record["contact"]["active_pairs"] > 0
+
+
+@pytest.mark.heavy
+def test_resume_from_a_checkpoint_repeats_the_contact_run(tmp_path):
+    """A resumed contact run starts where the straight one was: the bone's pose, the last
+    collision-free state and κ come back from the checkpoint, so frames 2-3 after a restore
+    from frame 1 land on the straight run's displacements (a restore that left the bone at
+    t = 0 would not; κ does not adapt in this run, so it is only carried)."""
+    cavity_cylinder(tmp_path / "cavity.msh", 1.0, 0.25, 0.5, 0.1, 0.05)
+    scene = write_scene(tmp_path, CAVITY.format(frames=4, push=0.08))
+    straight = Simulation(scene)
+    u_straight = [straight.problem.u_blocks.copy() for res in straight.frames() if res.ok]
+    first = Simulation(scene)
+    frames = first.frames()
+    for _ in range(2):
+        assert next(frames).ok
+    state = first.checkpoint()
+    assert state["contact.kappa"] != 0 and state["contact.t"] == pytest.approx(0.5)
+    resumed = Simulation(scene)
+    resumed.restore(state)
+    u_resumed = [resumed.problem.u_blocks.copy() for res in resumed.frames(2) if res.ok]
+    assert len(u_resumed) == 2
+    for a, b in zip(u_resumed, u_straight[2:]):
+        assert np.abs(a - b).max() < 1e-9

@@ -208,6 +208,24 @@ class Contact(Effect):
     def line_search_filters(self):
         return [self.ccd]
 
+    # -- resume ----------------------------------------------------------------------------------
+    def checkpoint(self):
+        # What the next frame's first solve reads: the bones' last pose (the carried jump starts
+        # there), the last collision-free state (the fallback start), κ and the last closest
+        # approach (κ adapts to how it changes).
+        state = {"t": self.t, "kappa": self.term.kappa, "d2_prev": self.term.d2_prev}
+        if self.u_solved is not None:
+            state["vertex/u_solved"] = self.u_solved.copy()
+        return state
+
+    def restore(self, state):
+        self.t = float(state["t"])
+        if self.bones:
+            self.term.set_bones(np.vstack([b.vertices(self.t) for b in self.bones]))
+        self.term.kappa, self.term.d2_prev = float(state["kappa"]), float(state["d2_prev"])
+        self.u_solved = (np.asarray(state["vertex/u_solved"]).reshape(-1, 3).copy()
+                         if "vertex/u_solved" in state else None)
+
     # -- reports ---------------------------------------------------------------------------------
     def output_fields(self):
         return [self.force]
