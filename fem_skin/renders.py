@@ -49,7 +49,9 @@ class FrameRenders:
         sc, self.comm, self.mesh = sim.scene, sim.comm, sim.mesh
         cfg = sc.output
         frames = sc.time["frames"]
-        self.frames = {f % frames for f in cfg["png_frames"]}
+        # Negative entries count from the end (-1: the last frame); frames past the run's end
+        # are not drawn (a shortened run, e.g. --set time.frames=8, must not wrap 9 to 1).
+        self.frames = {f % frames for f in cfg["png_frames"] if -frames <= f < frames}
         self.name, self.view = sc.name, tuple(cfg.get("png_view", (25.0, -60.0)))
         self.out, self.dir = folder.dir, folder.ckpt_dir / KEPT    # a fresh run's open() clears it
         self.field = cfg.get("png_field")

@@ -53,7 +53,7 @@ def test_homogeneous_stretch_colour_range_is_the_runs_J_min_max(scene_file, tmp_
     """Roller cube stretched to s = 1.3 in 3 frames: J = s t² in every cell, so the one colour bar
     of the run spans J of the first rendered frame to J of the last (read back from the XDMF)."""
     out = tmp_path / "out"
-    Simulation(_stretch(scene_file, {"png_field": "J", "png_frames": [0, -1]})).run(out, progress=False)
+    Simulation(_stretch(scene_file, {"png_field": "J", "png_frames": [0, -1, 7]})).run(out, progress=False)
     rng = _range(out / "scene_frame0002.png")
     assert rng["frames"] == [0, 2]
     with h5py.File(out / "frames" / "0000.h5") as a, h5py.File(out / "frames" / "0002.h5") as b:
@@ -66,6 +66,7 @@ def test_homogeneous_stretch_colour_range_is_the_runs_J_min_max(scene_file, tmp_
     assert J2.mean() == pytest.approx(1.3 * t * t, rel=1e-10)
     assert rng["range"] == pytest.approx([J0.min(), J2.max()], rel=1e-12)
     assert (out / "scene_frame0000.png").exists() and (out / "scene_frame0002.png").exists()
+    assert not (out / "scene_frame0001.png").exists()      # frame 7 is past the run: not wrapped
 
 
 def test_a_resumed_run_renders_on_the_same_range_as_a_straight_run(scene_file, tmp_path):
