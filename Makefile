@@ -29,7 +29,7 @@ figures: setup
 	$(MPIRUN) -n 2 $(PY) -m fem_skin study contraction --out $(FIGURES)/contraction
 	$(MPIRUN) -n 2 $(PY) -m fem_skin study fiber_fields --out $(FIGURES)/fibers
 	$(PY) -m fem_skin study anchors --out $(FIGURES)/anchors
-	$(PY) -m fem_skin bench --out $(FIGURES)/bench
+	$(PY) -m fem_skin bench --large --out $(FIGURES)/bench
 	$(PY) -m fem_skin demo --out $(FIGURES)/demo
 	$(PY) -m studies.figures $(FIGURES)
 

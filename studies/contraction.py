@@ -132,7 +132,7 @@ def plot(path: Path, results: dict):
         axes[1].plot(acts, [row["volume_ratio"] for row in r], "o-", ms=3, label=name)
         axes[2].plot(acts, [max(row["elastic_energy"], 1e-12) for row in r], "o-", ms=3, label=name)
     axes[0].set_ylabel("L / L0"); axes[1].set_ylabel("V / V0")
-    axes[2].set_ylabel("elastic energy above rest [J]"); axes[2].set_yscale("log")
+    axes[2].set_ylabel("elastic energy above rest [E·L³, scene units]"); axes[2].set_yscale("log")
     for ax in axes:
         ax.set_xlabel("activation a"); ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7); axes[1].legend(fontsize=7)

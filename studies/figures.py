@@ -10,6 +10,7 @@ never older than the numbers beside it without saying so.
 """
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -51,6 +52,20 @@ def _commit() -> str:
         return "unknown"
 
 
+def _relink(text: str, folder: Path) -> str:
+    """A summary's image links made to work from docs/summaries/: an image published to docs/
+    points there, any other names the run folder it stays in (the link would be broken)."""
+    published = {str(Path(src)): name for name, (src, _) in FIGURES.items()}
+
+    def link(m):
+        alt, target = m.group(1), m.group(2)
+        name = published.get(str(folder / target))
+        if name is not None:
+            return f"![{alt}](../{name})"
+        return f"*({alt}: `{folder / target}` in the `make figures` output, not published)*"
+    return re.sub(r"!\[([^\]]*)\]\(([^)\s]+)\)", link, text)
+
+
 def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
     stamp = f"{time.strftime('%Y-%m-%d')}, {machine()}, commit {_commit()}"
     lines = ["# Figures", "", "Copied from the outputs of `make figures` by "
@@ -65,7 +80,10 @@ def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
         if not src.exists():
             missing.append(source)
             continue
-        shutil.copyfile(src, docs / name)
+        if name.startswith("summaries/"):
+            (docs / name).write_text(_relink(src.read_text(), Path(source).parent))
+        else:
+            shutil.copyfile(src, docs / name)
         lines.append(f"| `docs/{name}` | `{source}` | `{command}` |")
     if missing:
         lines += ["", "Not produced by this run (left as they were): "

@@ -226,6 +226,21 @@ def test_figures_publish_copies_what_exists_and_stamps_it(tmp_path):
     assert "docs/models.png" in text and "cores" in text and "commit" in text
 
 
+def test_published_summaries_link_to_published_images_only(tmp_path):
+    """A summary copied to docs/summaries/ points at the docs/ copy of an image that was
+    published and names the run folder for one that was not (no broken links)."""
+    from studies import figures
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "demo").mkdir(parents=True)
+    (out / "demo" / "anchor_metrics.png").write_bytes(b"png")
+    (out / "demo" / "report.md").write_text("![metrics](anchor_metrics.png)\n![f9](side_by_side_frame009.png)\n")
+    figures.publish(out, docs)
+    text = (docs / "summaries" / "demo.md").read_text()
+    assert "![metrics](../skin_raywalk_vs_projection.png)" in text
+    assert (docs / "summaries" / "../skin_raywalk_vs_projection.png").exists()
+    assert "](side_by_side_frame009.png)" not in text and "demo/side_by_side_frame009.png" in text
+
+
 def test_anchor_study_runs_write_no_xdmf_when_the_study_asks_for_none(tmp_path):
     """The study's raccoon runs override output.xdmf = false: no index, no kinematic series, no
     renders; the frame statistics are still recorded."""
