@@ -113,8 +113,11 @@ KSP_OPTIONS = {
                  "ksp_rtol": 1e-10, "ksp_norm_type": "unpreconditioned"},
     # Block-Jacobi ILU(0) GMRES: the skin tangent is spring-dominated (diagonally strong) but can
     # be indefinite, which rules out CG and AMG (CG+GAMG fails at the raccoon's frame 0).
-    "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "ksp_rtol": 1e-10,
-                  "ksp_pc_side": "right"},
+    # ILU(1) per block: on the raccoon the linear solve per frame is 0.090 s against ILU(0)'s
+    # 0.113 at 19k triangles and 1.03 against 1.55 s at 80k (ILU(2) no better, ILU(3), RCM
+    # ordering, BiCGStab, GAMG, BoomerAMG and MUMPS LU all slower: 2026-12-18, quiet machine).
+    "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "sub_pc_type": "ilu",
+                  "sub_pc_factor_levels": 1, "ksp_rtol": 1e-10, "ksp_pc_side": "right"},
 }
 
 
