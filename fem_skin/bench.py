@@ -127,6 +127,14 @@ def tet_bench(sizes) -> list[dict]:
 
 # -- skin -------------------------------------------------------------------------------------------
 SPLIT = ("assembly", "linear_solve", "springs", "anchor_update", "hooks", "io")
+# The frame's "hooks" time includes the skin's anchor update: the plot stacks the rest of it.
+STACK = ("assembly", "linear_solve", "springs", "anchor_update", "other hooks", "io")
+
+
+def _stacked(split: dict, part: str) -> float:
+    if part == "other hooks":
+        return split.get("hooks", 0.0) - split.get("anchor_update", 0.0)
+    return split.get(part, 0.0)
 
 
 def skin_bench(triangles, frames=SKIN_FRAMES) -> list[dict]:
@@ -292,8 +300,8 @@ def _plot(out, tets, skins, ranks):
     ok = [r for r in skins if r.get("frame_s")]
     x = np.arange(len(skins))
     bottom = np.zeros(len(skins))
-    for k in SPLIT:
-        vals = np.array([r.get("split_s", {}).get(k, 0.0) for r in skins])
+    for k in STACK:
+        vals = np.array([_stacked(r.get("split_s", {}), k) for r in skins])
         b.bar(x, vals, bottom=bottom, label=k)
         bottom += vals
     for i, r in enumerate(skins):
