@@ -18,7 +18,7 @@ test-quick: setup
 	FEM_SKIN_QUICK=1 $(PY) -m pytest -q -ra -m "not heavy"
 
 bench: setup
-	$(PY) -m fem_skin bench --out out/bench
+	$(PY) -m fem_skin bench --large --out out/bench
 
 # Every figure the README quotes, from the command that makes it, into $(FIGURES); then copied
 # to docs/ with the date, machine and commit in docs/figures.md (studies/figures.py).
@@ -29,6 +29,8 @@ figures: setup
 	$(MPIRUN) -n 2 $(PY) -m fem_skin study contraction --out $(FIGURES)/contraction
 	$(MPIRUN) -n 2 $(PY) -m fem_skin study fiber_fields --out $(FIGURES)/fibers
 	$(PY) -m fem_skin study anchors --out $(FIGURES)/anchors
+	$(PY) -m fem_skin study contact --out $(FIGURES)/contact
+	$(PY) -m fem_skin study layering --out $(FIGURES)/layering
 	$(PY) -m fem_skin bench --large --out $(FIGURES)/bench
 	$(PY) -m fem_skin demo --out $(FIGURES)/demo
 	$(PY) -m studies.figures $(FIGURES)
