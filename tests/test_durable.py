@@ -100,8 +100,11 @@ def _stats(out):
 
 def _start_and_signal(scene, out, extra, after_frames, sig, ranks=None):
     """Start a run, wait until stats.json reports ``after_frames`` completed frames, send ``sig``."""
+    # A shell without job control starts background jobs with SIGINT ignored, and Python keeps
+    # an ignored SIGINT ignored: restore the default so the test sends what a terminal sends.
     proc = subprocess.Popen(_cmd(scene, out, *extra, ranks=ranks), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env(), cwd=Path(out).parent)
+                            text=True, env=_env(), cwd=Path(out).parent,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     stats = Path(out) / "stats.json"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and proc.poll() is None:
