@@ -41,10 +41,22 @@ if ! (cd / && "$VENV_PY" -c "import fem_skin, forms, meshes, studies; assert stu
     echo "[install] installing fem_skin (editable)"
     .venv/bin/pip install -q --no-deps --no-build-isolation -c constraints.txt -e .
 fi
-# IPC contact (fem_skin.contact): ipctk's cp311 manylinux wheel, kept beside Debian's numpy.
+# IPC contact (fem_skin.contact): ipctk's manylinux wheel (cp311 on Debian 12, cp313 on 13), kept
+# beside Debian's numpy. ipctk 1.6.1's cp313 wheel uses AVX-512 and dies of SIGILL in
+# CollisionMesh on CPUs without it, so a wheel that cannot build one is replaced by 1.6.0's.
 IPCTK_VERSION=1.6.1
-if ! "$VENV_PY" -c "import ipctk" 2>/dev/null; then
+IPCTK_FALLBACK=1.6.0
+ipctk_runs() {
+    "$VENV_PY" -c "import numpy as np, ipctk
+ipctk.CollisionMesh(np.eye(3), np.array([[0, 1], [1, 2], [2, 0]]), np.array([[0, 1, 2]]))" 2>/dev/null
+}
+if ! ipctk_runs; then
     echo "[install] installing ipctk $IPCTK_VERSION (contact)"
     .venv/bin/pip install -q -c constraints.txt "ipctk==$IPCTK_VERSION"
+fi
+if ! ipctk_runs; then
+    echo "[install] ipctk $IPCTK_VERSION does not run on this CPU; installing $IPCTK_FALLBACK"
+    .venv/bin/pip install -q -c constraints.txt "ipctk==$IPCTK_FALLBACK"
+    ipctk_runs || { echo "[install] ipctk $IPCTK_FALLBACK does not run either" >&2; exit 1; }
 fi
 .venv/bin/python -c "import dolfinx, fem_skin; print('[install] ok: dolfinx', dolfinx.__version__)"

@@ -59,9 +59,11 @@ def test_every_anchor_updater_is_importable_by_its_name(name):
 
 
 def test_a_box_scene_imports_no_skin_module_numba_or_contact():
-    code = ("import sys\nfrom fem_skin.simulation import Simulation\n"
+    # Modules dolfinx itself loads don't count: 0.9's dolfinx.utils imports numba when present.
+    code = ("import sys, dolfinx\nbase = set(sys.modules)\n"
+            "from fem_skin.simulation import Simulation\n"
             "sim = Simulation('scenes/stretch_box.toml')\n"
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('numba', 'ipctk')\n"
+            "bad = [m for m in set(sys.modules) - base if m.split('.')[0] in ('numba', 'ipctk')\n"
             "       or m.startswith(('fem_skin.sliding', 'fem_skin.raywalk', 'fem_skin.contact'))]\n"
             "print(sorted(sim.effects), bad)\nassert not bad, bad\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
