@@ -581,7 +581,11 @@ class Solver:
                            max_it=opts.max_iterations)
         snes.setFunction(lambda s, x, b: (p.set_state(x), p.assemble_residual(x, b)), p.b)
         snes.setJacobian(self._snes_jacobian, p.A)
-        snes.setObjective(self._snes_objective)
+        if opts.method == "newtonls":
+            # Not for the trust region: PETSc >= 3.21 then judges its steps by the energy,
+            # whose change near the solution is below roundoff, and ends in DIVERGED_TR_DELTA
+            # at 1e-10; older PETSc ignores the objective there and judges by ‖R‖ (as now).
+            snes.setObjective(self._snes_objective)
         snes.setMonitor(lambda s, it, fnorm: self._snes_residuals.append(float(fnorm)))
         snes.setFromOptions()
         return snes
