@@ -46,10 +46,10 @@ fi
 # CollisionMesh on CPUs without it, so a wheel that cannot build one is replaced by 1.6.0's.
 IPCTK_VERSION=1.6.1
 IPCTK_FALLBACK=1.6.0
-ipctk_runs() {
+ipctk_runs() {   # the redirection on the body also silences bash's "Illegal instruction" notice
     "$VENV_PY" -c "import numpy as np, ipctk
-ipctk.CollisionMesh(np.eye(3), np.array([[0, 1], [1, 2], [2, 0]]), np.array([[0, 1, 2]]))" 2>/dev/null
-}
+ipctk.CollisionMesh(np.eye(3), np.array([[0, 1], [1, 2], [2, 0]]), np.array([[0, 1, 2]]))"
+} 2>/dev/null
 if ! ipctk_runs; then
     echo "[install] installing ipctk $IPCTK_VERSION (contact)"
     .venv/bin/pip install -q -c constraints.txt "ipctk==$IPCTK_VERSION"
