@@ -335,20 +335,20 @@ def test_two_ranks_sigterm_and_resume_on_two_or_one_rank(box, tmp_path):
 
 def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
     """The run keeps one Solver across frames; a resumed run starts with a new one. Both must
-    take the next frame to the same bits: ``Solver.new_frame`` drops GAMG's aggregation of the
-    earlier tangents (kept, u differs by 1e-12 here)."""
+    take the next frame to the same result: ``Solver.new_frame`` drops GAMG's aggregation of the
+    earlier tangents (kept, u differs by 1e-10 here)."""
     from fem_skin.bench import _fem_skin_box
     from fem_skin.mesh import SimMesh, grid_box
     from fem_skin.solver import Solver, SolverOptions
     mesh = SimMesh(grid_box((10, 5, 5), (2.0, 1.0, 1.0)))
     p, end = _fem_skin_box(mesh)
-    kept = Solver(p, SolverOptions())
+    kept = Solver(p, SolverOptions(rtol=1e-3))
     assert kept.linear_solver == "cg-gamg"
     end.value = 1 / 3
     kept.solve(1)
     u1 = p.u.x.array.copy()
     results = []
-    for solver in (kept, Solver(p, SolverOptions())):
+    for solver in (kept, Solver(p, SolverOptions(rtol=1e-3))):
         p.u.x.array[:] = u1
         p.u.x.scatter_forward()
         solver._force_scale = kept._force_scale       # what the checkpoint carries
@@ -356,4 +356,7 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
         end.value = 2 / 3
         solver.solve(2)
         results.append(p.u.x.array.copy())
-    assert np.array_equal(results[0], results[1])
+    # Debian 12: the same bits; Debian 13's PETSc 3.22 at times ends one rounding step away
+    # (5.6e-17). A solver that kept GAMG's aggregation drifts 1e-10 here: a loose rtol stops
+    # Newton where the linear solves' differences are not yet squared away.
+    assert np.abs(results[0] - results[1]).max() <= 1e-13 * np.abs(results[1]).max()
