@@ -193,8 +193,8 @@ def choose_linear_solver(problem: Problem, requested: str) -> tuple[str, str]:
     dofs = 3 * problem.mesh.V.dofmap.index_map.size_global
     if problem.mesh.dim == 2:
         return "gmres-ilu", ("membrane (skin) tangent: spring-dominated, possibly indefinite; "
-                             "ILU-preconditioned GMRES (measured on the raccoon: 0.23 s vs MUMPS "
-                             "LU 0.87 s linear per frame, CG+GAMG fails)")
+                             "ILU(1)-preconditioned GMRES (raccoon linear solve per frame: 0.09 s at "
+                             "19k triangles; at 80k 1.0 s vs MUMPS LU 5.6 s; CG+GAMG fails)")
     return "cg-gamg", (f"tets ({dofs} dofs): CG + smoothed-aggregation AMG with rigid-body "
                        "modes, 4-5x cheaper than a direct factorisation already at 5.7k dofs "
                        "(0.055 s vs 0.25 s) and linear in size; switches to MUMPS LDLᵀ if an "
