@@ -11,7 +11,6 @@ Every command runs under ``mpirun -n N`` (the mesh is distributed; studies sprea
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import signal

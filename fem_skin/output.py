@@ -46,7 +46,9 @@ def boundary_triangles(cells: np.ndarray) -> np.ndarray:
 
 
 def boundary_faces(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(surface triangles, the cell each belongs to) of a tet mesh; triangles map to themselves."""
+    """(surface triangles, the cell each belongs to) of a tet mesh: faces used by exactly one tet
+    (outer boundary and cavity walls), outward oriented for positively oriented tets; triangle
+    cells map to themselves."""
     if cells.shape[1] == 3:
         return cells, np.arange(len(cells))
     faces = np.concatenate([cells[:, [1, 2, 3]], cells[:, [0, 3, 2]],

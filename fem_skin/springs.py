@@ -111,15 +111,6 @@ class ProjectionSprings:
         """(stencils, rows, kernel args) of the owned springs of each kind."""
         return [(s, r, a) for (s, r), a in zip(self._owned, self._args)]
 
-    # -- skin points -----------------------------------------------------------------------------
-    def vertex_points(self, u: np.ndarray) -> np.ndarray:
-        b = self.vertex_blocks
-        return self.mesh.X[b] + u[b]
-
-    def face_points(self, u: np.ndarray) -> np.ndarray:
-        d = self.face_dofs
-        return (self.mesh.X[d] + u[d]).mean(axis=1)
-
     def offsets(self, u: np.ndarray):
         """δ = x − p for all local vertex anchors and face anchors (None if there are none)."""
         u = np.ascontiguousarray(u, np.float64)
@@ -131,23 +122,10 @@ class ProjectionSprings:
         return out[0], (out[1] if len(out) > 1 else None)
 
     # -- energy, gradient, Hessian ---------------------------------------------------------------
-    @staticmethod
-    def _anchor_energies(state: SpringState, delta: np.ndarray) -> np.ndarray:
-        """½ k_n (n·δ)² + ½ k_t |δ_t|² per anchor."""
-        dn = np.einsum("ij,ij->i", state.normal, delta)
-        dt2 = np.einsum("ij,ij->i", delta, delta) - dn * dn
-        return 0.5 * (state.k_normal * dn * dn + state.k_tangent * dt2)
-
     def energy(self, u: np.ndarray) -> float:
         """Owned anchors only: each spring is counted on exactly one rank."""
         u = np.ascontiguousarray(u, np.float64)
         return float(sum(kern.energy(self.X, u, s, r, *a) for s, r, a in self._states()))
-
-    def energy_parts(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Per-anchor energies (vertex, face), all local anchors."""
-        dv, df = self.offsets(u)
-        ef = None if df is None else self._anchor_energies(self.face_state, df)
-        return self._anchor_energies(self.vertex_state, dv), ef
 
     def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
         """K δ on each anchored vertex; K δ / 3 on each vertex of an anchored face (∂x_a/∂x_i =

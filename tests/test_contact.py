@@ -17,7 +17,8 @@ import scipy.sparse as sp
 ipctk = pytest.importorskip("ipctk")
 
 from fem_skin.compat import fpetsc  # noqa: E402
-from fem_skin.contact.barrier import ContactTerm, boundary_faces  # noqa: E402
+from fem_skin.contact.barrier import ContactTerm  # noqa: E402
+from fem_skin.output import boundary_triangles  # noqa: E402
 from fem_skin.contact.bones import winding_number  # noqa: E402
 from fem_skin.mesh import SimMesh, grid_box  # noqa: E402
 from fem_skin.problem import Material, Problem  # noqa: E402
@@ -51,7 +52,7 @@ def deformed(sim):
 
 
 def outer_faces(sim):
-    return boundary_faces(sim.mesh.cell_dofs[: sim.mesh.num_cells])
+    return boundary_triangles(sim.mesh.cell_dofs[: sim.mesh.num_cells])
 
 
 # -- the term itself --------------------------------------------------------------------------------
@@ -61,7 +62,7 @@ def small_problem():
     p = Problem(mesh)
     p.add_elasticity([Material("snh", 1.0e3, 0.3)])
     p.compile()
-    F = boundary_faces(mesh.cell_dofs)
+    F = boundary_triangles(mesh.cell_dofs)
     used = np.unique(F)
     index = np.full(mesh.num_dofs, -1)
     index[used] = np.arange(len(used))

@@ -6,7 +6,6 @@ Newton step raises the energy), the non-descent handling (a double well started 
 curvature is negative), the rejection of non-finite energies (a log barrier crossed by the
 linearised step of a boundary increment), and the filters (a step cap).
 """
-import math
 
 import numpy as np
 import pytest

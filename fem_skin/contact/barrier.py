@@ -39,17 +39,6 @@ PROJECTIONS = {"clamp": ipctk.PSDProjectionMethod.CLAMP, "abs": ipctk.PSDProject
                "none": ipctk.PSDProjectionMethod.NONE, "adaptive": None}
 
 
-def boundary_faces(cells: np.ndarray, return_cells: bool = False):
-    """Faces used by exactly one tet (outer boundary and cavity walls), outward oriented; with
-    ``return_cells`` also the tet each face bounds."""
-    F = np.vstack([cells[:, [1, 2, 3]], cells[:, [0, 3, 2]], cells[:, [0, 1, 3]], cells[:, [0, 2, 1]]])
-    _, inv, cnt = np.unique(np.sort(F, 1), axis=0, return_inverse=True, return_counts=True)
-    once = cnt[inv.ravel()] == 1
-    if return_cells:
-        return F[once], np.flatnonzero(once) % len(cells)
-    return F[once]
-
-
 class ContactTerm:
     """The barrier (+ friction) energy with its gradient and PSD Hessian; see the module text.
 

@@ -85,7 +85,8 @@ class Contact(Effect):
             raise SceneError(f"{file}: [effects.contact]: contact runs on one rank for now "
                              f"(this run has {mesh.comm.size}); run it without mpirun")
         import ipctk
-        from fem_skin.contact.barrier import ContactTerm, boundary_faces
+        from fem_skin.contact.barrier import ContactTerm
+        from fem_skin.output import boundary_faces
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
         self.problem, self.mesh, self.file = p, mesh, file
@@ -97,8 +98,7 @@ class Contact(Effect):
         self.bones = [bone_from_config(b, f"{file}: effects.contact.bones[{i}]", ctx.scene)
                       for i, b in enumerate(cfg.get("bones", []))]
         cells = mesh.cell_dofs[: mesh.num_cells]
-        faces_dofs, face_cells = boundary_faces(cells, return_cells=True) if mesh.dim == 3 else \
-            (cells, np.arange(len(cells)))
+        faces_dofs, face_cells = boundary_faces(cells)      # membranes: the sheet itself
         used = np.unique(faces_dofs) if cfg.get("surface", "boundary") == "boundary" \
             else np.arange(mesh.num_dofs)
         index = np.full(mesh.num_dofs, -1, np.int64)
