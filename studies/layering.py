@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from studies.contact import penetration
+
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
 MUSCLE = SCENES / "bicep_bone.toml"
 
@@ -89,7 +91,7 @@ def layered(out_dir, muscle_scene, overrides: dict | None = None, progress: bool
     def after_muscle(res):
         if res.ok:
             x = muscle.mesh.X + muscle.problem.u_blocks
-            depth.append(_penetration(x, contact.bones, contact.t))
+            depth.append(penetration(x, contact.bones, contact.t))
             surfaces.append(gather_input_order(muscle.mesh, x)[exporter.vertex_ids])
 
     muscle.run(out / "muscle", progress=progress, on_frame=after_muscle)
@@ -122,12 +124,6 @@ def layered(out_dir, muscle_scene, overrides: dict | None = None, progress: bool
             faces=faces, surface=surfaces[-1], bones=[b.vertices(contact.t) for b in contact.bones],
             bone_faces=[b.faces for b in contact.bones], h=h)
     return summary
-
-
-def _penetration(x, bones, t) -> float:
-    """Deepest point of x inside any bone at time t (0 when none is inside)."""
-    from studies.contact import penetration
-    return penetration(x, bones, t)
 
 
 def _offsets(x_skin, surface, faces, h) -> dict:
