@@ -25,7 +25,7 @@ _SET_PART = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*(\[\d+\])?")
 def _parse_set(items):
     """--set solver.linear_solver=cg-gamg → nested dict (values parsed as TOML);
     ``materials[0].model=...`` addresses one element of an array of tables."""
-    from fem_skin.scene import SceneError
+    from fem_skin.run.scene import SceneError
     out = {}
     for item in items or []:
         if "=" not in item:
@@ -52,7 +52,7 @@ def _parse_set(items):
 def _check_out_dir(out) -> None:
     """--out must be a folder we can write, known before any work: created here (with its
     parents), and a probe file written and removed."""
-    from fem_skin.scene import SceneError
+    from fem_skin.run.scene import SceneError
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise SceneError(f"--out {out}: is a file, not a folder")
@@ -71,8 +71,8 @@ def _check_out_dir(out) -> None:
 
 
 def cmd_run(args):
-    from fem_skin.scene import SceneError, load_scene
-    from fem_skin.simulation import Simulation
+    from fem_skin.run.scene import SceneError, load_scene
+    from fem_skin.run.simulation import Simulation
     overrides = _parse_set(args.set)
     if args.anchor_update:
         overrides.setdefault("effects", {}).setdefault("skin", {})["anchor_update"] = args.anchor_update
@@ -89,13 +89,13 @@ def cmd_run(args):
 
 
 def _terminate(signum, frame):
-    from fem_skin.simulation import Interrupted
+    from fem_skin.run.simulation import Interrupted
     raise Interrupted(signal.Signals(signum).name)
 
 
 def cmd_demo(args):
     from mpi4py import MPI
-    from fem_skin import report
+    from studies import demo as report
     path = report.run_demo(args.out)
     if MPI.COMM_WORLD.rank == 0:
         print(f"demo outputs in {args.out}/ (ray-walk and projection runs, XDMF for ParaView);"
@@ -111,7 +111,7 @@ def cmd_study(args):
 
 
 def cmd_bench(args):
-    from fem_skin import bench
+    from studies.bench import bench
     bench.run(args.out, large=args.large, skin=not args.no_skin)
 
 
@@ -164,9 +164,9 @@ def main(argv=None):
     m = sub.add_parser("models", help="list the constitutive models and their sources")
     m.set_defaults(func=cmd_models)
     args = ap.parse_args(argv)
-    from fem_skin.scene import SceneError
-    from fem_skin.solver import SolverError
-    from fem_skin.simulation import Interrupted
+    from fem_skin.run.scene import SceneError
+    from fem_skin.solver.newton import SolverError
+    from fem_skin.run.simulation import Interrupted
     # SIGTERM (kill, a batch system's time limit) ends a run like SIGINT: frames kept, failure
     # recorded in stats.json, one line on stderr.
     previous = signal.signal(signal.SIGTERM, _terminate)

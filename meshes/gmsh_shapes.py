@@ -114,12 +114,12 @@ def load(path) -> MeshArrays:
     """Read a ``.msh`` written by :func:`generate` into :class:`MeshArrays`.
 
     Points are compacted to those used by the elements, and any negatively oriented tet is
-    flipped by ``fem_skin.mesh.orient`` (the one orientation rule of every reader, which warns)
+    flipped by ``fem_skin.fem.mesh.orient`` (the one orientation rule of every reader, which warns)
     so that every determinant is positive.
     """
     import meshio
 
-    from fem_skin.mesh import oriented
+    from fem_skin.fem.mesh import oriented
 
     # meshio 5.0's msh reader prints a blank line per file; keep callers' output clean.
     with contextlib.redirect_stdout(io.StringIO()):

@@ -13,7 +13,7 @@ import ast
 import sys
 from pathlib import Path
 
-PACKAGES = ("fem_skin", "forms", "meshes", "studies")
+PACKAGES = ("fem_skin", "forms", "meshes", "oracles", "studies")
 
 
 def modules(root: Path) -> dict[str, Path]:

@@ -37,7 +37,7 @@ fi
 echo "numpy==$("$PY" -c 'import numpy; print(numpy.__version__)')" > constraints.txt
 VENV_PY="$PWD/.venv/bin/python"
 # Check from another folder: the checkout itself is on sys.path when run from here.
-if ! (cd / && "$VENV_PY" -c "import fem_skin, forms, meshes, studies; assert studies.__file__" 2>/dev/null); then
+if ! (cd / && "$VENV_PY" -c "import fem_skin, forms, meshes, oracles, studies; assert oracles.__file__" 2>/dev/null); then
     echo "[install] installing fem_skin (editable)"
     .venv/bin/pip install -q --no-deps --no-build-isolation -c constraints.txt -e .
 fi

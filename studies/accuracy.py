@@ -61,7 +61,7 @@ BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2)
 
 
 def options(spec):
-    from fem_skin.solver import SolverOptions
+    from fem_skin.solver.newton import SolverOptions
     kw = {"rtol": spec.get("rtol", 1e-9), "max_iterations": 100,
           "projected_newton": spec.get("newton", "adaptive"),
           "linear_solver": spec.get("linear_solver", "auto")}
@@ -84,7 +84,7 @@ def _accumulate(total, rec):
 # -- Cook's membrane -------------------------------------------------------------------------------
 
 def solve_cook(spec):
-    from fem_skin.solver import Solver
+    from fem_skin.solver.newton import Solver
     kind, n = spec["kind"], spec["n"]
     nu = spec.get("nu", 1 / 3)
     data = cook.cook_mesh(kind, n)
@@ -119,8 +119,8 @@ def solve_cook(spec):
 # -- cantilever under its own weight ------------------------------------------------------------
 
 def solve_cantilever(spec):
-    from fem_skin.mesh import grid_box
-    from fem_skin.solver import Solver
+    from fem_skin.fem.mesh import grid_box
+    from fem_skin.solver.newton import Solver
     k, model = spec["k"], spec.get("model", "snh")
     L, h = 1.0, 1.0 / SLENDERNESS
     data = grid_box((SLENDERNESS * k, k, k), (L, h, h))
@@ -171,9 +171,9 @@ def _bicep_overrides(spec):
 
 
 def solve_bicep(spec):
-    from fem_skin.output import gather_input_order
-    from fem_skin.scene import load_scene
-    from fem_skin.simulation import Simulation
+    from fem_skin.io.output import gather_input_order
+    from fem_skin.run.scene import load_scene
+    from fem_skin.run.simulation import Simulation
     sim = Simulation(load_scene(SCENES / "bicep.toml", _bicep_overrides(spec)), MPI.COMM_SELF)
     mesh = sim.mesh
     L0 = np.ptp(gather_input_order(mesh, mesh.X)[:, 0])
@@ -229,9 +229,9 @@ def pendulum_quarter_period(points, cells):
 
 
 def solve_swing(spec, scene_dir: Path):
-    from fem_skin.output import gather_input_order
-    from fem_skin.scene import load_scene
-    from fem_skin.simulation import Simulation
+    from fem_skin.io.output import gather_input_order
+    from fem_skin.run.scene import load_scene
+    from fem_skin.run.simulation import Simulation
     path = scene_dir / f"swing_{spec['substeps']}.toml"
     path.write_text(SWING_SCENE.format(frames=25, substeps=spec["substeps"], **SWING))
     sim = Simulation(load_scene(path), MPI.COMM_SELF)
@@ -308,7 +308,7 @@ def make_cases(full: bool = False) -> dict:
 
 
 def meshes_of(cases):
-    from fem_skin.scene import load_scene
+    from fem_skin.run.scene import load_scene
     out = []
     for spec in cases.values():
         if spec["problem"] == "bicep":

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.closest_point import ClosestPointIndex
-from fem_skin.raywalk import STOP_NAMES
+from fem_skin.trimesh.closest_point import ClosestPointIndex
+from fem_skin.trimesh.raywalk import STOP_NAMES
 from fem_skin.sliding.updaters import make_updater
-from fem_skin.surface import anchor_points, face_neighbors, mean_edge_length, unit_face_normals
+from fem_skin.trimesh.surface import anchor_points, face_neighbors, mean_edge_length, unit_face_normals
 from meshes import procedural as P
 from studies.common import machine, run_cases, write_csv
 
@@ -184,9 +184,9 @@ def measure_scene(name, spec) -> dict:
 # -- full runs ----------------------------------------------------------------------------------------------
 
 def run_simulation(name, spec) -> dict:
-    from fem_skin.scene import SceneError, load_scene
-    from fem_skin.simulation import Simulation
-    from fem_skin.solver import SolverError
+    from fem_skin.run.scene import SceneError, load_scene
+    from fem_skin.run.simulation import Simulation
+    from fem_skin.solver.newton import SolverError
     over = {"effects": {"skin": {"anchor_update": spec["method"]}}, "output": {"xdmf": False, "png_frames": []}}
     if spec["frames"] is not None:
         over["time"] = {"frames": spec["frames"]}

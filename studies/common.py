@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.output import boundary_triangles
-from fem_skin.renders import cell_gradients  # noqa: F401 (the studies' name for it)
+from fem_skin.io.output import boundary_triangles
+from fem_skin.run.renders import cell_gradients  # noqa: F401 (the studies' name for it)
 
 
 def prepare_meshes(meshes, comm: MPI.Comm):
@@ -102,8 +102,8 @@ def _fmt(v):
 def elastic_problem(data, model: str, E: float, nu: float, extra=None, comm=MPI.COMM_SELF,
                     quadrature_degree: int = 2):
     """A Problem with one material over the whole mesh `data` (MeshData), not yet compiled."""
-    from fem_skin.mesh import SimMesh
-    from fem_skin.problem import Material, Problem
+    from fem_skin.fem.mesh import SimMesh
+    from fem_skin.fem.problem import Material, Problem
     p = Problem(SimMesh(data, comm), quadrature_degree=quadrature_degree)
     p.add_elasticity([Material(model, E, nu, extra=dict(extra or {}))])
     return p
@@ -112,7 +112,7 @@ def elastic_problem(data, model: str, E: float, nu: float, extra=None, comm=MPI.
 def internal_force(p) -> np.ndarray:
     """∂Π/∂u per owned block with the Dirichlet rows kept: where the body is held, the reaction."""
     from petsc4py import PETSc
-    from fem_skin.compat import fpetsc
+    from fem_skin.fem.compat import fpetsc
     b = fpetsc.create_vector(p.R_c)
     fpetsc.assemble_vector(b, p.R_c)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
@@ -124,7 +124,7 @@ def internal_force(p) -> np.ndarray:
 def solve_record(solver, step) -> dict:
     """One solve as a flat record: converged, reason, iterations and the wall-time split."""
     from petsc4py import PETSc
-    from fem_skin.solver import SolverError
+    from fem_skin.solver.newton import SolverError
     t0 = time.perf_counter()
     failed = {"converged": False, "assembly_s": 0.0, "linear_s": 0.0}
     try:

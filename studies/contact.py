@@ -22,7 +22,7 @@ SCENE = Path(__file__).resolve().parent.parent / "scenes" / "bicep_bone.toml"
 
 def penetration(x: np.ndarray, bones, t: float) -> float:
     """Deepest muscle vertex inside any bone (0 when none is inside)."""
-    from fem_skin.closest_point import closest_point
+    from fem_skin.trimesh.closest_point import closest_point
     from fem_skin.contact.bones import winding_number
     depth = 0.0
     for b in bones:
@@ -34,7 +34,7 @@ def penetration(x: np.ndarray, bones, t: float) -> float:
 
 
 def run_case(scene, contact: bool, bones):
-    from fem_skin.simulation import Simulation
+    from fem_skin.run.simulation import Simulation
     raw = dict(scene.raw)
     raw["effects"] = {k: v for k, v in scene.effects.items() if contact or k != "contact"}
     sim = Simulation(dataclasses.replace(scene, raw=raw), comm=MPI.COMM_SELF)
@@ -61,7 +61,7 @@ def run(out_dir, comm=MPI.COMM_WORLD):
         return
     out.mkdir(parents=True, exist_ok=True)
     from fem_skin.contact.bones import bone_from_config
-    from fem_skin.scene import load_scene
+    from fem_skin.run.scene import load_scene
     scene = load_scene(SCENE)
     bones = [bone_from_config(b, f"{SCENE}: effects.contact.bones[{i}]", scene)
              for i, b in enumerate(scene.effects["contact"]["bones"])]
@@ -110,7 +110,7 @@ def _render(path, cases, bones):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from fem_skin.output import boundary_triangles
+    from fem_skin.io.output import boundary_triangles
     fig = plt.figure(figsize=(12, 5))
     for i, key in enumerate(("off", "on")):
         case = cases[key]
@@ -118,7 +118,7 @@ def _render(path, cases, bones):
         t = float(sim.ctx.time.value)
         ax = fig.add_subplot(1, 2, i + 1, projection="3d")
         tris = boundary_triangles(sim.mesh.data.cells)
-        from fem_skin.output import gather_input_order
+        from fem_skin.io.output import gather_input_order
         pts = gather_input_order(sim.mesh, case["x"])
         ax.plot_trisurf(pts[:, 0], pts[:, 1], pts[:, 2], triangles=tris, color="indianred", alpha=0.8,
                         linewidth=0.1)

@@ -49,9 +49,9 @@ CASES = {
 
 
 def solve_case(name: str, spec: dict, out: Path) -> dict:
-    from fem_skin.output import gather_input_order
-    from fem_skin.scene import load_scene
-    from fem_skin.simulation import Simulation
+    from fem_skin.io.output import gather_input_order
+    from fem_skin.run.scene import load_scene
+    from fem_skin.run.simulation import Simulation
 
     sim = Simulation(load_scene(SCENES / spec["scene"], spec.get("overrides")), MPI.COMM_SELF)
     mesh, p = sim.mesh, sim.problem
@@ -94,7 +94,7 @@ def _activated_rest_energy(sim):
     zero, and it scales with J_a), so energy above it measures incompatibility only."""
     import ufl
     from dolfinx import fem
-    from fem_skin import compat
+    from fem_skin.fem import compat
     from fem_skin.effects.elasticity import compose_rest_maps
     from forms import Kinematics, models
 

@@ -15,10 +15,10 @@ from dolfinx import fem, mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.compat import fpetsc
-from fem_skin.mesh import MeshData, grid_box, grid_sheet
-from fem_skin.output import boundary_triangles
+from fem_skin.fem import compat
+from fem_skin.fem.compat import fpetsc
+from fem_skin.fem.mesh import MeshData, grid_box, grid_sheet
+from fem_skin.io.output import boundary_triangles
 
 TIP = (48.0, 52.0)
 EDGE = 16.0           # length of the loaded edge

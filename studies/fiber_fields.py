@@ -30,9 +30,9 @@ CASES = {
 
 
 def solve_case(name: str, spec: dict, out: Path) -> dict:
-    from fem_skin import fibers
-    from fem_skin.mesh import SimMesh
-    from fem_skin.meshing import generate
+    from fem_skin.muscle import fibers
+    from fem_skin.fem.mesh import SimMesh
+    from fem_skin.io.meshing import generate
 
     data = generate(spec["generator"], spec["params"], f"study fiber_fields case {name}", comm=MPI.COMM_SELF)
     mesh = SimMesh(data, MPI.COMM_SELF)

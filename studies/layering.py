@@ -72,9 +72,9 @@ def layered(out_dir, muscle_scene, overrides: dict | None = None, progress: bool
     """Run the muscle scene (with bones) and a skin on its exported surface into ``out_dir``;
     the per-frame checks and the summary (also written as layering.json)."""
     from fem_skin.effects.contact import _mean_edge
-    from fem_skin.output import gather_input_order
-    from fem_skin.scene import load_scene
-    from fem_skin.simulation import Simulation
+    from fem_skin.io.output import gather_input_order
+    from fem_skin.run.scene import load_scene
+    from fem_skin.run.simulation import Simulation
 
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -129,7 +129,7 @@ def layered(out_dir, muscle_scene, overrides: dict | None = None, progress: bool
 def _offsets(x_skin, surface, faces, h) -> dict:
     """Skin vertex distances to the muscle surface (max, mean), and how far each skin vertex has
     slid from the surface vertex it started on, in mean edge lengths."""
-    from fem_skin.closest_point import closest_point
+    from fem_skin.trimesh.closest_point import closest_point
     d = closest_point(surface, faces, x_skin).distance
     slide = np.linalg.norm(x_skin - surface, axis=1)
     return {"offset_max_edges": float(d.max() / h), "offset_mean_edges": float(d.mean() / h),
@@ -147,7 +147,7 @@ def _render(path, x_skin, faces, surface, bones, bone_faces, h):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from fem_skin.closest_point import closest_point
+    from fem_skin.trimesh.closest_point import closest_point
     d = closest_point(surface, faces, x_skin).distance / h
     fig = plt.figure(figsize=(10, 5))
     ax = fig.add_subplot(projection="3d")

@@ -6,7 +6,7 @@ with stiff_youngs_modulus = 5, stretch_threshold = 1.2):
 
 * uniaxial stretch and compression, λ from 1 up to 3 and down to 0.1 in steps (continuation),
   rollers on three faces, the rest traction-free: lateral stretch t, J and P₁₁ (the reaction on
-  the pulled face) against each model's closed form (studies/closed_forms.py); compression to
+  the pulled face) against each model's closed form (oracles/closed_forms.py); compression to
   10 % is the last step down;
 * simple shear F = I + γ e₁e₂ᵀ to γ = 1 on the whole boundary: P₁₂ against dΨ/dγ;
 * large rotation, no strain: a bar whose end faces turn rigidly by θ up to 180° (tets about the
@@ -30,7 +30,7 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from forms import models as model_registry
-from studies import closed_forms as cf
+from oracles import closed_forms as cf
 from studies.common import (elastic_problem, internal_force, machine, run_cases, solve_record,
                             write_csv, write_json)
 
@@ -52,7 +52,7 @@ def extra_of(model):
 
 
 def options(**kw):
-    from fem_skin.solver import SolverOptions
+    from fem_skin.solver.newton import SolverOptions
     # Direct LU on these tiny problems: the comparison is of the models, not of the linear
     # solvers (measured: "auto"'s LDLᵀ failed the set-up on 946 of 1,000 inverted co-rotated
     # tets, DIVERGED_PCSETUP_FAILED, where LU recovers them).
@@ -67,14 +67,14 @@ def dim_of(kind):
 # -- uniaxial --------------------------------------------------------------------------------------
 
 def _uniaxial_mesh(kind):
-    from fem_skin.mesh import grid_box, grid_sheet
+    from fem_skin.fem.mesh import grid_box, grid_sheet
     return grid_box((2, 1, 1)) if kind == "tet" else grid_sheet((2, 2))
 
 
 def uniaxial_path(model, kind, nu, stretches, E=E):
     """Continuation along `stretches` (from 1) with rollers on x = 0, y = 0 (z = 0; a sheet's z
     everywhere) and u_x = λ − 1 on x = 1: one row per step, stopping at the first failure."""
-    from fem_skin.solver import Solver
+    from fem_skin.solver.newton import Solver
     p = elastic_problem(_uniaxial_mesh(kind), model, E, nu, extra_of(model))
     X = p.mesh.X
     pull = fem.Constant(p.mesh.msh, 0.0)
@@ -131,7 +131,7 @@ def solve_volume(name, spec):
 def homogeneous_boundary_problem(model, kind, data):
     """Problem whose whole boundary follows a prescribed displacement field g (returned);
     a sheet's z is held everywhere (its interior has no out-of-plane stiffness at rest)."""
-    from fem_skin.output import boundary_triangles
+    from fem_skin.io.output import boundary_triangles
     p = elastic_problem(data, model, E, NU, extra_of(model))
     X = p.mesh.X
     cells = p.mesh.data.cells
@@ -151,8 +151,8 @@ def homogeneous_boundary_problem(model, kind, data):
 
 
 def solve_shear(name, spec):
-    from fem_skin.mesh import grid_box, grid_sheet
-    from fem_skin.solver import Solver
+    from fem_skin.fem.mesh import grid_box, grid_sheet
+    from fem_skin.solver.newton import Solver
     model, kind = spec["model"], spec["kind"]
     data = grid_box((2, 2, 2)) if kind == "tet" else grid_sheet((2, 2))
     p, g, X = homogeneous_boundary_problem(model, kind, data)
@@ -191,8 +191,8 @@ def _rotation(theta, axis):
 def solve_rotation(name, spec):
     """Bar [0, 3] × [0, 1] (× [0, 1]) whose end faces turn rigidly by θ: tets about the bar axis,
     membranes about z. The interior must follow as a rigid body."""
-    from fem_skin.mesh import grid_box, grid_sheet
-    from fem_skin.solver import Solver
+    from fem_skin.fem.mesh import grid_box, grid_sheet
+    from fem_skin.solver.newton import Solver
     model, kind = spec["model"], spec["kind"]
     if kind == "tet":
         data, axis, centre = grid_box((6, 3, 3), (3.0, 1.0, 1.0)), "x", np.array([0, 0.5, 0.5])
@@ -276,8 +276,8 @@ def classify(J, energy_above_rest):
 
 
 def solve_inversion(name, spec):
-    from fem_skin.mesh import MeshData
-    from fem_skin.solver import Solver
+    from fem_skin.fem.mesh import MeshData
+    from fem_skin.solver.newton import Solver
     model, kind, count = spec["model"], spec["kind"], spec.get("count", INVERSIONS)
     d = dim_of(kind)
     if kind == "tet":

@@ -1,18 +1,18 @@
 """Shared set-ups for the constitutive-model tests: homogeneous deformations on real dolfinx
 assemblies, measured against the independent numpy statement of every model in principal
-stretches (studies/closed_forms.py, written from the reference formulas, not from forms/)."""
+stretches (oracles/closed_forms.py, written from the reference formulas, not from forms/)."""
 from __future__ import annotations
 
 import numpy as np
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.compat import fpetsc
-from fem_skin.mesh import SimMesh, grid_box, grid_sheet
-from fem_skin.problem import Material, Problem
-from fem_skin.solver import Solver, SolverOptions
-from studies import closed_forms
-from studies.closed_forms import lame  # noqa: F401  (re-exported for the tests)
+from fem_skin.fem import compat
+from fem_skin.fem.compat import fpetsc
+from fem_skin.fem.mesh import SimMesh, grid_box, grid_sheet
+from fem_skin.fem.problem import Material, Problem
+from fem_skin.solver.newton import Solver, SolverOptions
+from oracles import closed_forms
+from oracles.closed_forms import lame  # noqa: F401  (re-exported for the tests)
 from forms import models
 
 # Every registered model gets every patch and derivative test; a model without a closed form
@@ -23,7 +23,7 @@ BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2, transition="C1"
 
 
 def psi_sigma(model, sig, E, nu, extra=None):
-    """Ψ(σ) from the reference (studies/closed_forms.py), with this suite's biphasic keys."""
+    """Ψ(σ) from the reference (oracles/closed_forms.py), with this suite's biphasic keys."""
     return closed_forms.psi_sigma(model, sig, E, nu, extra or BIPHASIC)
 
 

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.simulation import Simulation
+from fem_skin.run.simulation import Simulation
 
 
 def main(scene, out):

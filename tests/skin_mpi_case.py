@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.output import gather_input_order
-from fem_skin.scene import load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.io.output import gather_input_order
+from fem_skin.run.scene import load_scene
+from fem_skin.run.simulation import Simulation
 
 SCENE = """
 name = "skin_mpi"

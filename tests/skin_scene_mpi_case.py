@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.output import gather_input_order
-from fem_skin.scene import load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.io.output import gather_input_order
+from fem_skin.run.scene import load_scene
+from fem_skin.run.simulation import Simulation
 
 RACCOON = Path(__file__).parent.parent / "scenes" / "raccoon.toml"
 # A sheet that starts flat and still, sagging under gravity, then folds: at frame 0 every skin

@@ -8,11 +8,11 @@ about x = 0 and a polyhedral cylinder, whose unfolded coordinates are the exact 
 import numpy as np
 import pytest
 
-from fem_skin import raywalk as rw
-from fem_skin import transport_walk as tw
+from fem_skin.trimesh import raywalk as rw
+from fem_skin.trimesh import transport as tw
 from fem_skin.sliding import metrics as M
 from fem_skin.sliding.updaters import UPDATERS, make_updater
-from fem_skin.surface import face_neighbors, unit_face_normals
+from fem_skin.trimesh.surface import face_neighbors, unit_face_normals
 from tests.test_raywalk import cylinder_section, fold, grid, locate_on_grid, unfolded_coords
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from fem_skin.effects.base import Effect
 from fem_skin.effects.registry import EFFECTS, build_order, effect_class
-from fem_skin.schema import ListOfTables, Table
+from fem_skin.config.schema import ListOfTables, Table
 from fem_skin.sliding.updaters import UPDATERS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,10 +61,10 @@ def test_every_anchor_updater_is_importable_by_its_name(name):
 def test_a_box_scene_imports_no_skin_module_numba_or_contact():
     # Modules dolfinx itself loads don't count: 0.9's dolfinx.utils imports numba when present.
     code = ("import sys, dolfinx\nbase = set(sys.modules)\n"
-            "from fem_skin.simulation import Simulation\n"
+            "from fem_skin.run.simulation import Simulation\n"
             "sim = Simulation('scenes/stretch_box.toml')\n"
             "bad = [m for m in set(sys.modules) - base if m.split('.')[0] in ('numba', 'ipctk')\n"
-            "       or m.startswith(('fem_skin.sliding', 'fem_skin.raywalk', 'fem_skin.contact'))]\n"
+            "       or m.startswith(('fem_skin.sliding', 'fem_skin.trimesh.raywalk', 'fem_skin.contact'))]\n"
             "print(sorted(sim.effects), bad)\nassert not bad, bad\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fem_skin.cli import main
-from fem_skin.mesh import orient, read_meshio
-from fem_skin.scene import SceneError, load_scene
+from fem_skin.fem.mesh import orient, read_meshio
+from fem_skin.run.scene import SceneError, load_scene
 
 GOOD = """
 name = "t"
@@ -124,7 +124,7 @@ def test_bad_tets_named(tmp_path, capsys, points, tets, message):
 
 
 def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
-    """An inverted tet in a file is flipped by the one orientation rule (fem_skin.mesh.orient)
+    """An inverted tet in a file is flipped by the one orientation rule (fem_skin.fem.mesh.orient)
     shared by both readers, counted on MeshData.reoriented and named in a warning."""
     from meshes import gmsh_shapes
     pts = np.vstack([UNIT_TET, [[1.0, 1.0, 1.0]]])
@@ -185,8 +185,8 @@ def test_where_of_wrong_shape(tmp_path, capsys, monkeypatch):
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "effects.attachments[0].where", "'x' is a point")
-    from fem_skin import expressions
-    from fem_skin.effects import fields
+    from fem_skin.config import expressions
+    from fem_skin.config import fields
     monkeypatch.setattr(expressions, "evaluate", lambda expr, where, names, x, **kw: x)
     with pytest.raises(SceneError, match=r"key 'w': 'x\[0\]' gives shape \(3, 4\), expected one value per point \(4,\)"):
         fields.at_points("x[0]", "key 'w'", np.zeros((4, 3)), dtype=bool)

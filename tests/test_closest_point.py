@@ -1,9 +1,9 @@
-"""Closest point on a triangle mesh (fem_skin.closest_point) against an independent brute force."""
+"""Closest point on a triangle mesh (fem_skin.trimesh.closest_point) against an independent brute force."""
 
 import numpy as np
 import pytest
 
-from fem_skin import closest_point as cp
+from fem_skin.trimesh import closest_point as cp
 
 BACKENDS = ["kdtree"] + (["igl"] if cp.has_igl() else [])
 

@@ -16,14 +16,14 @@ import scipy.sparse as sp
 
 ipctk = pytest.importorskip("ipctk")
 
-from fem_skin.compat import fpetsc  # noqa: E402
+from fem_skin.fem.compat import fpetsc  # noqa: E402
 from fem_skin.contact.barrier import ContactTerm  # noqa: E402
-from fem_skin.output import boundary_triangles  # noqa: E402
+from fem_skin.io.output import boundary_triangles  # noqa: E402
 from fem_skin.contact.bones import winding_number  # noqa: E402
-from fem_skin.mesh import SimMesh, grid_box  # noqa: E402
-from fem_skin.problem import Material, Problem  # noqa: E402
-from fem_skin.scene import SceneError  # noqa: E402
-from fem_skin.simulation import Simulation  # noqa: E402
+from fem_skin.fem.mesh import SimMesh, grid_box  # noqa: E402
+from fem_skin.fem.problem import Material, Problem  # noqa: E402
+from fem_skin.run.scene import SceneError  # noqa: E402
+from fem_skin.run.simulation import Simulation  # noqa: E402
 from meshes.bones import capsule_surface, cavity_cylinder  # noqa: E402
 
 HERE = Path(__file__).parent
@@ -390,7 +390,7 @@ def test_intersecting_start_excluded_runs_without_nan(tmp_path, capsys):
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
 def test_contact_refuses_two_ranks(tmp_path):
     scene = write_scene(tmp_path, START.format(extra="").replace("0.5, 0.5, 0.5", "0.5, 0.5, 0.7"))
-    code = f"from fem_skin.simulation import Simulation; Simulation({str(scene)!r})"
+    code = f"from fem_skin.run.simulation import Simulation; Simulation({str(scene)!r})"
     cmd = [shutil.which("mpirun"), "--allow-run-as-root", "--oversubscribe", "-n", "2",
            sys.executable, "-c", code]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=HERE.parent,
@@ -400,7 +400,7 @@ def test_contact_refuses_two_ranks(tmp_path):
 
 
 def test_scene_without_contact_imports_none_of_it():
-    code = ("import sys; from fem_skin.simulation import Simulation; "
+    code = ("import sys; from fem_skin.run.simulation import Simulation; "
             "Simulation('scenes/stretch_box.toml'); "
             "assert 'ipctk' not in sys.modules and 'fem_skin.contact' not in sys.modules")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

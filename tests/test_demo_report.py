@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from fem_skin import report
+from studies import demo as report
 from meshes import procedural as P
 
 

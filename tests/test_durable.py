@@ -337,9 +337,9 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
     """The run keeps one Solver across frames; a resumed run starts with a new one. Both must
     take the next frame to the same result: ``Solver.new_frame`` drops GAMG's aggregation of the
     earlier tangents (kept, u differs by 1e-10 here)."""
-    from fem_skin.bench import _fem_skin_box
-    from fem_skin.mesh import SimMesh, grid_box
-    from fem_skin.solver import Solver, SolverOptions
+    from studies.bench.bench import _fem_skin_box
+    from fem_skin.fem.mesh import SimMesh, grid_box
+    from fem_skin.solver.newton import Solver, SolverOptions
     mesh = SimMesh(grid_box((10, 5, 5), (2.0, 1.0, 1.0)))
     p, end = _fem_skin_box(mesh)
     kept = Solver(p, SolverOptions(rtol=1e-3))

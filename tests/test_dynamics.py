@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from fem_skin.scene import load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.run.scene import load_scene
+from fem_skin.run.simulation import Simulation
 
 
 def fall_scene(scene_file, mass, substeps):

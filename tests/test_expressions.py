@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fem_skin.expressions import (MAX_LENGTH, POSITION, POSITION_TIME, TIME, check,
+from fem_skin.config.expressions import (MAX_LENGTH, POSITION, POSITION_TIME, TIME, check,
                                   compile_expression, evaluate)
-from fem_skin.scene import SceneError
+from fem_skin.run.scene import SceneError
 
 ROOT = Path(__file__).resolve().parent.parent
 WHERE = "scene.toml: key 'effects.attachments[0].where'"

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from dolfinx import fem
 
-from fem_skin.mesh import grid_box
-from fem_skin.scene import SceneError
-from fem_skin.simulation import Simulation
+from fem_skin.fem.mesh import grid_box
+from fem_skin.run.scene import SceneError
+from fem_skin.run.simulation import Simulation
 
 RHO, G, E, L = 1000.0, 9.81, 1.0e7, 1.0
 
@@ -204,9 +204,9 @@ def test_retarget_target_with_other_topology_is_rejected(tmp_path):
 
 @pytest.mark.parametrize("fmt", ["obj", "xdmf"])
 def test_exported_boundary_surface_reads_back_as_a_kinematic_surface(tmp_path, fmt):
-    from fem_skin.layering import boundary_surface
-    from fem_skin.output import gather_input_order
-    from fem_skin.surface import KinematicSurface
+    from fem_skin.io.surface_export import boundary_surface
+    from fem_skin.io.output import gather_input_order
+    from fem_skin.trimesh.surface import KinematicSurface
     sim = Simulation(write(tmp_path, f"""
         name = "layer"
         [mesh]

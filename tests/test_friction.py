@@ -8,8 +8,8 @@ import pytest
 
 pytest.importorskip("ipctk")
 
-from fem_skin.scene import load_scene  # noqa: E402
-from fem_skin.simulation import Simulation  # noqa: E402
+from fem_skin.run.scene import load_scene  # noqa: E402
+from fem_skin.run.simulation import Simulation  # noqa: E402
 
 SCENE = Path(__file__).resolve().parent.parent / "scenes" / "friction_slab.toml"
 MU = 0.3

@@ -3,9 +3,9 @@ reflected through the opposite face, so F = diag(1, 1, z) with z < 0."""
 import numpy as np
 import pytest
 
-from fem_skin.mesh import MeshData, SimMesh
-from fem_skin.problem import Material, Problem
-from fem_skin.solver import Solver, SolverError, SolverOptions
+from fem_skin.fem.mesh import MeshData, SimMesh
+from fem_skin.fem.problem import Material, Problem
+from fem_skin.solver.newton import Solver, SolverError, SolverOptions
 
 TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.compat import fpetsc
+from fem_skin.fem import compat
+from fem_skin.fem.compat import fpetsc
 from tests.elastic import (KINDS, MODELS, homogeneous_energy, lame, make_problem, random_rotation,
                            set_homogeneous)
 

@@ -131,7 +131,7 @@ def test_hydrostatic_curvature_is_nine_times_bulk_modulus(model):
 def test_every_solver_variant_reaches_the_closed_form(method, linear_solver, projected):
     """Trust region, line search, direct and AMG-preconditioned CG, exact/projected/adaptive
     tangents all converge to the same SNH uniaxial state."""
-    from fem_skin.solver import Solver, SolverOptions
+    from fem_skin.solver.newton import Solver, SolverOptions
     from tests.elastic import make_problem, roller_bcs
     s = 1.35
     p = make_problem("snh", "tet", n=(3, 2, 2))

@@ -12,11 +12,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from fem_skin import fibers
-from fem_skin.mesh import SimMesh
-from fem_skin.meshing import generate
-from fem_skin.scene import SceneError, load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.muscle import fibers
+from fem_skin.fem.mesh import SimMesh
+from fem_skin.io.meshing import generate
+from fem_skin.run.scene import SceneError, load_scene
+from fem_skin.run.simulation import Simulation
 
 E, NU = 1.0e4, 0.45
 ROLLERS = """
@@ -199,7 +199,7 @@ def test_activation_per_region_sets_only_that_region(tmp_path):
         """, mesh='generator = "bicep"\nparams = { h = 0.05 }'))
     term = sim.effects["activation"]
     belly = sim.mesh.cell_tags == sim.mesh.names["belly"]
-    from fem_skin import compat
+    from fem_skin.fem import compat
     a = term.a.x.array[compat.cell_dofs(term.a.function_space)[:, 0]]
     assert np.all(a[belly] == pytest.approx(0.2)) and np.all(a[~belly] == 0)
     assert np.min(term.d_local[:, 0]) > 0.5          # fusiform: origin → insertion along +x

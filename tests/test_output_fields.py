@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fem_skin.simulation import Simulation
+from fem_skin.run.simulation import Simulation
 from tests.elastic import lame, uniaxial_closed_form
 
 ROLLERS = [{"where": "x[0] < 1e-9", "components": [0]}, {"where": "x[1] < 1e-9", "components": [1]},

@@ -5,8 +5,8 @@ states exist Newton starts at the solution."""
 import numpy as np
 import pytest
 
-from fem_skin.scene import SceneError, load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.run.scene import SceneError, load_scene
+from fem_skin.run.simulation import Simulation
 
 
 def fall(scene_file, predictor):

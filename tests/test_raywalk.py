@@ -1,4 +1,4 @@
-"""Re-projected 2D ray walk (fem_skin.raywalk): exact answers on flattenable surfaces and stop rules.
+"""Re-projected 2D ray walk (fem_skin.trimesh.raywalk): exact answers on flattenable surfaces and stop rules.
 
 Ground truth comes from developable constructions (skin-sliding reference §10.2): a flat grid, a strip
 folded about x = 0, a polyhedral cylinder section; their unfolded coordinates give the exact endpoint.
@@ -7,8 +7,8 @@ folded about x = 0, a polyhedral cylinder section; their unfolded coordinates gi
 import numpy as np
 import pytest
 
-from fem_skin import raywalk as rw
-from fem_skin.surface import KinematicSurface, face_neighbors, unit_face_normals
+from fem_skin.trimesh import raywalk as rw
+from fem_skin.trimesh.surface import KinematicSurface, face_neighbors, unit_face_normals
 
 
 # --- analytic meshes -------------------------------------------------------------------------------------------
@@ -323,7 +323,7 @@ def over_closed_fold(n_y=5):
 
 
 def test_self_intersecting_fold_projection_jumps_to_wrong_leaf_but_walk_stays_on_its_leaf():
-    from fem_skin.closest_point import closest_point
+    from fem_skin.trimesh.closest_point import closest_point
 
     X, F, leaf = over_closed_fold()
     surf = KinematicSurface.from_arrays(F, X, source="over-closed fold")  # valid: intersection is allowed

@@ -8,10 +8,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from fem_skin.output import FIELD_AMBIENT, render_png
-from fem_skin.renders import FIELDS
-from fem_skin.scene import PNG_FIELDS, SceneError, load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.io.output import FIELD_AMBIENT, render_png
+from fem_skin.run.renders import FIELDS
+from fem_skin.run.scene import PNG_FIELDS, SceneError, load_scene
+from fem_skin.run.simulation import Simulation
 
 ROLLERS = [{"where": "x[0] < 1e-9", "components": [0]}, {"where": "x[1] < 1e-9", "components": [1]},
            {"where": "x[2] < 1e-9", "components": [2]},

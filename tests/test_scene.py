@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fem_skin.cli import main
-from fem_skin.scene import SceneError, load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.run.scene import SceneError, load_scene
+from fem_skin.run.simulation import Simulation
 
 GOOD = """
 name = "t"

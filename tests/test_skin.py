@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from fem_skin import compat, raywalk
-from fem_skin.scene import SceneError, load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.fem import compat
+from fem_skin.trimesh import raywalk
+from fem_skin.run.scene import SceneError, load_scene
+from fem_skin.run.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 

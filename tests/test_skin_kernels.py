@@ -1,18 +1,18 @@
 """The compiled skin loops equal straightforward numpy/scipy references on a small bumpy mesh:
-spring energy, forces and Hessian blocks (fem_skin.spring_kernels) against the closed forms
+spring energy, forces and Hessian blocks (fem_skin.sliding.spring_kernels) against the closed forms
 K = k_n n nᵀ + k_t (I − n nᵀ); the anchor jump metrics against anchor_points and rest_length;
 face rings and hop counts against sparse-matrix powers and scipy's shortest paths; face normals,
-anchor frames and phi against fem_skin.surface and numpy."""
+anchor frames and phi against fem_skin.trimesh.surface and numpy."""
 import numpy as np
 import pytest
 from scipy.sparse import csr_matrix, identity
 from scipy.sparse.csgraph import shortest_path
 
-from fem_skin import spring_kernels as SK
+from fem_skin.sliding import spring_kernels as SK
 from fem_skin.sliding import frame_kernels as FK
 from fem_skin.sliding import metric_kernels as MK
 from fem_skin.sliding import metrics as M
-from fem_skin.surface import anchor_points, face_neighbors, unit_face_normals
+from fem_skin.trimesh.surface import anchor_points, face_neighbors, unit_face_normals
 from tests.test_raywalk import grid
 
 

@@ -27,8 +27,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from fem_skin.scene import load_scene
-from fem_skin.simulation import Simulation
+from fem_skin.run.scene import load_scene
+from fem_skin.run.simulation import Simulation
 
 C = np.sqrt(0.5)
 # folded_sheet(angles=[90]): the right leaf ("floor") runs along E_S from the crease, the left leaf

@@ -12,11 +12,11 @@ import pytest
 import ufl
 from dolfinx import fem
 
-from fem_skin.bench import LENGTH, LOAD_STEPS, STRETCH, _fem_skin_box, _lateral_error
-from fem_skin.mesh import MeshData, SimMesh, grid_box
-from fem_skin.plain_dolfinx import solve_snh_stretch
-from fem_skin.problem import Material, Problem
-from fem_skin.solver import Solver, SolverError, SolverOptions
+from studies.bench.bench import LENGTH, LOAD_STEPS, STRETCH, _fem_skin_box, _lateral_error
+from fem_skin.fem.mesh import MeshData, SimMesh, grid_box
+from studies.bench.plain_dolfinx import solve_snh_stretch
+from fem_skin.fem.problem import Material, Problem
+from fem_skin.solver.newton import Solver, SolverError, SolverOptions
 
 TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
 

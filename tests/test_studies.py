@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from fem_skin.mesh import SimMesh, grid_box
-from studies import accuracy, closed_forms as cf, cook
+from fem_skin.fem.mesh import SimMesh, grid_box
+from studies import accuracy, cook
+from oracles import closed_forms as cf
 from studies import models as M
 from studies.accuracy_report import pareto
 from studies.common import richardson
@@ -166,8 +167,8 @@ def test_cook_geometry_and_consistent_edge_load():
 def test_dead_load_on_a_corotated_bar_gives_the_exact_stretch():
     """Rollers on x = 0, y = 0, z = 0 and a uniform end traction F: co-rotated P₁₁ = E(s − 1)
     exactly, so s = 1 + F/(E A) and t = 1 − ν(s − 1)."""
-    from fem_skin.problem import Material, Problem
-    from fem_skin.solver import Solver, SolverOptions
+    from fem_skin.fem.problem import Material, Problem
+    from fem_skin.solver.newton import Solver, SolverOptions
     from mpi4py import MPI
     data = grid_box((2, 1, 1))
     p = Problem(SimMesh(data, MPI.COMM_SELF))

@@ -1,10 +1,10 @@
-"""KinematicSurface (fem_skin.surface): adjacency, evaluation, and validation errors that name the culprit."""
+"""KinematicSurface (fem_skin.trimesh.surface): adjacency, evaluation, and validation errors that name the culprit."""
 
 import meshio
 import numpy as np
 import pytest
 
-from fem_skin.surface import KinematicSurface, SurfaceError, face_neighbors
+from fem_skin.trimesh.surface import KinematicSurface, SurfaceError, face_neighbors
 
 
 def grid(nx, ny):

@@ -3,7 +3,7 @@ transform of time.
 
 The pose at time t maps a rest point X to R(θ(t)) (X − c) + c + d(t): a rotation by θ about a
 joint axis through the centre c, then a translation d. θ and d are either expressions of t (through
-fem_skin.effects.fields, the safe expression compiler) or keyframes {t, angle, translation},
+fem_skin.config.fields, the safe expression compiler) or keyframes {t, angle, translation},
 interpolated linearly and held outside their span.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fem_skin.effects import fields
-from fem_skin.schema import SceneError
+from fem_skin.config import fields
+from fem_skin.config.schema import SceneError
 from meshes.procedural import rotation_matrix
 
 

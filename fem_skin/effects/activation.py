@@ -9,11 +9,12 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin import compat, fibers
-from fem_skin.effects import fields
+from fem_skin.fem import compat
+from fem_skin.muscle import fibers
+from fem_skin.config import fields
 from fem_skin.effects.base import Effect
 from fem_skin.effects.elasticity import compose_rest_maps
-from fem_skin.schema import SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.config.schema import SceneError, Table, choice, list_of, number, of_type, vector
 from forms import activation as act
 
 

@@ -6,9 +6,9 @@ import numpy as np
 from dolfinx import fem
 from petsc4py import PETSc
 
-from fem_skin.effects import fields
+from fem_skin.config import fields
 from fem_skin.effects.base import Effect
-from fem_skin.schema import ListOfTables, SceneError, Table, list_of, number, of_type
+from fem_skin.config.schema import ListOfTables, SceneError, Table, list_of, number, of_type
 
 ATTACHMENT = Table({}, {"group": of_type(str), "where": of_type(str),
                         "components": list_of(number(0, 2, integer=True)),

@@ -2,7 +2,7 @@
 
 An effect is one energy (or a group of energies) a scene may ask for. Its class declares
 
-* ``NAME`` and ``SCHEMA`` (a ``Table`` or ``ListOfTables`` of fem_skin.scene): the scene keys it
+* ``NAME`` and ``SCHEMA`` (a ``Table`` or ``ListOfTables`` of fem_skin.run.scene): the scene keys it
   accepts, validated with the scene before any work; ``check(scene, cfg, file)`` adds the
   cross-key checks a schema cannot state;
 * ``ORDER``: when it is built relative to the others (lower first); rest-state maps before

@@ -12,12 +12,12 @@ import ufl
 from dolfinx import fem
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.compat import fpetsc
-from fem_skin.effects import fields
+from fem_skin.fem import compat
+from fem_skin.fem.compat import fpetsc
+from fem_skin.config import fields
 from fem_skin.effects.base import Effect
-from fem_skin.output import boundary_triangles
-from fem_skin.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.io.output import boundary_triangles
+from fem_skin.config.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
 from forms.penalties import target_spring
 from meshes.procedural import rotation_matrix
 

@@ -17,9 +17,9 @@ import time
 import numpy as np
 from dolfinx import fem
 
-from fem_skin.effects import fields
+from fem_skin.config import fields
 from fem_skin.effects.base import Effect
-from fem_skin.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.config.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
 
 KEYFRAME = Table({"t": number()}, {"angle": number(), "translation": vector(3)})
 BONE = Table({}, {
@@ -86,7 +86,7 @@ class Contact(Effect):
                              f"(this run has {mesh.comm.size}); run it without mpirun")
         import ipctk
         from fem_skin.contact.barrier import ContactTerm
-        from fem_skin.output import boundary_faces
+        from fem_skin.io.output import boundary_faces
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
         self.problem, self.mesh, self.file = p, mesh, file

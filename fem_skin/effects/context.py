@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from dolfinx import fem
     from fem_skin.effects.base import Effect
-    from fem_skin.mesh import SimMesh
-    from fem_skin.problem import Material, Problem
-    from fem_skin.scene import Scene
+    from fem_skin.fem.mesh import SimMesh
+    from fem_skin.fem.problem import Material, Problem
+    from fem_skin.run.scene import Scene
 
 
 @dataclass

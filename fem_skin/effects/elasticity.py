@@ -14,9 +14,9 @@ import numpy as np
 import ufl
 from dolfinx import fem
 
-from fem_skin import compat
+from fem_skin.fem import compat
 from fem_skin.effects.base import Effect
-from fem_skin.schema import Table
+from fem_skin.config.schema import Table
 from forms import models
 
 

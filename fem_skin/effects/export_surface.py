@@ -1,13 +1,13 @@
 """``export_surface``: the deformed boundary of a tet simulation after every frame, written as the
-kinematic frame sequence of the next layer (muscle → flesh → skin; ``fem_skin.layering``)."""
+kinematic frame sequence of the next layer (muscle → flesh → skin; ``fem_skin.io.surface_export``)."""
 from __future__ import annotations
 
 import numpy as np
 
 from fem_skin.effects.base import Effect
-from fem_skin.layering import FORMATS, SurfaceExporter
-from fem_skin.output import gather_input_order
-from fem_skin.schema import Table, choice, of_type
+from fem_skin.io.surface_export import FORMATS, SurfaceExporter
+from fem_skin.io.output import gather_input_order
+from fem_skin.config.schema import Table, choice, of_type
 
 
 class ExportSurface(Effect):

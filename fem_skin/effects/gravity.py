@@ -6,7 +6,7 @@ from dolfinx import fem
 from petsc4py import PETSc
 
 from fem_skin.effects.base import Effect
-from fem_skin.schema import Table, vector
+from fem_skin.config.schema import Table, vector
 from forms import inertia as inertia_forms
 
 

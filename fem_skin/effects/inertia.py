@@ -20,7 +20,7 @@ from __future__ import annotations
 from dolfinx import fem
 
 from fem_skin.effects.base import Effect
-from fem_skin.schema import SceneError, Table, choice
+from fem_skin.config.schema import SceneError, Table, choice
 from forms import inertia as inertia_forms
 
 PREDICTORS = ("inertial", "previous", "extrapolate", "surface")

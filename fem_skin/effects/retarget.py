@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 from dolfinx import fem
 
-from fem_skin import compat
-from fem_skin.effects import fields
+from fem_skin.fem import compat
+from fem_skin.config import fields
 from fem_skin.effects.base import Effect
-from fem_skin.schema import SceneError, Table, list_of, number, of_type
+from fem_skin.config.schema import SceneError, Table, list_of, number, of_type
 
 
 def target_points(ctx, cfg: dict, where: str) -> np.ndarray:
     """Target vertex positions in input order (every rank), checked for the same topology."""
-    from fem_skin.meshing import generate
-    from fem_skin.mesh import read_meshio
+    from fem_skin.io.meshing import generate
+    from fem_skin.fem.mesh import read_meshio
     mesh = ctx.mesh
     data = None
     if mesh.comm.rank == 0:

@@ -14,7 +14,7 @@ Scene keys (``[effects.skin]``)::
 """
 from __future__ import annotations
 
-from fem_skin.schema import Table, choice, number, of_type
+from fem_skin.config.schema import Table, choice, number, of_type
 from fem_skin.sliding import sources, stiffness
 from fem_skin.sliding.skin import Skin
 from fem_skin.sliding.updaters import UPDATERS

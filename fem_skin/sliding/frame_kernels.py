@@ -2,7 +2,7 @@
 anchor points and normals, reference normals and the signed area ratio phi of each skin cell.
 
 Why compiled: they run on every anchor and cell before and after every solve; the numpy forms
-(``fem_skin.surface.anchor_points``, ``unit_face_normals``) gather (n, 3, 3) triangles and build
+(``fem_skin.trimesh.surface.anchor_points``, ``unit_face_normals``) gather (n, 3, 3) triangles and build
 several (n, 3) temporaries each. Same formulas, one pass each (tests/test_skin_kernels.py).
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The skin: a membrane sliding on an animated kinematic surface (I2 skin sliding).
 
 A triangle skin (the scene's membrane mesh) is held on a kinematic surface S_t by projection
-springs (``fem_skin.springs``) to anchors stored as (kinematic face, barycentrics), so they ride
+springs (``fem_skin.sliding.springs``) to anchors stored as (kinematic face, barycentrics), so they ride
 with the animation; after each solve an anchor updater (``fem_skin.sliding.updaters``: the I2 2D
 ray walk by default, or closest-point projection) moves the anchors to follow the skin
 (skin-sliding reference §3, §5, §11).
@@ -35,10 +35,11 @@ import dolfinx.la as dla
 from dolfinx import fem
 from mpi4py import MPI
 
-from fem_skin import compat, spring_kernels
-from fem_skin.closest_point import ClosestPointIndex, closest_among
+from fem_skin.fem import compat
+from fem_skin.sliding import spring_kernels
+from fem_skin.trimesh.closest_point import ClosestPointIndex, closest_among
 from fem_skin.effects.base import Effect
-from fem_skin.schema import SceneError
+from fem_skin.config.schema import SceneError
 from fem_skin.sliding import frame_kernels as FK
 from fem_skin.sliding import metric_kernels as MK
 from fem_skin.sliding import metrics as M
@@ -46,8 +47,8 @@ from fem_skin.sliding.canonical import CanonicalNames
 from fem_skin.sliding.sources import load_surface, surface_config
 from fem_skin.sliding.stiffness import stiffness_map
 from fem_skin.sliding.updaters import make_updater
-from fem_skin.springs import ProjectionSprings, SpringState
-from fem_skin.surface import anchor_points, unit_face_normals
+from fem_skin.sliding.springs import ProjectionSprings, SpringState
+from fem_skin.trimesh.surface import anchor_points, unit_face_normals
 from meshes.procedural import smoothstep
 
 # A skin cell's reference normal falls back to its own rest normal below this kinematic area.
@@ -63,7 +64,7 @@ RESEAT_MAX_RINGS = 8
 # An anchor follows its skin point only when the point's tangential offset exceeds this (in h̄):
 # far below any motion a frame resolves, far above the round-off of the solve (1e-13 |u|).
 STILL_DRIVE = 1e-9
-# Stop codes of walks, reported per frame (fem_skin.raywalk; NONFINITE drives count as nan).
+# Stop codes of walks, reported per frame (fem_skin.trimesh.raywalk; NONFINITE drives count as nan).
 WALK_STOPS = {2: "crease_stops", 1: "boundary_stops", 3: "degenerate_stops", 4: "max_iters_stops", 5: "nan"}
 
 
@@ -423,7 +424,7 @@ class Skin(Effect):
 
     def finish(self, out_dir, frames_done: int):
         # The kinematic surface the skin slid on goes next to the skin's XDMF (ParaView opens both).
-        from fem_skin.output import write_surface_series
+        from fem_skin.io.output import write_surface_series
         if self.comm.rank == 0 and self.scene.output["xdmf"]:
             n = max(frames_done, 1)
             write_surface_series(out_dir / f"{self.scene.name}_kinematic.xdmf", self.K0, self.faces,

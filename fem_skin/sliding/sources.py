@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fem_skin.mesh import MeshData
-from fem_skin.schema import SceneError
-from fem_skin.surface import KinematicSurface, SurfaceError
+from fem_skin.fem.mesh import MeshData
+from fem_skin.config.schema import SceneError
+from fem_skin.trimesh.surface import KinematicSurface, SurfaceError
 
 SURFACE_GENERATORS = ("raccoon_limb", "folded_sheet", "bent_tube", "rigid_sheet")
 # Cell-tag names of the rest meshes (generator face label + 1).
@@ -19,7 +19,7 @@ _CACHE: dict = {}
 def _rigid_sheet(n=(8, 8), size=(1.0, 1.0), nframes=10, axis=(0.0, 1.0, 0.0), angle_per_frame=0.3,
                  velocity=(0.0, 0.0, 0.0), center=None):
     """A flat sheet z = 0 moved rigidly (the no-slide drift oracle of skin-sliding reference §11)."""
-    from fem_skin.mesh import grid_sheet
+    from fem_skin.fem.mesh import grid_sheet
     from meshes.procedural import rigid_motion
     g = grid_sheet(tuple(n), tuple(size))
     return rigid_motion(g.cells, g.points, nframes, tuple(axis), angle_per_frame, tuple(velocity),

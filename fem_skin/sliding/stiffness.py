@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fem_skin.effects import fields
-from fem_skin.schema import SceneError
+from fem_skin.config import fields
+from fem_skin.config.schema import SceneError
 
 KINDS = ("expr", "point_data", "file")
 

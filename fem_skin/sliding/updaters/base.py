@@ -11,7 +11,7 @@ import numpy as np
 class UpdateResult:
     face: np.ndarray                  # (n,) new anchor faces
     bary: np.ndarray                  # (n, 3) new barycentrics (NaN rows: update failed, keep old)
-    stop: np.ndarray | None = None    # walk stop codes (fem_skin.raywalk), None for non-walks
+    stop: np.ndarray | None = None    # walk stop codes (fem_skin.trimesh.raywalk), None for non-walks
     faces_crossed: np.ndarray | None = None
     length: np.ndarray | None = None  # surface path length travelled (None: not a walk)
 

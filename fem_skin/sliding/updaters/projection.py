@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fem_skin.closest_point import ClosestPointIndex
+from fem_skin.trimesh.closest_point import ClosestPointIndex
 from fem_skin.sliding.updaters.base import UpdateResult
 
 

@@ -1,10 +1,10 @@
-"""``raywalk``: the I2 2D ray walk (``fem_skin.raywalk``): each anchor walks over the surface by
+"""``raywalk``: the I2 2D ray walk (``fem_skin.trimesh.raywalk``): each anchor walks over the surface by
 the tangential part of its skin point's offset, never leaving it."""
 from __future__ import annotations
 
 import numpy as np
 
-from fem_skin import raywalk
+from fem_skin.trimesh import raywalk
 from fem_skin.sliding.updaters.base import UpdateResult
 
 

@@ -1,11 +1,11 @@
-"""``transport``: the intrinsic straight line (``fem_skin.transport_walk``, geometry-central's
+"""``transport``: the intrinsic straight line (``fem_skin.trimesh.transport``, geometry-central's
 traceGeodesic): the skin point's offset projected into the anchor's face gives a direction and a
 length, carried across every edge by unfolding; no crease stop."""
 from __future__ import annotations
 
 import numpy as np
 
-from fem_skin import raywalk, transport_walk
+from fem_skin.trimesh import raywalk, transport as transport_walk
 from fem_skin.sliding.updaters.base import UpdateResult
 
 

@@ -55,7 +55,7 @@ import numpy as np
 
 from meshes.procedural import smoothstep
 
-from fem_skin.schema import SceneError
+from fem_skin.config.schema import SceneError
 
 MAX_LENGTH = 2000
 MAX_DEPTH = 50

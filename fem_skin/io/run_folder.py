@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin import compat
-from fem_skin.output import write_json
-from fem_skin.scene import SceneError
+from fem_skin.fem import compat
+from fem_skin.io.output import write_json
+from fem_skin.run.scene import SceneError
 
 STATS = "stats.json"
 TOPOLOGY = {4: "Tetrahedron", 3: "Triangle"}

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin import compat
+from fem_skin.fem import compat
 
 CELL_NAMES = {4: "tetrahedron", 3: "triangle"}
 # A cell is degenerate when its volume (area) is below this fraction of its longest edge cubed

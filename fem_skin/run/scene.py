@@ -13,7 +13,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from fem_skin.schema import (ListOfTables, SceneError, Table, apply_check, choice, list_of,  # noqa: F401
+from fem_skin.config.schema import (ListOfTables, SceneError, Table, apply_check, choice, list_of,  # noqa: F401
                              number, of_type, vector)
 from forms import models as model_registry
 
@@ -68,7 +68,7 @@ TIME = Table(required={}, optional={
 MESH = Table(required={}, optional={
     "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
 
-# Fields a render can be coloured by (fem_skin.renders.FIELDS says where each comes from).
+# Fields a render can be coloured by (fem_skin.run.renders.FIELDS says where each comes from).
 PNG_FIELDS = ("displacement", "J", "energy_density", "von_mises", "activation", "spring_offset")
 
 
@@ -207,7 +207,7 @@ def _check_consistency(scene: Scene, file: str):
     if "file" in mesh and not scene.resolve(mesh["file"]).exists():
         raise SceneError(f"{file}: key 'mesh.file': file {scene.resolve(mesh['file'])} does not exist")
     if "generator" in mesh:
-        from fem_skin.meshing import generator_names, is_generator
+        from fem_skin.io.meshing import generator_names, is_generator
         if not is_generator(mesh["generator"]):
             raise SceneError(f"{file}: key 'mesh.generator': unknown generator {mesh['generator']!r} "
                              f"(known: {', '.join(generator_names())})")

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fem_skin import compat
-from fem_skin.cellkin import CellKinematics
+from fem_skin.fem import compat
+from fem_skin.fem.cellkin import CellKinematics
 
 
 @dataclass

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 
-from fem_skin.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
-from fem_skin.schema import SceneError
+from fem_skin.fem.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
+from fem_skin.config.schema import SceneError
 
 GMSH_SHAPES = ("box", "cylinder", "sphere", "bicep", "bipennate")
 # Cells per grid, at most: a typo such as n = [1000, 1000, 1000] would exhaust memory.

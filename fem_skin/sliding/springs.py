@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
-from fem_skin import spring_kernels as kern
+from fem_skin.sliding import spring_kernels as kern
 
 
 @dataclass
@@ -53,7 +53,7 @@ def _kernel_args(state: SpringState):
 
 class ProjectionSprings:
     """The Python-layer term (``Problem.add_python_term``) of all projection springs; the loops
-    over anchors are compiled (``fem_skin.spring_kernels``)."""
+    over anchors are compiled (``fem_skin.sliding.spring_kernels``)."""
 
     name = "projection_springs"
 

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from fem_skin.surface import anchor_points
+from fem_skin.trimesh.surface import anchor_points
 
 # --- tolerances (all relative, dimensionless) ----------------------------------------------------------------
 EPS_LEN = 1e-13       # a 2D step shorter than EPS_LEN * |e1| of the face is negligible -> INSIDE
@@ -523,7 +523,7 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
     """Walk every anchor (start_face[a], start_bary[a]) over the mesh by the 3D displacement[a].
 
     X (nv, 3) positions of the current frame; faces (nf, 3); neighbors (nf, 3) from
-    ``fem_skin.surface.face_neighbors`` (neighbors[f, i] across the edge opposite vertex i, -1 boundary).
+    ``fem_skin.trimesh.surface.face_neighbors`` (neighbors[f, i] across the edge opposite vertex i, -1 boundary).
     ``max_faces``: edges one walk may cross (default 10 * nf). ``incidence``: the
     ``vertex_face_incidence`` of ``faces``, for callers that walk the same topology every frame
     (built here, only when some anchor starts on a vertex, if not given).

@@ -1,6 +1,6 @@
 """Outputs: stats.json, PNG renders, surface series, and helpers that bring distributed fields
 into input order. Every file is written to a temporary name and moved into place (``os.replace``),
-so a reader never sees half a file; the per-frame run folder lives in ``fem_skin.run_folder``."""
+so a reader never sees half a file; the per-frame run folder lives in ``fem_skin.io.run_folder``."""
 from __future__ import annotations
 
 import json

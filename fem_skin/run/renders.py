@@ -16,10 +16,10 @@ import json
 
 import numpy as np
 
-from fem_skin.fibers import fiber_glyph_overlay
-from fem_skin.output import boundary_faces, gather_input_order, render_png
-from fem_skin.run_folder import field_layout, gather_field
-from fem_skin.schema import SceneError
+from fem_skin.muscle.fibers import fiber_glyph_overlay
+from fem_skin.io.output import boundary_faces, gather_input_order, render_png
+from fem_skin.io.run_folder import field_layout, gather_field
+from fem_skin.config.schema import SceneError
 
 # png_field → (effect that owns the field, the Function's name, colour-bar label). Scene lengths
 # and moduli carry the scene's own units, so the labels name the unit by what it is measured in.

@@ -1,7 +1,7 @@
 """Benchmarks: what fem_skin's solves cost against plain FEniCSx (JSON + PNG; never tests).
 
 1. **Tet bench.** The SNH box (E = 1, ν = 0.45, grid_box n×n/2×n/2 on 2×1×1, roller supports)
-   stretched to 1.5× in 3 load steps, solved in one process by ``fem_skin.plain_dolfinx`` (dolfinx
+   stretched to 1.5× in 3 load steps, solved in one process by ``studies.bench.plain_dolfinx`` (dolfinx
    NonlinearProblem + NewtonSolver defaults, PETSc LU) and by fem_skin's ``Problem`` + ``Solver``
    with its defaults, on the same mesh. Newton iterations, solve seconds, and the lateral-stretch
    error against the closed form for each. 8,748 tets by default; 69,984 more with ``--large``.
@@ -13,7 +13,7 @@
    under ``mpirun -n 1`` and ``-n 2`` (one thread per rank: NUMBA/OpenBLAS/OpenMP pinned to 1,
    so the ranks do not fight over the 2 cores), and the speed-up.
 
-    fem-skin bench --out DIR [--large]      python -m fem_skin.bench --out DIR [--large] [--no-skin]
+    fem-skin bench --out DIR [--large]      python -m studies.bench.bench --out DIR [--large] [--no-skin]
 """
 from __future__ import annotations
 
@@ -32,10 +32,10 @@ import numpy as np
 from dolfinx import fem
 from mpi4py import MPI
 
-from fem_skin.mesh import SimMesh, grid_box
-from fem_skin.plain_dolfinx import solve_snh_stretch
-from fem_skin.problem import Material, Problem
-from fem_skin.solver import Solver, SolverError, SolverOptions
+from fem_skin.fem.mesh import SimMesh, grid_box
+from studies.bench.plain_dolfinx import solve_snh_stretch
+from fem_skin.fem.problem import Material, Problem
+from fem_skin.solver.newton import Solver, SolverError, SolverOptions
 from forms.lame import lame
 
 E, NU, LENGTH, STRETCH, LOAD_STEPS = 1.0, 0.45, 2.0, 1.5, 3
@@ -45,7 +45,7 @@ SKIN_TRIANGLES = [5000, 19000]
 SKIN_TRIANGLES_LARGE = [80000]
 SKIN_FRAMES = 8
 RANKS = (1, 2)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # What the skin rows run: the scene's own solver settings except the linear solver ("auto";
 # the scene file still names MUMPS, see README), no PNG renders.
@@ -198,7 +198,7 @@ def rank_bench(tet_size, frames=SKIN_FRAMES, skin: bool = True) -> list[dict]:
     """1 vs 2 ranks: fem_skin's solve of the tet box ``tet_size`` and the raccoon scene."""
     rows = []
     for ranks in RANKS:
-        cmd = [sys.executable, "-m", "fem_skin.bench", "--tet-run", ",".join(map(str, tet_size))]
+        cmd = [sys.executable, "-m", "studies.bench.bench", "--tet-run", ",".join(map(str, tet_size))]
         proc = subprocess.run(_mpi(cmd, ranks), cwd=ROOT, capture_output=True, text=True,
                               env=_env(ranks))
         line = next((ln for ln in proc.stdout.splitlines() if ln.startswith(TET_RUN_TAG)), None)

@@ -26,9 +26,9 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.compat import fpetsc
-from fem_skin.mesh import MeshData, SimMesh
+from fem_skin.fem import compat
+from fem_skin.fem.compat import fpetsc
+from fem_skin.fem.mesh import MeshData, SimMesh
 
 # |∇φ| below this fraction of the median is a flat spot (saddle, tip): filled from neighbours.
 FLAT_GRADIENT_REL = 1e-8

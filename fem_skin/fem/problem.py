@@ -7,7 +7,7 @@ through ``add_stencil_forces`` / ``add_element_matrices`` (``add_residual_blocks
 ``add_jacobian_blocks`` for single vertices), which keep Dirichlet rows intact. Per-cell fields
 that depend on the state (signed-SVD frames) are refreshed by updaters every time the solver
 moves to a new state, so the residual is always the exact gradient of the energy the line search
-measures. Element Hessians (exact or projected) live in ``fem_skin.element_hessians``.
+measures. Element Hessians (exact or projected) live in ``fem_skin.fem.element_hessians``.
 """
 from __future__ import annotations
 
@@ -21,11 +21,11 @@ from dolfinx import fem, mesh as dmesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.cellkin import CellKinematics
-from fem_skin.compat import fpetsc
-from fem_skin.element_hessians import ElasticHessians
-from fem_skin.mesh import SimMesh
+from fem_skin.fem import compat
+from fem_skin.fem.cellkin import CellKinematics
+from fem_skin.fem.compat import fpetsc
+from fem_skin.fem.element_hessians import ElasticHessians
+from fem_skin.fem.mesh import SimMesh
 from forms import Kinematics, models
 
 

@@ -19,18 +19,18 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem_skin import compat
+from fem_skin.fem import compat
 from fem_skin.effects.base import Effect
 from fem_skin.effects.context import BuildContext
 from fem_skin.effects.registry import build_order, effect_class
-from fem_skin.mesh import SimMesh
-from fem_skin.meshing import mesh_from_scene
-from fem_skin.output import gather_input_order, write_json
-from fem_skin.problem import Material, Problem
-from fem_skin.renders import FrameRenders
-from fem_skin.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
-from fem_skin.scene import Scene, SceneError, load_scene
-from fem_skin.solver import Solver, SolverError, SolverOptions
+from fem_skin.fem.mesh import SimMesh
+from fem_skin.io.meshing import mesh_from_scene
+from fem_skin.io.output import gather_input_order, write_json
+from fem_skin.fem.problem import Material, Problem
+from fem_skin.run.renders import FrameRenders
+from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
+from fem_skin.run.scene import Scene, SceneError, load_scene
+from fem_skin.solver.newton import Solver, SolverError, SolverOptions
 
 
 @dataclass
@@ -193,7 +193,7 @@ class Simulation:
     # -- a whole run ---------------------------------------------------------------------------
     def run(self, out_dir: str | Path, progress: bool = True, on_frame=None,
             resume: bool = False) -> list[Path]:
-        """Every frame into ``out_dir`` (layout: fem_skin.run_folder), each completed frame
+        """Every frame into ``out_dir`` (layout: fem_skin.io.run_folder), each completed frame
         durable before the next starts: its HDF5 file, a checkpoint, the XDMF index and
         stats.json. ``on_frame(FrameResult)`` is called after each frame is written.
         ``resume``: continue the run in ``out_dir`` from its last completed frame (the scene must
@@ -316,7 +316,7 @@ class Simulation:
     def checkpoint(self) -> dict:
         """This rank's state after a completed frame: everything the next frame reads (the
         displacement, each effect's checkpoint, what the solver keeps across frames). Keys
-        "vertex/…" and "cell/…" are per local vertex / cell (fem_skin.run_folder stores them in
+        "vertex/…" and "cell/…" are per local vertex / cell (fem_skin.io.run_folder stores them in
         input order), the others are the same on every rank."""
         state = {"vertex/u": self.problem.u.x.array.reshape(-1, 3).copy(),
                  "time": float(self.ctx.time.value),

@@ -1,11 +1,11 @@
 """Scene values over mesh points that several effects share: expressions of x evaluated at
-points, and named vertex groups. Every expression goes through ``fem_skin.expressions``."""
+points, and named vertex groups. Every expression goes through ``fem_skin.config.expressions``."""
 from __future__ import annotations
 
 import numpy as np
 
-from fem_skin import expressions
-from fem_skin.schema import SceneError
+from fem_skin.config import expressions
+from fem_skin.config.schema import SceneError
 
 # The names an expression of a field may use: rest positions x (x[0] = X …) and time t.
 OF_X = expressions.POSITION

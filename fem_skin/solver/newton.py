@@ -75,8 +75,8 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.problem import Problem
+from fem_skin.fem import compat
+from fem_skin.fem.problem import Problem
 
 LINEAR_SOLVERS = ("auto", "mumps", "mumps-cholesky", "cg-gamg", "cg-hypre", "gmres-ilu")
 METHODS = ("newtonls", "newtontr")

@@ -1,7 +1,7 @@
 """The reference the benchmarks measure fem_skin against: the same tet problem written the way a
 dolfinx user would write it, with nothing of fem_skin in the solve.
 
-The SNH box of ``fem_skin.bench`` (same mesh, same boundary conditions):
+The SNH box of ``studies.bench.bench`` (same mesh, same boundary conditions):
 the energy in plain UFL, its residual by ``ufl.derivative``, ``fem.petsc.NonlinearProblem`` and
 ``dolfinx.nls.petsc.NewtonSolver`` with its defaults (exact Newton, full steps, residual
 criterion with rtol 1e-9 and atol 1e-10) and PETSc's default LU (``preonly`` + ``lu``; MUMPS
@@ -19,8 +19,8 @@ from dolfinx.fem.petsc import NonlinearProblem
 from dolfinx.nls.petsc import NewtonSolver
 from petsc4py import PETSc
 
-from fem_skin import compat
-from fem_skin.mesh import SimMesh
+from fem_skin.fem import compat
+from fem_skin.fem.mesh import SimMesh
 from forms.lame import lame
 
 

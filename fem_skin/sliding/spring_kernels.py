@@ -1,4 +1,4 @@
-"""Compiled loops of the projection springs (``fem_skin.springs``): energy, force and Hessian
+"""Compiled loops of the projection springs (``fem_skin.sliding.springs``): energy, force and Hessian
 blocks of zero-length anisotropic springs on the mean of a stencil of m skin points (m = 1: a
 vertex anchor, m = 3: a face anchor).
 

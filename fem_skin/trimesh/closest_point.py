@@ -3,7 +3,7 @@
 The Brave / Finding Dory anchor update (skin-sliding reference §2, §8.6): each skin vertex is projected to
 the closest point of the whole kinematic surface. It is global (fine for large motion) but jumps to the
 wrong sheet at self-intersections, narrow gaps and sharp concave creases (reference §10) — the failure the
-2D ray walk (fem_skin.raywalk) removes. Results are anchors (face, barycentric) plus the distance.
+2D ray walk (fem_skin.trimesh.raywalk) removes. Results are anchors (face, barycentric) plus the distance.
 
 Backends:
 
