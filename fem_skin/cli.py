@@ -125,6 +125,10 @@ def cmd_models(args):
 
 
 def main(argv=None):
+    # An empty PETSC_DIR (left by some shells' profiles) makes petsc4py look for PETSc in the
+    # working folder; unset it before anything imports PETSc (here, not at import time).
+    if os.environ.get("PETSC_DIR", "x").strip() == "":
+        del os.environ["PETSC_DIR"]
     ap = argparse.ArgumentParser(prog="fem-skin", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)

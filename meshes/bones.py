@@ -14,7 +14,7 @@ import pathlib
 
 import numpy as np
 
-from meshes.procedural import rotation_matrix
+from fem_skin.trimesh.geometry import rotation_matrix
 
 
 def _profile(length: float, radius: float, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -563,38 +563,41 @@ def _builder(shape: str):
 # ----------------------------------------------------------------------------------------------
 
 
-def box(lx: float = 1.0, ly: float = 1.0, lz: float = 1.0, h: float = 0.25) -> pathlib.Path:
-    """Box [0, lx] x [0, ly] x [0, lz]: the exact-linear domain for machine-precision checks.
+def _generator(shape: str, doc: str):
+    """The public generator of ``shape``: its builder's parameters and defaults (written once, on
+    the builder), meshed and cached by :func:`generate`."""
+    signature = inspect.signature(_BUILDERS[shape])
+
+    def generator(*args, **kwargs) -> pathlib.Path:
+        return generate(shape, **signature.bind(*args, **kwargs).arguments)
+
+    generator.__name__ = generator.__qualname__ = shape
+    generator.__signature__ = signature.replace(return_annotation=pathlib.Path)
+    generator.__doc__ = doc
+    return generator
+
+
+box = _generator("box", """Box [0, lx] x [0, ly] x [0, lz]: the exact-linear domain for machine-precision checks.
 
     Groups: volume ``body`` (1); facets ``x0`` (11), ``x1`` (12), ``y0`` (13), ``y1`` (14),
     ``z0`` (15), ``z1`` (16), the faces at the low/high end of each axis.
-    """
-    return generate("box", lx=lx, ly=ly, lz=lz, h=h)
+    """)
 
-
-def cylinder(length: float = 1.0, radius: float = 0.2, h: float = 0.1) -> pathlib.Path:
-    """Cylinder along x from 0 to ``length``: the simplest parallel-fibred muscle.
+cylinder = _generator("cylinder", """Cylinder along x from 0 to ``length``: the simplest parallel-fibred muscle.
 
     Groups: volume ``muscle`` (1); facets ``origin`` (11, the x = 0 cap), ``insertion``
     (12, the x = length cap), ``side`` (13, the lateral surface).
-    """
-    return generate("cylinder", length=length, radius=radius, h=h)
+    """)
 
-
-def sphere(radius: float = 1.0, h: float = 0.25, cap_angle: float | None = None) -> pathlib.Path:
-    """Ball of ``radius`` at the origin, for contraction tests on a shape without ends.
+sphere = _generator("sphere", """Ball of ``radius`` at the origin, for contraction tests on a shape without ends.
 
     Groups: volume ``body`` (1); facet ``surface`` (11). With ``cap_angle`` (half-angle in
     degrees) the ball is cut by the planes x = -+radius*cos(cap_angle) and the two polar caps
     become facets ``origin`` (12, x < 0) and ``insertion`` (13, x > 0); ``surface`` is then the
     band between them. Each cap has area 2 pi radius^2 (1 - cos(cap_angle)).
-    """
-    return generate("sphere", radius=radius, h=h, cap_angle=cap_angle)
+    """)
 
-
-def bicep(length: float = 1.0, belly_radius: float = 0.15, tendon_radius: float = 0.04,
-          tendon_length: float = 0.15, h: float = 0.05, n_sections: int = 17) -> pathlib.Path:
-    """Fusiform muscle along x: a smooth spindle belly between two thin cylindrical tendons.
+bicep = _generator("bicep", """Fusiform muscle along x: a smooth spindle belly between two thin cylindrical tendons.
 
     The belly is lofted through ``n_sections`` circles of radius :func:`bicep_profile`; the
     tendons occupy [0, tendon_length] and [length - tendon_length, length]. The three parts
@@ -603,15 +606,9 @@ def bicep(length: float = 1.0, belly_radius: float = 0.15, tendon_radius: float 
     Groups: volumes ``tendon_origin`` (1), ``belly`` (2), ``tendon_insertion`` (3); facets
     ``origin`` (11, the x = 0 end cap), ``insertion`` (12, the x = length end cap), ``side``
     (13, the rest of the outer surface).
-    """
-    return generate("bicep", length=length, belly_radius=belly_radius,
-                    tendon_radius=tendon_radius, tendon_length=tendon_length, h=h,
-                    n_sections=n_sections)
+    """)
 
-
-def bipennate(length: float = 1.0, width: float = 0.4, height: float = 0.2, h: float = 0.05,
-              sheet_start: float = 0.5) -> pathlib.Path:
-    """Bipennate block [0, L] x [-W/2, W/2] x [0, H] with a central tendon sheet in y = 0.
+bipennate = _generator("bipennate", """Bipennate block [0, L] x [-W/2, W/2] x [0, H] with a central tendon sheet in y = 0.
 
     The whole mid-plane is a fragment-conforming internal surface splitting the block into two
     halves. Its distal part x >= sheet_start*L is the tendon ``sheet``; the outer aponeuroses
@@ -624,6 +621,4 @@ def bipennate(length: float = 1.0, width: float = 0.4, height: float = 0.2, h: f
     x = L end face where the central tendon leaves), ``septum`` (14, the proximal mid-plane,
     internal, no attachment), ``surface`` (15, the remaining outer faces). ``sheet`` and
     ``septum`` together cover the mid-plane, area L H.
-    """
-    return generate("bipennate", length=length, width=width, height=height, h=h,
-                    sheet_start=sheet_start)
+    """)

@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fem_skin.trimesh.geometry import rotation_matrix, smoothstep
+from fem_skin.trimesh.topology import unique_edges
+
 # Segment-triangle test tolerance (barycentric / segment parameter), relative to unit edges.
 _HIT_EPS = 1e-12
 
@@ -46,40 +49,15 @@ class AnimatedSurface:
     def edges(self) -> np.ndarray:
         return unique_edges(self.faces)
 
-    def mean_edge_length(self, frame: int = 0) -> float:
-        e = self.edges()
-        p = self.frames[frame]
-        return float(np.linalg.norm(p[e[:, 1]] - p[e[:, 0]], axis=1).mean())
-
-
 # ----------------------------------------------------------------------------------------------
 # Small geometric helpers
 # ----------------------------------------------------------------------------------------------
-
-
-def unique_edges(faces: np.ndarray) -> np.ndarray:
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return np.unique(np.sort(e, axis=1), axis=0)
-
-
-def face_normals(faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Unnormalised normals (twice the area vector) of every face."""
-    p = points[faces]
-    return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
 
 
 def signed_volume(faces: np.ndarray, points: np.ndarray) -> float:
     """Enclosed volume of a closed surface; positive when its normals point outward."""
     p = points[faces]
     return float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
-
-
-def rotation_matrix(axis, angle: float) -> np.ndarray:
-    """Rodrigues' rotation by ``angle`` (radians) about ``axis``."""
-    k = np.asarray(axis, dtype=float)
-    k = k / np.linalg.norm(k)
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 def _rotations_about_z(angles: np.ndarray) -> np.ndarray:
@@ -89,11 +67,6 @@ def _rotations_about_z(angles: np.ndarray) -> np.ndarray:
     R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, -s, s, c
     R[..., 2, 2] = 1.0
     return R
-
-
-def smoothstep(t):
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
 
 
 def grid_faces(nx: int, ny: int) -> np.ndarray:

@@ -27,9 +27,11 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_skin.trimesh.closest_point import ClosestPointIndex
-from fem_skin.trimesh.raywalk import STOP_NAMES
+from fem_skin.trimesh.barycentric import STOP_NAMES
 from fem_skin.sliding.updaters import make_updater
-from fem_skin.trimesh.surface import anchor_points, face_neighbors, mean_edge_length, unit_face_normals
+from fem_skin.trimesh.barycentric import anchor_points
+from fem_skin.trimesh.geometry import mean_edge_length, unit_face_normals
+from fem_skin.trimesh.topology import face_neighbors
 from meshes import procedural as P
 from studies.common import machine, run_cases, write_csv
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.io.output import boundary_triangles
+from fem_skin.trimesh.topology import boundary_triangles
 from fem_skin.run.renders import cell_gradients  # noqa: F401 (the studies' name for it)
 
 

@@ -110,7 +110,7 @@ def _render(path, cases, bones):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from fem_skin.io.output import boundary_triangles
+    from fem_skin.trimesh.topology import boundary_triangles
     fig = plt.figure(figsize=(12, 5))
     for i, key in enumerate(("off", "on")):
         case = cases[key]

@@ -18,7 +18,7 @@ from petsc4py import PETSc
 from fem_skin.fem import compat
 from fem_skin.fem.compat import fpetsc
 from fem_skin.fem.mesh import MeshData, grid_box, grid_sheet
-from fem_skin.io.output import boundary_triangles
+from fem_skin.trimesh.topology import boundary_triangles
 
 TIP = (48.0, 52.0)
 EDGE = 16.0           # length of the loaded edge

@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_skin.io.output import fit_axes, gather_input_order, lambert
+from fem_skin.io.output import gather_input_order
+from fem_skin.io.png import fit_axes, lambert
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
 from fem_skin.solver.newton import SolverError
-from fem_skin.trimesh.surface import anchor_points
+from fem_skin.trimesh.barycentric import anchor_points
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_SCENE = ROOT / "scenes" / "raccoon.toml"

@@ -71,7 +71,7 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD):
 def layered(out_dir, muscle_scene, overrides: dict | None = None, progress: bool = True) -> dict:
     """Run the muscle scene (with bones) and a skin on its exported surface into ``out_dir``;
     the per-frame checks and the summary (also written as layering.json)."""
-    from fem_skin.effects.contact import _mean_edge
+    from fem_skin.trimesh.geometry import mean_edge_length
     from fem_skin.io.output import gather_input_order
     from fem_skin.run.scene import load_scene
     from fem_skin.run.simulation import Simulation
@@ -100,7 +100,7 @@ def layered(out_dir, muscle_scene, overrides: dict | None = None, progress: bool
     skin_path.write_text(SKIN_SCENE.format(name=name, frames=len(surfaces)))
     skin = Simulation(load_scene(skin_path), MPI.COMM_SELF)
     faces = exporter.faces
-    h = _mean_edge(surfaces[0], faces)
+    h = mean_edge_length(surfaces[0], faces)
     offsets = []
 
     def after_skin(res):

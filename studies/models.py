@@ -131,7 +131,7 @@ def solve_volume(name, spec):
 def homogeneous_boundary_problem(model, kind, data):
     """Problem whose whole boundary follows a prescribed displacement field g (returned);
     a sheet's z is held everywhere (its interior has no out-of-plane stiffness at rest)."""
-    from fem_skin.io.output import boundary_triangles
+    from fem_skin.trimesh.topology import boundary_triangles
     p = elastic_problem(data, model, E, NU, extra_of(model))
     X = p.mesh.X
     cells = p.mesh.data.cells

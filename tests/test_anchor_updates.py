@@ -12,7 +12,8 @@ from fem_skin.trimesh import raywalk as rw
 from fem_skin.trimesh import transport as tw
 from fem_skin.sliding import metrics as M
 from fem_skin.sliding.updaters import UPDATERS, make_updater
-from fem_skin.trimesh.surface import face_neighbors, unit_face_normals
+from fem_skin.trimesh.geometry import unit_face_normals
+from fem_skin.trimesh.topology import face_neighbors
 from tests.test_raywalk import cylinder_section, fold, grid, locate_on_grid, unfolded_coords
 
 

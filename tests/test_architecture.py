@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fem_skin.effects.base import Effect
-from fem_skin.effects.registry import EFFECTS, build_order, effect_class
+from fem_skin.effects.registry import build_order, effect_class, effect_names
 from fem_skin.config.schema import ListOfTables, Table
 from fem_skin.sliding.updaters import UPDATERS
 
@@ -37,7 +37,7 @@ def test_the_checker_finds_a_circle(tmp_path):
         sys.path.pop(0)
 
 
-@pytest.mark.parametrize("name", sorted(EFFECTS))
+@pytest.mark.parametrize("name", effect_names())
 def test_every_registered_effect_declares_its_contract(name):
     cls = effect_class(name)
     assert issubclass(cls, Effect) and cls.NAME == name

@@ -18,7 +18,7 @@ ipctk = pytest.importorskip("ipctk")
 
 from fem_skin.fem.compat import fpetsc  # noqa: E402
 from fem_skin.contact.barrier import ContactTerm  # noqa: E402
-from fem_skin.io.output import boundary_triangles  # noqa: E402
+from fem_skin.trimesh.topology import boundary_triangles  # noqa: E402
 from fem_skin.contact.bones import winding_number  # noqa: E402
 from fem_skin.fem.mesh import SimMesh, grid_box  # noqa: E402
 from fem_skin.fem.problem import Material, Problem  # noqa: E402

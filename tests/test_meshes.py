@@ -217,6 +217,7 @@ def test_written_file_is_msh_41():
 # Procedural animated surfaces
 # ----------------------------------------------------------------------------------------------
 
+from fem_skin.trimesh.geometry import area_vectors  # noqa: E402
 from meshes import procedural  # noqa: E402
 
 
@@ -247,7 +248,7 @@ def test_folded_sheet_is_developable_in_every_frame():
     for k in range(s.nframes):
         assert np.abs(edge_lengths(s, k) - flat).max() < 1e-12
     assert s.info["angles_deg"][0] == 180.0 and s.info["angles_deg"][-1] < 0.0
-    n_flat = procedural.face_normals(s.faces, s.frames[0])
+    n_flat = area_vectors(s.frames[0], s.faces)
     assert (n_flat[:, 2] > 0).all(), "flat sheet normals are +z"
     assert set(np.unique(s.labels)) == {0, 1}
 
@@ -256,7 +257,7 @@ def _right_leaf_side_of_left_leaf(s, k):
     """Signed distance of the right leaf's vertices to the left leaf's plane, measured along the
     left leaf's (consistently oriented) normal: positive inside the wedge."""
     left = s.faces[s.labels == 0]
-    n = procedural.face_normals(left, s.frames[k]).mean(axis=0)
+    n = area_vectors(s.frames[k], left).mean(axis=0)
     n /= np.linalg.norm(n)
     right = np.unique(s.faces[s.labels == 1])
     right = right[s.info["rest_uv"][right, 0] > 0.5]  # away from the hinge line
@@ -287,7 +288,7 @@ def test_bent_tube_normals_outward_and_inner_side_self_intersects_only_when_tigh
     tight = procedural.bent_tube(radius=0.25, bend_radius=0.1, angles=[0.0, 150.0],
                                  n_around=32, n_along=60)
     rest = loose.frames[0]
-    centre = procedural.face_normals(loose.faces, rest)
+    centre = area_vectors(rest, loose.faces)
     radial = rest[loose.faces].mean(axis=1) * np.array([0.0, 1.0, 1.0])
     assert (np.einsum("ij,ij->i", centre, radial) > 0).all()
     # A rigid cross-section keeps the circumference; the centre line keeps its length.

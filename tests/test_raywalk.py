@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from fem_skin.trimesh import raywalk as rw
-from fem_skin.trimesh.surface import KinematicSurface, face_neighbors, unit_face_normals
+from fem_skin.trimesh.surface import KinematicSurface
+from fem_skin.trimesh.geometry import unit_face_normals
+from fem_skin.trimesh.topology import face_neighbors
 
 
 # --- analytic meshes -------------------------------------------------------------------------------------------

@@ -8,8 +8,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from fem_skin.io.output import FIELD_AMBIENT, render_png
-from fem_skin.run.renders import FIELDS
+from fem_skin.io.png import FIELD_AMBIENT, render_png
+from fem_skin.io.png import FIELDS
 from fem_skin.run.scene import PNG_FIELDS, SceneError, load_scene
 from fem_skin.run.simulation import Simulation
 

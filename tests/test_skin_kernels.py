@@ -12,7 +12,9 @@ from fem_skin.sliding import spring_kernels as SK
 from fem_skin.sliding import frame_kernels as FK
 from fem_skin.sliding import metric_kernels as MK
 from fem_skin.sliding import metrics as M
-from fem_skin.trimesh.surface import anchor_points, face_neighbors, unit_face_normals
+from fem_skin.trimesh.barycentric import anchor_points
+from fem_skin.trimesh.geometry import unit_face_normals
+from fem_skin.trimesh.topology import face_neighbors
 from tests.test_raywalk import grid
 
 

@@ -4,7 +4,8 @@ import meshio
 import numpy as np
 import pytest
 
-from fem_skin.trimesh.surface import KinematicSurface, SurfaceError, face_neighbors
+from fem_skin.trimesh.surface import KinematicSurface
+from fem_skin.trimesh.topology import SurfaceError, face_neighbors
 
 
 def grid(nx, ny):

@@ -53,7 +53,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from meshes.procedural import smoothstep
+from fem_skin.trimesh.geometry import smoothstep
 
 from fem_skin.config.schema import SceneError
 

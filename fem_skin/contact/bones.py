@@ -14,7 +14,7 @@ import numpy as np
 
 from fem_skin.config import fields
 from fem_skin.config.schema import SceneError
-from meshes.procedural import rotation_matrix
+from fem_skin.trimesh.geometry import rotation_matrix
 
 
 @dataclass

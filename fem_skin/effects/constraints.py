@@ -16,10 +16,10 @@ from fem_skin.fem import compat
 from fem_skin.fem.compat import fpetsc
 from fem_skin.config import fields
 from fem_skin.effects.base import Effect
-from fem_skin.io.output import boundary_triangles
+from fem_skin.trimesh.topology import boundary_triangles
 from fem_skin.config.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
 from forms.penalties import target_spring
-from meshes.procedural import rotation_matrix
+from fem_skin.trimesh.geometry import rotation_matrix
 
 CONSTRAINT = Table({"stiffness": number(0, lo_open=True)},
                    {"group": of_type(str), "where": of_type(str),

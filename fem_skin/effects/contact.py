@@ -86,7 +86,8 @@ class Contact(Effect):
                              f"(this run has {mesh.comm.size}); run it without mpirun")
         import ipctk
         from fem_skin.contact.barrier import ContactTerm
-        from fem_skin.io.output import boundary_faces
+        from fem_skin.trimesh.geometry import mean_edge_length
+        from fem_skin.trimesh.topology import boundary_faces
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
         self.problem, self.mesh, self.file = p, mesh, file
@@ -103,7 +104,7 @@ class Contact(Effect):
             else np.arange(mesh.num_dofs)
         index = np.full(mesh.num_dofs, -1, np.int64)
         index[used] = np.arange(len(used))
-        self.h = h = _mean_edge(mesh.X, faces_dofs)
+        self.h = h = mean_edge_length(mesh.X, faces_dofs)
         E_surface = _surface_modulus(mesh, ctx.materials, faces_dofs, face_cells)
         self.t = 0.0
         self.term = ContactTerm(p, used, index[faces_dofs], [b.vertices(0.0) for b in self.bones],
@@ -273,13 +274,6 @@ def _surface_modulus(mesh, materials, faces: np.ndarray, face_cells: np.ndarray)
     P = mesh.X[faces]
     area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
     return float((E[face_cells] * area).sum() / max(area.sum(), 1e-300))
-
-
-def _mean_edge(X: np.ndarray, faces: np.ndarray) -> float:
-    if len(faces) == 0:
-        return 1.0
-    e = np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return float(np.linalg.norm(X[e[:, 0]] - X[e[:, 1]], axis=1).mean())
 
 
 EFFECT = Contact

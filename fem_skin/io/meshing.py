@@ -7,8 +7,8 @@ import math
 
 from fem_skin.fem.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
 from fem_skin.config.schema import SceneError
+from meshes.gmsh_shapes import SHAPES as GMSH_SHAPES
 
-GMSH_SHAPES = ("box", "cylinder", "sphere", "bicep", "bipennate")
 # Cells per grid, at most: a typo such as n = [1000, 1000, 1000] would exhaust memory.
 MAX_GRID_CELLS = 50_000_000
 

@@ -28,7 +28,7 @@ from mpi4py import MPI
 
 from fem_skin.fem import compat
 from fem_skin.io.output import write_json
-from fem_skin.run.scene import SceneError
+from fem_skin.config.schema import SceneError
 
 STATS = "stats.json"
 TOPOLOGY = {4: "Tetrahedron", 3: "Triangle"}

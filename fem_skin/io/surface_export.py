@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_skin.io.output import boundary_triangles
+from fem_skin.trimesh.topology import boundary_triangles
 
 FORMATS = ("obj", "ply", "xdmf")
 

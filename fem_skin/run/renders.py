@@ -17,20 +17,12 @@ import json
 import numpy as np
 
 from fem_skin.muscle.fibers import fiber_glyph_overlay
-from fem_skin.io.output import boundary_faces, gather_input_order, render_png
+from fem_skin.io.output import gather_input_order
+from fem_skin.io.png import FIELDS, render_png
+from fem_skin.trimesh.topology import boundary_faces
 from fem_skin.io.run_folder import field_layout, gather_field
 from fem_skin.config.schema import SceneError
 
-# png_field → (effect that owns the field, the Function's name, colour-bar label). Scene lengths
-# and moduli carry the scene's own units, so the labels name the unit by what it is measured in.
-FIELDS = {
-    "displacement": (None, "displacement", "|u|, displacement magnitude [scene length unit]"),
-    "J": ("elasticity", "J", "J, volume (membranes: area) ratio [-]"),
-    "energy_density": ("elasticity", "energy_density", "energy density J_r Ψ [unit of youngs_modulus]"),
-    "von_mises": ("elasticity", "von_mises", "von Mises stress of σ [unit of youngs_modulus]"),
-    "activation": ("activation", "activation", "activation a [-]"),
-    "spring_offset": ("skin", "normal_offset", "skin offset along the kinematic normal [scene length unit]"),
-}
 KEPT = "png"                 # the folder of kept frames inside the run's checkpoint folder
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from fem_skin.config.schema import (ListOfTables, SceneError, Table, apply_check, choice, list_of,  # noqa: F401
                              number, of_type, vector)
+from fem_skin.io.png import FIELDS as RENDER_FIELDS
 from forms import models as model_registry
 
 
@@ -68,8 +69,9 @@ TIME = Table(required={}, optional={
 MESH = Table(required={}, optional={
     "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
 
-# Fields a render can be coloured by (fem_skin.run.renders.FIELDS says where each comes from).
-PNG_FIELDS = ("displacement", "J", "energy_density", "von_mises", "activation", "spring_offset")
+# Fields a render can be coloured by: the keys of fem_skin.io.png.FIELDS (which says where each
+# comes from).
+PNG_FIELDS = tuple(RENDER_FIELDS)
 
 
 def value_range(v):
@@ -87,10 +89,11 @@ OUTPUT = Table(required={}, optional={
 def scene_schema(effect_names, file: str) -> Table:
     """The schema of a scene that names ``effect_names``: built per scene from the effects
     registry (only the named effects' modules are imported), never a mutated global."""
-    from fem_skin.effects.registry import EFFECTS, effect_class
+    from fem_skin.effects.registry import effect_class
+    from fem_skin.effects.registry import effect_names as known
     for n in effect_names:
-        if n not in EFFECTS:
-            raise SceneError(f"{file}: unknown key 'effects.{n}' (known keys: {', '.join(sorted(EFFECTS))})")
+        if n not in known():
+            raise SceneError(f"{file}: unknown key 'effects.{n}' (known keys: {', '.join(known())})")
     effects = Table({}, {n: effect_class(n).SCHEMA for n in effect_names})
     return Table(required={"mesh": MESH, "materials": ListOfTables(MATERIAL)},
                  optional={"name": of_type(str), "description": of_type(str), "solver": SOLVER,

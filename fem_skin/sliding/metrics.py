@@ -10,7 +10,7 @@ from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from fem_skin.sliding import metric_kernels as K
-from fem_skin.trimesh.surface import anchor_points
+from fem_skin.trimesh.barycentric import anchor_points
 
 
 @dataclass

@@ -48,8 +48,9 @@ from fem_skin.sliding.sources import load_surface, surface_config
 from fem_skin.sliding.stiffness import stiffness_map
 from fem_skin.sliding.updaters import make_updater
 from fem_skin.sliding.springs import ProjectionSprings, SpringState
-from fem_skin.trimesh.surface import anchor_points, unit_face_normals
-from meshes.procedural import smoothstep
+from fem_skin.trimesh.barycentric import anchor_points
+from fem_skin.trimesh.geometry import unit_face_normals
+from fem_skin.trimesh.geometry import smoothstep
 
 # A skin cell's reference normal falls back to its own rest normal below this kinematic area.
 NORMAL_EPS = 1e-300

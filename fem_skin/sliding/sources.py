@@ -8,7 +8,8 @@ import numpy as np
 
 from fem_skin.fem.mesh import MeshData
 from fem_skin.config.schema import SceneError
-from fem_skin.trimesh.surface import KinematicSurface, SurfaceError
+from fem_skin.trimesh.surface import KinematicSurface
+from fem_skin.trimesh.topology import SurfaceError
 
 SURFACE_GENERATORS = ("raccoon_limb", "folded_sheet", "bent_tube", "rigid_sheet")
 # Cell-tag names of the rest meshes (generator face label + 1).

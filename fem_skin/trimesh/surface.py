@@ -35,72 +35,13 @@ from typing import Callable
 
 import numpy as np
 
+from fem_skin.trimesh.barycentric import anchor_points
+from fem_skin.trimesh.geometry import mean_edge_length, triangle_areas, unit_face_normals
+from fem_skin.trimesh.topology import SurfaceError, face_neighbors
+
 # --- tolerances -------------------------------------------------------------------------------------------
 # A rest face is "zero area" when its area is below this fraction of (mean edge length)^2.
 ZERO_AREA_REL = 1e-14
-
-
-class SurfaceError(ValueError):
-    """Invalid kinematic surface; the message names the source, the frame and the element."""
-
-
-# --- topology helpers (pure functions, usable without a KinematicSurface) -----------------------------------
-
-def edges_opposite_vertices(faces: np.ndarray) -> np.ndarray:
-    """Directed edges (nf, 3, 2): edge i of face f runs faces[f, i+1] -> faces[f, i+2] (opposite vertex i)."""
-    return np.stack([faces[:, [1, 2]], faces[:, [2, 0]], faces[:, [0, 1]]], axis=1)
-
-
-def face_neighbors(faces: np.ndarray, source: str = "<faces>") -> tuple[np.ndarray, np.ndarray]:
-    """Face adjacency across edges.
-
-    Returns ``(neighbors, boundary_edge)``, both (nf, 3): ``neighbors[f, i]`` is the face across the edge
-    opposite vertex i of f (-1 on a boundary); ``boundary_edge[f, i]`` is True where that edge has one face.
-    Raises ``SurfaceError`` for an edge shared by more than two faces (non-manifold) and for two faces that
-    traverse their shared edge in the same direction (inconsistent orientation).
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    nf = len(faces)
-    directed = edges_opposite_vertices(faces).reshape(-1, 2)  # row 3f+i = edge i of face f
-    undirected = np.sort(directed, axis=1)
-    _, inverse, counts = np.unique(undirected, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    if np.any(counts > 2):
-        bad = int(np.flatnonzero(counts > 2)[0])
-        rows = np.flatnonzero(inverse == bad)
-        a, b = undirected[rows[0]]
-        raise SurfaceError(
-            f"{source}: non-manifold edge ({a}, {b}) is shared by {len(rows)} faces "
-            f"{sorted(set((rows // 3).tolist()))} (at most two allowed)")
-    order = np.argsort(inverse, kind="stable")
-    sorted_ids = inverse[order]
-    # pairs of half-edges with the same undirected edge are adjacent in `order`
-    pair_start = np.flatnonzero(sorted_ids[:-1] == sorted_ids[1:]) if len(sorted_ids) > 1 else np.array([], int)
-    r0, r1 = order[pair_start], order[pair_start + 1]
-    same_dir = np.all(directed[r0] == directed[r1], axis=1)
-    if np.any(same_dir):
-        k = int(np.flatnonzero(same_dir)[0])
-        a, b = directed[r0[k]]
-        raise SurfaceError(
-            f"{source}: inconsistent orientation: faces {r0[k] // 3} and {r1[k] // 3} both traverse "
-            f"edge ({a}, {b}) in the same direction")
-    neighbors = np.full(3 * nf, -1, dtype=np.int64)
-    neighbors[r0] = r1 // 3
-    neighbors[r1] = r0 // 3
-    neighbors = neighbors.reshape(nf, 3)
-    return neighbors, neighbors < 0
-
-
-def triangle_areas(X: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area of each face for vertex positions X."""
-    e1 = X[faces[:, 1]] - X[faces[:, 0]]
-    e2 = X[faces[:, 2]] - X[faces[:, 0]]
-    return 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
-
-
-def mean_edge_length(X: np.ndarray, faces: np.ndarray) -> float:
-    d = X[edges_opposite_vertices(faces)]
-    return float(np.mean(np.linalg.norm(d[:, :, 1] - d[:, :, 0], axis=-1)))
 
 
 # --- the surface --------------------------------------------------------------------------------------------
@@ -293,20 +234,6 @@ class KinematicSurface:
     def __repr__(self):
         return (f"KinematicSurface(source={self.source!r}, nv={self.nv}, nf={len(self.faces)}, "
                 f"frames={self.frame_count})")
-
-
-# --- geometry helpers ---------------------------------------------------------------------------------------
-
-def anchor_points(X, faces, anchor_faces, bary) -> np.ndarray:
-    """S(f, beta) = sum_i beta_i X[faces[f, i]], vectorised over anchors."""
-    tri = np.asarray(X)[np.asarray(faces)[np.asarray(anchor_faces)]]  # (n, 3, 3)
-    return np.einsum("ni,nij->nj", np.asarray(bary, dtype=np.float64), tri)
-
-
-def unit_face_normals(X, faces) -> np.ndarray:
-    n = np.cross(X[faces[:, 1]] - X[faces[:, 0]], X[faces[:, 2]] - X[faces[:, 0]])
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
 
 
 def _points3(points, source, k) -> np.ndarray:

@@ -6,7 +6,7 @@ walk. Across each edge the remaining direction is carried by the rotation about 
 takes one face onto the other (equivalently: unfold the next face into the current plane and go on
 straight), so on a developable mesh the end point is the unfolded straight line exactly, whatever the
 angle at which the walk crosses a fold. Stops: INSIDE (length used up), BOUNDARY (exit edge without a
-neighbour), DEGENERATE, MAX_ITERS, NONFINITE (codes of ``fem_skin.trimesh.raywalk``). There is no crease rule:
+neighbour), DEGENERATE, MAX_ITERS, NONFINITE (codes of ``fem_skin.trimesh.barycentric``). There is no crease rule:
 a straight line crosses a concave fold and may revisit faces.
 
 Vertex and edge starts, and vertex hits mid-walk, leave at t = 0 through the edge the direction
@@ -18,10 +18,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from fem_skin.trimesh.raywalk import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, ENDS_INSIDE, EPS_LEN, INSIDE,
-                              MAX_ITERS, NO_EXIT, NONFINITE, WalkResult, advance_in_face, canonical_face_frame,
-                              chunk_count, clamp_renormalise, cross_edge, denoised_barycentric_step, finite3,
-                              prepare_walk_inputs, vector_into_face_plane)
+from fem_skin.trimesh.barycentric import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, ENDS_INSIDE,
+                                          EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, NONFINITE, WalkResult,
+                                          advance_in_face, canonical_face_frame, chunk_count,
+                                          clamp_renormalise, cross_edge, denoised_barycentric_step, finite3,
+                                          prepare_walk_inputs, vector_into_face_plane)
 
 
 @numba.njit(cache=True)

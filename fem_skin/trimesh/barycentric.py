@@ -1,0 +1,243 @@
+"""Barycentric kernels shared by the surface walks (``raywalk``, ``transport``): the QR face frame,
+2D <-> barycentric steps, advancing inside a face, crossing an edge, and what a walk returns.
+
+One face frame for every walk (skin-sliding reference §4): Q (3x2, orthonormal) and R (2x2, upper
+triangular) of the edge matrix [e1, e2], with the face's corners at v0 -> (0,0), v1 -> (R00, 0),
+v2 -> (R01, R11). Tolerances are named once here; each walk's own stop rules live in its file.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+# --- tolerances (all relative, dimensionless) ----------------------------------------------------------------
+EPS_LEN = 1e-13       # a 2D step shorter than EPS_LEN * |e1| of the face is negligible -> INSIDE
+EPS_BARY = 1e-14      # barycentric slack of the inside test (beta + delta >= -EPS_BARY), then clamp
+EPS_DELTA = 1e-13     # barycentric step components below EPS_DELTA * max|delta| are rounding noise -> 0
+DEGEN_TAU = 1e-12     # face is degenerate when |R[1,1]| <= DEGEN_TAU * max(R[0,0], |e2|) (reference §4.6)
+DEFAULT_FACE_BUDGET_PER_FACE = 10  # max_faces default: 10 * nFaces (reference §7)
+MIN_CHUNK = 2048      # anchors per parallel chunk at least
+
+# --- stop codes ---------------------------------------------------------------------------------------------
+INSIDE = 0
+BOUNDARY = 1
+CREASE = 2
+DEGENERATE = 3
+MAX_ITERS = 4
+NONFINITE = 5
+STOP_NAMES = {INSIDE: "INSIDE", BOUNDARY: "BOUNDARY", CREASE: "CREASE", DEGENERATE: "DEGENERATE",
+              MAX_ITERS: "MAX_ITERS", NONFINITE: "NONFINITE"}
+
+
+@dataclass
+class WalkResult:
+    """End anchors and why each walk stopped (one entry per anchor)."""
+    face: np.ndarray           # (n,) int64 end face
+    bary: np.ndarray           # (n, 3) end barycentrics (>= 0, sum 1)
+    stop: np.ndarray           # (n,) int8 stop code (INSIDE, BOUNDARY, CREASE, DEGENERATE, MAX_ITERS)
+    faces_crossed: np.ndarray  # (n,) int64 number of edges crossed
+    length: np.ndarray         # (n,) 2D length travelled over the surface
+
+    def counts(self) -> dict:
+        """Walk-health summary (reference §11): stops by kind, NaN count, faces crossed."""
+        out = {f"{name.lower()}_stops": int(np.count_nonzero(self.stop == code))
+               for code, name in STOP_NAMES.items()}
+        out["nan"] = int(np.count_nonzero(~np.isfinite(self.bary).all(axis=1)))
+        out["faces_crossed_total"] = int(self.faces_crossed.sum())
+        out["faces_crossed_max"] = int(self.faces_crossed.max()) if len(self.faces_crossed) else 0
+        return out
+
+    def stop_names(self) -> list[str]:
+        return [STOP_NAMES[int(s)] for s in self.stop]
+
+
+# --- geometry helpers (numba) ----------------------------------------------------------------------------------
+
+@numba.njit(cache=True)
+def canonical_face_frame(X, faces, f, frame):
+    """Thin QR of the edge matrix [e1, e2] of face f (reference §4).
+
+    Writes frame = [q1(3), q2(3), R00, R01, R11] and returns False when the face is degenerate.
+    Warning: bakes in the layout v0 -> (0,0), v1 -> (R00, 0), v2 -> (R01, R11).
+    """
+    a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+    e1x = X[b, 0] - X[a, 0]
+    e1y = X[b, 1] - X[a, 1]
+    e1z = X[b, 2] - X[a, 2]
+    e2x = X[c, 0] - X[a, 0]
+    e2y = X[c, 1] - X[a, 1]
+    e2z = X[c, 2] - X[a, 2]
+    r00 = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+    le2 = np.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)
+    if not (r00 > 0.0) or not (le2 > 0.0):
+        return False
+    q1x, q1y, q1z = e1x / r00, e1y / r00, e1z / r00
+    r01 = q1x * e2x + q1y * e2y + q1z * e2z
+    wx, wy, wz = e2x - r01 * q1x, e2y - r01 * q1y, e2z - r01 * q1z
+    r11 = np.sqrt(wx * wx + wy * wy + wz * wz)
+    if not (r11 > DEGEN_TAU * max(r00, le2)):
+        return False
+    frame[0], frame[1], frame[2] = q1x, q1y, q1z
+    frame[3], frame[4], frame[5] = wx / r11, wy / r11, wz / r11
+    frame[6], frame[7], frame[8] = r00, r01, r11
+    return True
+
+
+@numba.njit(cache=True)
+def vector_into_face_plane(frame, v):
+    """2D coordinates Q^T v of a 3D vector (its normal component is dropped)."""
+    s0 = frame[0] * v[0] + frame[1] * v[1] + frame[2] * v[2]
+    s1 = frame[3] * v[0] + frame[4] * v[1] + frame[5] * v[2]
+    return s0, s1
+
+
+@numba.njit(cache=True)
+def cartesian_step_to_barycentric(frame, s0, s1, delta):
+    """Barycentric displacement of a 2D step: back-substitute R (d1, d2) = s, d0 = -d1 - d2 (§4 item 4)."""
+    d2 = s1 / frame[8]
+    d1 = (s0 - frame[7] * d2) / frame[6]
+    delta[0] = -d1 - d2
+    delta[1] = d1
+    delta[2] = d2
+
+
+@numba.njit(cache=True)
+def clamp_renormalise(beta):
+    s = 0.0
+    for i in range(3):
+        if beta[i] < 0.0:
+            beta[i] = 0.0
+        s += beta[i]
+    if s > 0.0:
+        for i in range(3):
+            beta[i] /= s
+    else:
+        beta[0] = beta[1] = beta[2] = 1.0 / 3.0
+
+
+@numba.njit(cache=True)
+def finite3(v):
+    return np.isfinite(v[0]) and np.isfinite(v[1]) and np.isfinite(v[2])
+
+
+@numba.njit(cache=True)
+def corner_2d(frame, k):
+    """2D position of local corner k in the face frame (v0 -> (0,0), v1 -> (R00,0), v2 -> (R01,R11))."""
+    if k == 0:
+        return 0.0, 0.0
+    if k == 1:
+        return frame[6], 0.0
+    return frame[7], frame[8]
+
+
+@numba.njit(cache=True)
+def edge_direction_2d(frame, i):
+    """Unit 2D direction of edge i (opposite corner i, from corner i+1 to corner i+2)."""
+    ax, ay = corner_2d(frame, (i + 1) % 3)
+    bx, by = corner_2d(frame, (i + 2) % 3)
+    ex, ey = bx - ax, by - ay
+    el = np.sqrt(ex * ex + ey * ey)
+    return ex / el, ey / el
+
+
+@numba.njit(cache=True)
+def denoised_barycentric_step(frame, s0, s1, delta):
+    """Step 4: barycentric step of the 2D step s, components of rounding size zeroed; returns max|delta|."""
+    cartesian_step_to_barycentric(frame, s0, s1, delta)
+    scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
+    for i in range(3):
+        if abs(delta[i]) < EPS_DELTA * scale:
+            delta[i] = 0.0
+    return scale
+
+
+# advance_in_face results besides an exit edge index
+ENDS_INSIDE = -1
+NO_EXIT = -2
+
+
+@numba.njit(cache=True)
+def advance_in_face(beta, delta, ein, t_max):
+    """Steps 5, 7, 8: if beta + delta stays in the face, move there (ENDS_INSIDE, t = 1); otherwise
+    move to the first edge (not the entry edge) the step leaves through and return (its index, t).
+    NO_EXIT (unreachable when sum(delta) = 0) leaves beta in place."""
+    inside = True
+    for i in range(3):
+        if beta[i] + delta[i] < -EPS_BARY:
+            inside = False
+    if inside:
+        for i in range(3):
+            beta[i] += delta[i]
+        clamp_renormalise(beta)
+        return ENDS_INSIDE, 1.0
+    istar = -1
+    t = np.inf
+    for i in range(3):
+        if i != ein and delta[i] < 0.0:
+            ti = -beta[i] / delta[i]
+            if ti < t:
+                t, istar = ti, i
+    if istar < 0:
+        clamp_renormalise(beta)
+        return NO_EXIT, 0.0
+    t = min(max(t, 0.0), t_max)
+    for i in range(3):
+        beta[i] += t * delta[i]
+    beta[istar] = 0.0
+    clamp_renormalise(beta)
+    return istar, t
+
+
+@numba.njit(cache=True)
+def cross_edge(faces, f, g, istar, beta):
+    """Step 12: express the point on edge istar of f in the neighbour g by copying the two shared
+    vertices' barycentrics. Returns g's local index of the entry edge, or -1 if g does not share it."""
+    va = faces[f, (istar + 1) % 3]
+    vb = faces[f, (istar + 2) % 3]
+    ja = -1
+    jb = -1
+    for j in range(3):
+        if faces[g, j] == va:
+            ja = j
+        elif faces[g, j] == vb:
+            jb = j
+    if ja < 0 or jb < 0:
+        return -1
+    ba, bb = beta[(istar + 1) % 3], beta[(istar + 2) % 3]
+    ein = 3 - ja - jb
+    beta[ja] = ba
+    beta[jb] = bb
+    beta[ein] = 0.0
+    return ein
+
+
+def prepare_walk_inputs(X, faces, neighbors, start_face, start_bary, displacement):
+    """Contiguous float64/int64 copies of a walk's inputs, with shapes and face indices checked."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    neighbors = np.ascontiguousarray(neighbors, dtype=np.int64)
+    start_face = np.ascontiguousarray(np.atleast_1d(start_face), dtype=np.int64)
+    start_bary = np.ascontiguousarray(np.atleast_2d(start_bary), dtype=np.float64)
+    disp = np.ascontiguousarray(np.atleast_2d(displacement), dtype=np.float64)
+    n = len(start_face)
+    if start_bary.shape != (n, 3) or disp.shape != (n, 3):
+        raise ValueError(f"walk: start_bary {start_bary.shape} and displacement {disp.shape} "
+                         f"must be ({n}, 3)")
+    if neighbors.shape != faces.shape:
+        raise ValueError(f"walk: neighbors {neighbors.shape} must match faces {faces.shape}")
+    if n and (start_face.min() < 0 or start_face.max() >= len(faces)):
+        raise ValueError("walk: start_face out of range")
+    return X, faces, neighbors, start_face, start_bary, disp
+
+
+def chunk_count(n: int) -> int:
+    """Parallel chunks for n anchors: one per thread, none of fewer than MIN_CHUNK (thread start-up)."""
+    return max(1, min(numba.get_num_threads(), n // MIN_CHUNK))
+
+
+def anchor_points(X, faces, anchor_faces, bary) -> np.ndarray:
+    """S(f, beta) = sum_i beta_i X[faces[f, i]], vectorised over anchors."""
+    tri = np.asarray(X)[np.asarray(faces)[np.asarray(anchor_faces)]]  # (n, 3, 3)
+    return np.einsum("ni,nij->nj", np.asarray(bary, dtype=np.float64), tri)
