@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Protocol
+from typing import Callable, Optional
 
 import numpy as np
 import ufl
@@ -26,16 +26,8 @@ from fem_skin.fem.cellkin import CellKinematics
 from fem_skin.fem.compat import fpetsc
 from fem_skin.fem.element_hessians import ElasticHessians
 from fem_skin.fem.mesh import SimMesh
+from fem_skin.fem.terms import PythonTerm
 from forms import Kinematics, models
-
-
-class PythonTerm(Protocol):
-    """An energy evaluated in numpy on the local displacement blocks (n_local_dofs, 3)."""
-    name: str
-
-    def energy(self, u: np.ndarray) -> float: ...          # owned contribution on this rank
-    def add_residual(self, problem: "Problem", u: np.ndarray, b: np.ndarray) -> None: ...
-    def add_jacobian(self, problem: "Problem", u: np.ndarray, A: PETSc.Mat) -> None: ...
 
 
 @dataclass
