@@ -540,7 +540,8 @@ def _build_bipennate(length: float = 1.0, width: float = 0.4, height: float = 0.
     _set_size(h)
 
 
-_BUILDERS = {
+# shape name → builder (its parameters and defaults are the shape's): the one list of gmsh shapes.
+BUILDERS = {
     "box": _build_box,
     "cylinder": _build_cylinder,
     "sphere": _build_sphere,
@@ -548,14 +549,13 @@ _BUILDERS = {
     "bipennate": _build_bipennate,
 }
 
-SHAPES = tuple(_BUILDERS)
 
 
 def _builder(shape: str):
     try:
-        return _BUILDERS[shape]
+        return BUILDERS[shape]
     except KeyError:
-        raise ValueError(f"unknown shape {shape!r}; known: {', '.join(SHAPES)}") from None
+        raise ValueError(f"unknown shape {shape!r}; known: {', '.join(BUILDERS)}") from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -566,7 +566,7 @@ def _builder(shape: str):
 def _generator(shape: str, doc: str):
     """The public generator of ``shape``: its builder's parameters and defaults (written once, on
     the builder), meshed and cached by :func:`generate`."""
-    signature = inspect.signature(_BUILDERS[shape])
+    signature = inspect.signature(BUILDERS[shape])
 
     def generator(*args, **kwargs) -> pathlib.Path:
         return generate(shape, **signature.bind(*args, **kwargs).arguments)

@@ -16,7 +16,7 @@ def prepare_meshes(meshes, comm: MPI.Comm):
     (rank 0 runs gmsh, so two ranks never write the same cache file)."""
     from meshes import gmsh_shapes
     for generator, params in meshes:
-        if generator in gmsh_shapes.SHAPES:
+        if generator in gmsh_shapes.BUILDERS:
             gmsh_shapes.generate(generator, comm=comm, **params)
 
 

@@ -69,3 +69,66 @@ def test_a_box_scene_imports_no_skin_module_numba_or_contact():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "['attachments', 'elasticity']" in r.stdout
+
+
+# -- each kind of extension takes the files the README's Layout section says, and is picked up ----
+
+DUMMY_EFFECT = '''
+from fem_skin.config.schema import Table, number
+from fem_skin.effects.base import Effect
+
+
+class Dummy(Effect):
+    NAME = "dummy_push"
+    SCHEMA = Table({}, {"calls": number()})
+
+    def __init__(self, ctx, cfg):
+        super().__init__(ctx, cfg)
+        self.solves = 0
+
+    def before_solve(self, t):
+        self.solves += 1
+
+
+EFFECT = Dummy
+'''
+
+
+def test_a_new_effect_is_one_file_found_by_its_name(tmp_path, monkeypatch, scene_file):
+    import fem_skin.effects
+    from fem_skin.effects.registry import effect_names
+    from fem_skin.run.simulation import Simulation
+    (tmp_path / "dummy_push.py").write_text(DUMMY_EFFECT)
+    monkeypatch.setattr(fem_skin.effects, "__path__", [*fem_skin.effects.__path__, str(tmp_path)])
+    monkeypatch.delitem(sys.modules, "fem_skin.effects.dummy_push", raising=False)
+    assert "dummy_push" in effect_names()
+    sim = Simulation(scene_file({"effects": {"dummy_push": {}}, "time": {"frames": 2}}))
+    list(sim.frames())
+    assert sim.effects["dummy_push"].solves == 2
+    sys.modules.pop("fem_skin.effects.dummy_push", None)
+
+
+def test_a_new_constitutive_model_is_one_file_plus_its_registry_line(monkeypatch, scene_file):
+    import types
+    from forms import models, neohookean
+    from fem_skin.run.simulation import Simulation
+    dummy = types.SimpleNamespace(**{k: getattr(neohookean, k) for k in
+                                     ("psi", "parameters", "needs_svd", "CITATION")}, NAME="dummy_nh")
+    monkeypatch.setitem(models.MODELS, "dummy_nh", dummy)
+    sim = Simulation(scene_file({"materials": [{"model": "dummy_nh", "youngs_modulus": 1.0,
+                                                "poisson_ratio": 0.3}]}))
+    assert [m.model for m in sim.materials] == ["dummy_nh"]
+    assert "elastic" in " ".join(sim.problem.energies)
+
+
+def test_a_new_gmsh_shape_is_one_builder_in_the_table(monkeypatch):
+    from fem_skin.io import meshing
+    from meshes import gmsh_shapes
+
+    def _build_slab(length: float = 1.0, h: float = 0.5) -> None:
+        gmsh_shapes.BUILDERS["box"](length, length, 0.2 * length, h)
+
+    monkeypatch.setitem(gmsh_shapes.BUILDERS, "slab", _build_slab)
+    assert meshing.is_generator("slab") and "slab" in meshing.generator_names()
+    data = meshing.generate("slab", {"h": 0.5}, "test: key 'mesh.params'")
+    assert data.cells.shape[1] == 4 and data.points[:, 2].max() == pytest.approx(0.2)

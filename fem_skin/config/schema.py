@@ -36,6 +36,14 @@ def choice(*options):
     return check
 
 
+def key_of(registry):
+    """``choice`` over the keys of ``registry`` (sorted) as they are when a scene is checked, so an
+    entry registered after import (a model, an anchor updater) is accepted too."""
+    def check(v):
+        return choice(*sorted(registry))(v)
+    return check
+
+
 def of_type(*types):
     def check(v):
         if not isinstance(v, types) or isinstance(v, bool) and bool not in types:

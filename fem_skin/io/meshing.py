@@ -7,7 +7,7 @@ import math
 
 from fem_skin.fem.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
 from fem_skin.config.schema import SceneError
-from meshes.gmsh_shapes import SHAPES as GMSH_SHAPES
+from meshes import gmsh_shapes
 
 # Cells per grid, at most: a typo such as n = [1000, 1000, 1000] would exhaust memory.
 MAX_GRID_CELLS = 50_000_000
@@ -49,11 +49,11 @@ def surface_generators() -> tuple[str, ...]:
 
 def is_generator(name: str) -> bool:
     # Grids and gmsh shapes first: a tet scene never imports the skin modules.
-    return name in GRIDS or name in GMSH_SHAPES or name in surface_generators()
+    return name in GRIDS or name in gmsh_shapes.BUILDERS or name in surface_generators()
 
 
 def generator_names() -> list[str]:
-    return sorted((*GRIDS, *GMSH_SHAPES, *surface_generators()))
+    return sorted((*GRIDS, *gmsh_shapes.BUILDERS, *surface_generators()))
 
 
 def generate(name: str, params: dict, where: str, comm=None) -> MeshData:
@@ -62,8 +62,7 @@ def generate(name: str, params: dict, where: str, comm=None) -> MeshData:
     try:
         if name in GRIDS:
             return GRIDS[name](**params)
-        if name in GMSH_SHAPES:
-            from meshes import gmsh_shapes
+        if name in gmsh_shapes.BUILDERS:
             arr = gmsh_shapes.load(gmsh_shapes.generate(name, comm=comm, **params))
             return MeshData(arr.points, arr.tets, arr.cell_tags, arr.facets, arr.facet_tags,
                             dict(arr.names), source=f"generator {name}({params})",

@@ -13,7 +13,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from fem_skin.config.schema import (ListOfTables, SceneError, Table, apply_check, choice, list_of,  # noqa: F401
+from fem_skin.config.schema import (ListOfTables, SceneError, Table, apply_check, choice, key_of, list_of,  # noqa: F401
                              number, of_type, vector)
 from fem_skin.io.png import FIELDS as RENDER_FIELDS
 from forms import models as model_registry
@@ -45,7 +45,7 @@ def petsc_options(v):
 
 
 MATERIAL = Table(
-    required={"model": choice(*sorted(model_registry.MODELS)),
+    required={"model": key_of(model_registry.MODELS),
               "youngs_modulus": number(0, lo_open=True),
               "poisson_ratio": number(-1, 0.5, lo_open=True, hi_open=True)},
     optional={"region": of_type(str, int), "density": number(0, lo_open=True)},
