@@ -134,7 +134,7 @@ def main(argv=None):
                    help="output folder (created; every completed frame is written before the next starts)")
     r.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last completed frame (same scene and --set)")
-    from fem_skin.sliding.updaters import UPDATERS
+    from fem_skin.sliding.anchor_updates import UPDATERS
     r.add_argument("--anchor-update", choices=sorted(UPDATERS),
                    help="override effects.skin.anchor_update")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",

@@ -28,7 +28,7 @@ from mpi4py import MPI
 
 from fem_skin.trimesh.closest_point import ClosestPointIndex
 from fem_skin.trimesh.raywalk import STOP_NAMES
-from fem_skin.sliding.updaters import make_updater
+from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.trimesh.surface import anchor_points, face_neighbors, mean_edge_length, unit_face_normals
 from meshes import procedural as P
 from studies.common import machine, run_cases, write_csv
@@ -157,7 +157,7 @@ def measure_scene(name, spec) -> dict:
                            * unit_face_normals(X, F)[f0], axis=1)
     rows = []
     for m in METHODS:
-        upd = make_updater(m, F, N, len(X), {})
+        upd = UPDATERS[m](F, N, len(X), {})
         best = np.inf
         for _ in range(3):
             t0 = time.perf_counter()

@@ -11,7 +11,7 @@ import pytest
 from fem_skin.trimesh import raywalk as rw
 from fem_skin.trimesh import transport as tw
 from fem_skin.sliding import metrics as M
-from fem_skin.sliding.updaters import UPDATERS, make_updater
+from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.trimesh.surface import face_neighbors, unit_face_normals
 from tests.test_raywalk import cylinder_section, fold, grid, locate_on_grid, unfolded_coords
 
@@ -169,7 +169,7 @@ def test_non_finite_drive_returns_the_old_anchor_flagged_nonfinite(bad):
 
 def test_transport_is_registered_behind_the_updater_interface():
     X, F, U, N = folded_strip(60.0)
-    upd = make_updater("transport", F, N, len(X), {})
+    upd = UPDATERS["transport"](F, N, len(X), {})
     assert set(UPDATERS) >= {"raywalk", "projection", "transport"}
     f0, b0 = locate_on_grid(U, F, [[-0.5, 0.4]])
     p = rw.anchor_points(X, F, f0, b0)

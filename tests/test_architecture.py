@@ -9,7 +9,7 @@ import pytest
 from fem_skin.effects.base import Effect
 from fem_skin.effects.registry import EFFECTS, build_order, effect_class
 from fem_skin.config.schema import ListOfTables, Table
-from fem_skin.sliding.updaters import UPDATERS
+from fem_skin.sliding.anchor_updates import UPDATERS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,10 +52,20 @@ def test_build_order_puts_rest_maps_and_skin_before_elasticity():
 
 
 @pytest.mark.parametrize("name", sorted(UPDATERS))
-def test_every_anchor_updater_is_importable_by_its_name(name):
-    import importlib
-    module = importlib.import_module(f"fem_skin.sliding.updaters.{UPDATERS[name]}")
-    assert module.UPDATER.name == name and callable(module.UPDATER.update)
+def test_every_anchor_updater_is_registered_under_its_name(name):
+    updater = UPDATERS[name]
+    assert updater.name == name and callable(updater.update)
+
+
+def test_an_anchor_updater_loads_only_its_own_algorithm():
+    """Each updater imports its algorithm when built: a projection run never loads the walks."""
+    code = ("import sys\nimport numpy as np\n"
+            "from fem_skin.sliding.anchor_updates import UPDATERS\n"
+            "UPDATERS['projection'](np.array([[0, 1, 2]]), np.full((1, 3), -1), 3, {})\n"
+            "bad = [m for m in ('fem_skin.trimesh.raywalk', 'fem_skin.trimesh.transport') if m in sys.modules]\n"
+            "assert not bad, bad\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
 
 
 def test_a_box_scene_imports_no_skin_module_numba_or_contact():

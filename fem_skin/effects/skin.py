@@ -4,7 +4,7 @@ Scene keys (``[effects.skin]``)::
 
     surface = { generator = "raccoon_limb", params = {...} }  # or { folder = "..." }, { xdmf = "..." };
                                      # omitted: the generator of [mesh] (skin rest = kinematic rest)
-    anchor_update = "raywalk"        # a name of fem_skin.sliding.updaters.UPDATERS
+    anchor_update = "raywalk"        # a name of fem_skin.sliding.anchor_updates.UPDATERS
     normal_stiffness = 1e5           # per unit rest area; number, "expr:<expression of x>",
     tangent_stiffness = 10.0         #   "point_data:NAME" or "file:map.npy" (one value per input vertex)
     relax_phi = 0.2                  # phi where normal springs start relaxing
@@ -17,7 +17,7 @@ from __future__ import annotations
 from fem_skin.config.schema import Table, choice, number, of_type
 from fem_skin.sliding import sources, stiffness
 from fem_skin.sliding.skin import Skin
-from fem_skin.sliding.updaters import UPDATERS
+from fem_skin.sliding.anchor_updates import UPDATERS
 
 
 class SkinEffect(Skin):

@@ -2,7 +2,7 @@
 
 A triangle skin (the scene's membrane mesh) is held on a kinematic surface S_t by projection
 springs (``fem_skin.sliding.springs``) to anchors stored as (kinematic face, barycentrics), so they ride
-with the animation; after each solve an anchor updater (``fem_skin.sliding.updaters``: the I2 2D
+with the animation; after each solve an anchor updater (``fem_skin.sliding.anchor_updates``: the I2 2D
 ray walk by default, or closest-point projection) moves the anchors to follow the skin
 (skin-sliding reference §3, §5, §11).
 
@@ -46,7 +46,7 @@ from fem_skin.sliding import metrics as M
 from fem_skin.sliding.canonical import CanonicalNames
 from fem_skin.sliding.sources import load_surface, surface_config
 from fem_skin.sliding.stiffness import stiffness_map
-from fem_skin.sliding.updaters import make_updater
+from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.sliding.springs import ProjectionSprings, SpringState
 from fem_skin.trimesh.surface import anchor_points, unit_face_normals
 from meshes.procedural import smoothstep
@@ -148,7 +148,7 @@ class Skin(Effect):
         # Anchors on edges and vertices get one name whatever the round-off (sliding.canonical).
         self.names = CanonicalNames(self.faces, self.neighbors, len(self.K0))
         self._name_anchors(unit_face_normals(self.K0, self.faces))
-        self.updater = make_updater(self.method, self.faces, self.neighbors, len(self.K0), cfg)
+        self.updater = UPDATERS[self.method](self.faces, self.neighbors, len(self.K0), cfg)
         MK.compile_kernels()                      # set-up, not the first frame's time
         spring_kernels.compile_kernels()
 
