@@ -14,6 +14,13 @@ from fem_skin.sliding.anchor_updates import UPDATERS
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def python_ok(code: str) -> str:
+    """Runs ``code`` in a fresh interpreter (its own sys.modules) at the root; its stdout."""
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r.stdout
+
+
 def test_no_import_circle():
     r = subprocess.run([sys.executable, "scripts/check_imports.py"], cwd=ROOT, capture_output=True,
                        text=True)
@@ -59,13 +66,11 @@ def test_every_anchor_updater_is_registered_under_its_name(name):
 
 def test_an_anchor_updater_loads_only_its_own_algorithm():
     """Each updater imports its algorithm when built: a projection run never loads the walks."""
-    code = ("import sys\nimport numpy as np\n"
-            "from fem_skin.sliding.anchor_updates import UPDATERS\n"
-            "UPDATERS['projection'](np.array([[0, 1, 2]]), np.full((1, 3), -1), 3, {})\n"
-            "bad = [m for m in ('fem_skin.trimesh.raywalk', 'fem_skin.trimesh.transport') if m in sys.modules]\n"
-            "assert not bad, bad\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout + r.stderr
+    python_ok("import sys\nimport numpy as np\n"
+              "from fem_skin.sliding.anchor_updates import UPDATERS\n"
+              "UPDATERS['projection'](np.array([[0, 1, 2]]), np.full((1, 3), -1), 3, {})\n"
+              "bad = [m for m in ('fem_skin.trimesh.raywalk', 'fem_skin.trimesh.transport') if m in sys.modules]\n"
+              "assert not bad, bad\n")
 
 
 def test_a_box_scene_imports_no_skin_module_numba_or_contact():
@@ -76,6 +81,4 @@ def test_a_box_scene_imports_no_skin_module_numba_or_contact():
             "bad = [m for m in set(sys.modules) - base if m.split('.')[0] in ('numba', 'ipctk')\n"
             "       or m.startswith(('fem_skin.sliding', 'fem_skin.trimesh.raywalk', 'fem_skin.contact'))]\n"
             "print(sorted(sim.effects), bad)\nassert not bad, bad\n")
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "['attachments', 'elasticity']" in r.stdout
+    assert "['attachments', 'elasticity']" in python_ok(code)
