@@ -49,7 +49,7 @@ def run_scene(scene_path, anchor_update: str, out_dir, comm=MPI.COMM_WORLD, fram
     t0 = time.perf_counter()
     sim = Simulation(sc, comm)
     build = time.perf_counter() - t0
-    skin = sim.effects["skin"]
+    skin = sim.effects["skin"].skin
     kept = {}
     start = anchor_points(skin.K0, skin.faces, skin.va.face, skin.va.bary)
 

@@ -52,7 +52,7 @@ comm.barrier()
 sim = Simulation(load_scene(d / "skin_mpi.toml"), comm)
 for f in range(4):
     sim.step(f)
-skin = sim.effects["skin"]
+skin = sim.effects["skin"].skin
 u = gather_input_order(sim.mesh, sim.problem.u_blocks)
 # vertex anchors as rest-surface points (a vertex anchor at a vertex may name any incident face)
 pts = gather_input_order(sim.mesh, np.einsum("ni,nij->nj", skin.va.bary, skin.K0[skin.faces[skin.va.face]]))

@@ -81,7 +81,7 @@ def load(kind, size, frames, comm):
 def main(out, kind, size, frames):
     comm = MPI.COMM_WORLD
     sim = Simulation(load(kind, size, frames, comm), comm)
-    skin = sim.effects["skin"]
+    skin = sim.effects["skin"].skin
     rec = {k: [] for k in ("energy", "faces_crossed", "crease_stops", "relaxed_vertices",
                            "va_face", "va_bary", "fa_face", "fa_bary")}
     for res in sim.frames():

@@ -79,7 +79,7 @@ def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
         tangent_stiffness = 10.0
         """ % method, frames=6)
     sim = Simulation(sc)
-    skin = sim.effects["skin"]
+    skin = sim.effects["skin"].skin
     v0 = rest_points(skin, skin.va.face, skin.va.bary)
     f_face0, f_bary0 = skin.fa.face.copy(), skin.fa.bary.copy()
     for frame in range(6):
@@ -120,7 +120,7 @@ def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(tmp_path, m
     length equals the tangential drive 1.2 / h̄ exactly."""
     sc = scene(tmp_path, FAST % method, frames=3)
     sim = Simulation(sc)
-    skin = sim.effects["skin"]
+    skin = sim.effects["skin"].skin
     assert 1.2 / skin.h > 10
     for frame in range(3):
         rec = sim.step(frame)
@@ -156,7 +156,7 @@ def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_pat
         tangent_stiffness = "expr:10.0 + x[1]"
         """, frames=1)
     sim = Simulation(sc)
-    skin, p = sim.effects["skin"], sim.problem
+    skin, p = sim.effects["skin"].skin, sim.problem
     term = skin.springs
     rng = np.random.default_rng(3)
     n = p.mesh.num_dofs
@@ -252,7 +252,7 @@ def test_wrong_segment_counts_anchors_moved_deep_into_the_other_segment(tmp_path
         params = { n_triangles = 800, nframes = 3 }
         [effects.skin]
         """, frames=1)
-    skin = Simulation(sc).effects["skin"]
+    skin = Simulation(sc).effects["skin"].skin
     assert skin.wrong_segment() == 0
     lab, faces, nb = skin.labels, skin.faces, skin.neighbors
     seam_faces = np.flatnonzero(np.any((nb >= 0) & (lab[np.maximum(nb, 0)] != lab[:, None]), axis=1))

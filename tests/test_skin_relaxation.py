@@ -81,7 +81,7 @@ def standing_triangle(tmp_path, relaxation: bool, method: str):
         relaxation = {str(relaxation).lower()}
         """))
     sim = Simulation(load_scene(tmp_path / "standing.toml"))
-    skin = sim.effects["skin"]
+    skin = sim.effects["skin"].skin
     k = int(np.flatnonzero(np.abs(skin.mesh.X - pts[2]).sum(1) < 1e-12)[0])
     # push the tip onto the wall (s = 0) at its own height, and anchor the skin where it now is
     sim.problem.u_blocks[k] = point(0.0, 0.5, H) - skin.mesh.X[k]

@@ -114,6 +114,11 @@ class Problem:
     def add_python_term(self, term: PythonTerm):
         self.python_terms.append(term)
 
+    def set_reference_normals(self, normals: np.ndarray) -> None:
+        """Membranes: the per-cell normal that signs J in the Python layer (the skin sets it
+        before every solve and again from its updated anchors after one)."""
+        self.reference_normals = normals
+
     def kinematics(self, needs_frames: bool, reference_normal=None) -> Kinematics:
         frames = self.frames() if needs_frames else {}
         if self.mesh.dim == 3:

@@ -1,2 +1,4 @@
-"""Skin sliding (I2 "Robust Skin Tracking"): kinematic surface sources, anchor updaters,
-stiffness maps, anchor metrics and the skin state the ``skin`` effect drives."""
+"""Skin sliding (I2 "Robust Skin Tracking"): the skin's state (``skin.Skin``, which the ``skin``
+effect drives) and its parts: kinematic surface sources, stiffness maps, projection springs,
+anchors and their updates (``anchors``, ``anchor_updates``, ``reseat``), and anchor metrics
+(``metrics``, ``frame_metrics``). Nothing here imports ``fem_skin.effects``."""

@@ -1,9 +1,8 @@
 """Anchor metrics: how far anchors jumped, on which body segment they sit, and how many faces
 apart the old and new anchors are (skin-sliding reference §11). Each has an exact answer on a
-small mesh; the per-anchor loops and graph searches are compiled (``metric_kernels``)."""
+small mesh; the per-anchor loops and graph searches are compiled (``metric_kernels``). How one
+solve's metrics are gathered into the frame's record is ``frame_metrics``."""
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -11,32 +10,6 @@ from scipy.spatial import cKDTree
 
 from fem_skin.sliding import metric_kernels as K
 from fem_skin.trimesh.surface import anchor_points
-
-
-@dataclass
-class FrameMetrics:
-    anchor_update: float = 0.0
-    max_jump: float = 0.0          # walk length (walks) or rest-surface distance (others), in h̄
-    max_jump_rest: float = 0.0     # rest-surface (bind pose) distance old → new anchor, in h̄
-    max_jump_3d: float = 0.0       # 3D distance on the current frame, in h̄
-    max_drive: float = 0.0         # largest |x − p| tangential (the skin's own sliding), in h̄
-    max_drive_rest: float = 0.0    # the same drive mapped onto the rest surface, in h̄
-    excess_jumps: int = 0          # anchors with rest jump > own drive (rest surface) + 1 face
-    reseated: int = 0              # relaxed anchors re-seated to a nearby closest point
-    max_hops: int = 0              # face-adjacency hops of the largest jumps
-    faces_crossed: int = 0
-    faces_crossed_max: int = 0
-    crease_stops: int = 0
-    boundary_stops: int = 0
-    degenerate_stops: int = 0
-    max_iters_stops: int = 0
-    nan: int = 0
-    spring_energy: float = 0.0
-    max_normal_offset: float = 0.0
-    min_phi: float = 1.0
-    inverted: int = 0
-    relaxed: int = 0
-    updates: int = 0
 
 
 def rest_length(X, X0, faces, face: np.ndarray, t: np.ndarray) -> np.ndarray:
