@@ -27,9 +27,8 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_skin.trimesh.closest_point import ClosestPointIndex
-from fem_skin.trimesh.barycentric import STOP_NAMES
-from fem_skin.sliding.updaters import make_updater
-from fem_skin.trimesh.barycentric import anchor_points
+from fem_skin.sliding.anchor_updates import UPDATERS
+from fem_skin.trimesh.barycentric import STOP_NAMES, anchor_points
 from fem_skin.trimesh.geometry import mean_edge_length, unit_face_normals
 from fem_skin.trimesh.topology import face_neighbors
 from meshes import procedural as P
@@ -159,7 +158,7 @@ def measure_scene(name, spec) -> dict:
                            * unit_face_normals(X, F)[f0], axis=1)
     rows = []
     for m in METHODS:
-        upd = make_updater(m, F, N, len(X), {})
+        upd = UPDATERS[m](F, N, len(X), {})
         best = np.inf
         for _ in range(3):
             t0 = time.perf_counter()
