@@ -145,3 +145,27 @@ def test_a_new_gmsh_shape_is_one_builder_in_the_table(monkeypatch):
     assert meshing.is_generator("slab") and "slab" in meshing.generator_names()
     data = meshing.generate("slab", {"h": 0.5}, "test: key 'mesh.params'")
     assert data.cells.shape[1] == 4 and data.points[:, 2].max() == pytest.approx(0.2)
+
+
+def test_a_new_anchor_update_is_one_adapter_in_the_table(monkeypatch, scene_file):
+    """An updater that keeps every anchor where it is, named by a scene, is built and called."""
+    from fem_skin.run.simulation import Simulation
+    from fem_skin.sliding.anchor_updates import UPDATERS, UpdateResult
+
+    class Stay:
+        name = "stay"
+
+        def __init__(self, faces, neighbors, n_vertices, cfg):
+            self.calls = 0
+
+        def update(self, X, face, bary, points, targets):
+            self.calls += 1
+            return UpdateResult(face.copy(), bary.copy())
+
+    monkeypatch.setitem(UPDATERS, "stay", Stay)
+    sim = Simulation(scene_file({
+        "mesh": {"generator": "rigid_sheet", "params": {"n": [4, 4], "nframes": 3}},
+        "materials": [{"model": "arap", "youngs_modulus": 1.0, "poisson_ratio": 0.3}],
+        "time": {"frames": 2}, "effects": {"skin": {"anchor_update": "stay"}}}))
+    assert all(r.ok for r in sim.frames())
+    assert sim.effects["skin"].skin.updater.calls > 0

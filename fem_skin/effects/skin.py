@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from dolfinx import fem
 
-from fem_skin.config.schema import SceneError, Table, choice, number, of_type
+from fem_skin.config.schema import SceneError, Table, key_of, number, of_type
 from fem_skin.effects.base import Effect
 from fem_skin.fem import compat
 from fem_skin.sliding import sources, stiffness
@@ -40,7 +40,7 @@ class SkinEffect(Effect):
     """Handles: ``skin`` (the Skin state: anchors, springs, phi, … documented there), ``out``
     (output Functions by name)."""
     NAME = "skin"
-    SCHEMA = Table({}, {"surface": of_type(dict), "anchor_update": choice(*UPDATERS),
+    SCHEMA = Table({}, {"surface": of_type(dict), "anchor_update": key_of(UPDATERS),
                         "normal_stiffness": of_type(int, float, str),
                         "tangent_stiffness": of_type(int, float, str),
                         "relax_phi": number(0, 1, lo_open=True), "relaxation": of_type(bool),
