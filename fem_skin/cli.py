@@ -165,7 +165,7 @@ def main(argv=None):
     m.set_defaults(func=cmd_models)
     args = ap.parse_args(argv)
     from fem_skin.run.scene import SceneError
-    from fem_skin.solver.newton import SolverError
+    from fem_skin.solver.options import SolverError
     from fem_skin.run.simulation import Interrupted
     # SIGTERM (kill, a batch system's time limit) ends a run like SIGINT: frames kept, failure
     # recorded in stats.json, one line on stderr.

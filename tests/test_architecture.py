@@ -69,3 +69,13 @@ def test_a_box_scene_imports_no_skin_module_numba_or_contact():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "['attachments', 'elasticity']" in r.stdout
+
+
+def test_solver_options_import_no_petsc():
+    """The scene schema validates against fem_skin.solver.options' lists: reading them must not
+    load PETSc."""
+    code = ("import sys\nimport fem_skin.solver.options\n"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'petsc4py')\n"
+            "assert not bad, bad\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr

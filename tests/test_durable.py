@@ -351,7 +351,7 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
     for solver in (kept, Solver(p, SolverOptions(rtol=1e-3))):
         p.u.x.array[:] = u1
         p.u.x.scatter_forward()
-        solver._force_scale = kept._force_scale       # what the checkpoint carries
+        solver.restore_state(kept.state())            # what the checkpoint carries
         solver.new_frame()
         end.value = 2 / 3
         solver.solve(2)

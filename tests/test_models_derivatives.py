@@ -206,6 +206,6 @@ def test_projected_newton_eigenvalues_match_snh_closed_form(kind, seed):
     w = np.sort(np.linalg.eigvalsh(0.5 * (H + H.T)))
     assert w == pytest.approx(ref, rel=1e-9, abs=1e-9)
     for mode, filtered in (("clamp", np.maximum(ref, 0)), ("abs", np.abs(ref))):
-        p.hessian_projection = mode
+        p.set_hessian_projection(mode)
         Hc = p.element_hessians(cells, expr, sc, clamp=True)[0]
         assert np.sort(np.linalg.eigvalsh(Hc)) == pytest.approx(np.sort(filtered), rel=1e-9, abs=1e-9)

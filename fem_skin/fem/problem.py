@@ -354,8 +354,9 @@ class Problem:
     def hessian_projection(self) -> str:
         return self.hessians.projection
 
-    @hessian_projection.setter
-    def hessian_projection(self, mode: str):
+    def set_hessian_projection(self, mode: str) -> None:
+        """How a projected tangent makes indefinite element Hessians PSD: "abs" (λ → |λ|) or
+        "clamp" (λ → max(λ, 0)); the solver's ``hessian_projection`` option sets it."""
         self.hessians.projection = mode
 
     def element_hessians(self, cells, expr, sigma_channel=None, clamp=False) -> np.ndarray:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from fem_skin.config.schema import (ListOfTables, SceneError, Table, apply_check, choice, list_of,  # noqa: F401
                              number, of_type, vector)
+from fem_skin.solver import options as solver_options
 from forms import models as model_registry
 
 
@@ -51,14 +52,15 @@ MATERIAL = Table(
     # A model's own keys (biphasic's stiff phase …) are declared by the model: _check_material.
     open_keys=lambda where, v: v)
 
+# The choices are fem_skin.solver.options' lists (no PETSc import behind them).
 SOLVER = Table(required={}, optional={
-    "method": choice("newtonls", "newtontr"), "line_search": choice("backtracking", "bt", "l2", "cp", "basic"),
-    "linear_solver": choice("auto", "mumps", "mumps-cholesky", "cg-gamg", "cg-hypre", "gmres-ilu"),
+    "method": choice(*solver_options.METHODS), "line_search": choice(*solver_options.LINE_SEARCHES),
+    "linear_solver": choice(*solver_options.LINEAR_SOLVERS),
     "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
     "update_rtol": number(0, 1, lo_open=True),
     "max_iterations": number(1, integer=True),
-    "projected_newton": choice(True, False, "adaptive"),
-    "hessian_projection": choice("clamp", "abs"),
+    "projected_newton": choice(*solver_options.PROJECTED_NEWTON),
+    "hessian_projection": choice(*solver_options.HESSIAN_PROJECTIONS),
     "petsc_options": petsc_options, "quadrature_degree": number(1, 8, integer=True)})
 
 TIME = Table(required={}, optional={

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -30,7 +30,8 @@ from fem_skin.fem.problem import Material, Problem
 from fem_skin.run.renders import FrameRenders
 from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
 from fem_skin.run.scene import Scene, SceneError, load_scene
-from fem_skin.solver.newton import Solver, SolverError, SolverOptions
+from fem_skin.solver.newton import Solver, SolverOptions
+from fem_skin.solver.options import SolverError
 
 
 @dataclass
@@ -320,35 +321,21 @@ class Simulation:
         input order), the others are the same on every rank."""
         state = {"vertex/u": self.problem.u.x.array.reshape(-1, 3).copy(),
                  "time": float(self.ctx.time.value),
-                 "solver.linear_solver": self.solver.linear_solver}
-        if self.solver._force_scale is not None:
-            state["solver.force_scale"] = self.solver._force_scale
+                 **{f"solver.{k}": v for k, v in self.solver.state().items()}}
         for name, eff in self.effects.items():
             for k, v in eff.checkpoint().items():
                 kind, _, rest = k.rpartition("/")
                 state[f"{kind}/{name}.{rest}" if kind else f"{name}.{rest}"] = v
         return state
 
-    def _restore_solver(self, linear_solver: str, force_scale: float | None):
-        """The solver as the uninterrupted run had it after the checkpointed frame: the one
-        Solver of the run is kept across frames (``Solver.new_frame`` drops what a checkpoint
-        cannot hold), so only what it carries is restored: the force scale (the unit of atol,
-        fixed at the first solve) and the linear solver "auto" switched to (a new Solver)."""
-        old = self.solver
-        if old.linear_solver != linear_solver:      # "auto" had switched to a factorisation
-            self.solver = Solver(self.problem, replace(old.options, linear_solver=linear_solver))
-            for eff in self.effects.values():
-                for f in eff.line_search_filters():
-                    self.solver.add_line_search_filter(f)
-        self.solver._force_scale = force_scale
-
     def restore(self, state: dict) -> None:
         """Inverse of ``checkpoint``."""
         self.problem.u.x.array[:] = np.asarray(state["vertex/u"]).ravel()
         self.problem.u.x.scatter_forward()
         self.ctx.time.value = float(state["time"])
-        fs = state.get("solver.force_scale")
-        self._restore_solver(str(state["solver.linear_solver"]), None if fs is None else float(fs))
+        # the one Solver of the run is kept across frames: only what it carries is restored
+        self.solver.restore_state({k[len("solver."):]: v for k, v in state.items()
+                                   if k.startswith("solver.")})
         for name, eff in self.effects.items():
             mine = {}
             for k, v in state.items():

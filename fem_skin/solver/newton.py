@@ -2,6 +2,12 @@
 
 One solve (``Solver.solve``) takes the problem from its current state to equilibrium under the
 current boundary values, loads and anchors; callers never move constrained dofs themselves.
+This module holds our Newton: its tangent, line search, convergence tests and the forcing of
+iterative linear solves. Elsewhere in ``fem_skin.solver``: the options and their lists of choices
+(``options.py``), the linear-solver policy (``linear.py``: which KSP, its PETSc options, the
+switch to a factorisation), the PETSc SNES path (``snes.py``: ``method = "newtontr"`` and the
+line searches bt, l2, cp, from the boundary values applied to the state, no filters with the
+trust region).
 
 **Boundary increments.** The residual's Dirichlet rows hold x − g (dolfinx's lifting) and the
 tangent's Dirichlet rows are identity rows, so the first Newton step moves the constrained dofs
@@ -55,12 +61,9 @@ fraction ≤ 0 stops the solve (DIVERGED_FILTER).
   2e-2 against the residual criterion alone; with update_rtol it is 3e-6 (117 iterations, 128);
 - ``"step"``: a relative step below stol.
 
-**Linear solver** ``"auto"`` (default) picks by problem (see ``choose_linear_solver``); the
-choice and its reason are in ``SolveStats``. The matrix keeps its sparsity, so PETSc reuses the
-symbolic factorisation / preconditioner structure between iterations and frames.
-
-``method = "newtontr"`` and the PETSc line searches (bt, l2, cp) run in PETSc SNES from the
-boundary values applied to the state (no filters with the trust region).
+**Across frames** one Solver serves a whole run (``new_frame`` before each frame); what a
+checkpoint must carry for a resumed run to compute the same is ``state()`` /
+``restore_state()``.
 
 A failed solve raises ``SolverError`` (reason, step, residual history) and restores the state.
 """
@@ -68,7 +71,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -77,13 +80,10 @@ from petsc4py import PETSc
 
 from fem_skin.fem import compat
 from fem_skin.fem.problem import Problem
+from fem_skin.solver.linear import LinearSolver, OptionEntries
+from fem_skin.solver.options import STOPS, SolverError, SolverOptions
+from fem_skin.solver.snes import PetscSnes
 
-LINEAR_SOLVERS = ("auto", "mumps", "mumps-cholesky", "cg-gamg", "cg-hypre", "gmres-ilu")
-METHODS = ("newtonls", "newtontr")
-LINE_SEARCHES = ("backtracking", "bt", "l2", "cp", "basic")
-PETSC_LINE_SEARCHES = ("bt", "l2", "cp")
-STOPS = {"CONVERGED": "residual", "CONVERGED_UPDATE": "update", "CONVERGED_SNORM_RELATIVE": "step",
-         "CONVERGED_FNORM_RELATIVE": "residual", "CONVERGED_FNORM_ABS": "residual"}   # own, SNES
 MAX_HALVINGS = 40          # 2⁻⁴⁰ of the Newton step is ~1e-12: give up and report
 ARMIJO = 1e-4              # sufficient decrease: Π(x + αd) ≤ Π(x) + ARMIJO·α·∇Π·d
 ROUNDOFF = 1e-10           # |ΔΠ| ≤ ROUNDOFF·energy scale: Π cannot tell, ask ‖R‖
@@ -94,77 +94,6 @@ EW_FIRST, EW_GAMMA, EW_MAX = 1e-10, 1e-4, 1e-8
 KSP_RTOL_FLOOR = 1e-12
 
 LineSearchFilter = Callable[[np.ndarray, np.ndarray], float]   # (u, du) -> admissible fraction
-
-KSP_OPTIONS = {
-    # Direct LU: robust for any tangent.
-    "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
-    # Symmetric indefinite LDLᵀ (MUMPS sym = 2): half the factor of LU; every tangent here is a
-    # Hessian, hence symmetric (the Dirichlet rows and columns are both zeroed).
-    "mumps-cholesky": {"ksp_type": "preonly", "pc_type": "cholesky",
-                       "pc_factor_mat_solver_type": "mumps"},
-    # Smoothed-aggregation AMG with the rigid-body near-nullspace (set below), GAMG's own
-    # Chebyshev/Jacobi smoothing (SOR hits zero pivots in the coarse levels' inode blocks of a
-    # 8.7k-tet box), the aggregation reused between Newton iterations (same graph).
-    # Eisenstat-Walker tolerances refer to the true residual: unpreconditioned norm.
-    "cg-gamg": {"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-10,
-                "ksp_norm_type": "unpreconditioned",
-                "pc_gamg_reuse_interpolation": "true"},
-    "cg-hypre": {"ksp_type": "cg", "pc_type": "hypre", "pc_hypre_type": "boomeramg",
-                 "ksp_rtol": 1e-10, "ksp_norm_type": "unpreconditioned"},
-    # Block-Jacobi ILU(0) GMRES: the skin tangent is spring-dominated (diagonally strong) but can
-    # be indefinite, which rules out CG and AMG (CG+GAMG fails at the raccoon's frame 0).
-    # ILU(1) per block: on the raccoon the linear solve per frame is 0.090 s against ILU(0)'s
-    # 0.113 at 19k triangles and 1.03 against 1.55 s at 80k (ILU(2) no better, ILU(3), RCM
-    # ordering, BiCGStab, GAMG, BoomerAMG and MUMPS LU all slower: 2026-12-18, quiet machine).
-    "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "sub_pc_type": "ilu",
-                  "sub_pc_factor_levels": 1, "ksp_rtol": 1e-10, "ksp_pc_side": "right"},
-}
-
-
-class SolverError(RuntimeError):
-    def __init__(self, message: str, reason: str, step, residuals: list[float]):
-        super().__init__(message)
-        self.reason, self.step, self.residuals = reason, step, residuals
-
-
-@dataclass
-class SolverOptions:
-    method: str = "newtonls"
-    line_search: str = "backtracking"
-    linear_solver: str = "auto"
-    rtol: float = 1e-9
-    atol: float = 1e-10
-    stol: float = 1e-14
-    update_rtol: float | None = None    # the "update" criterion (on R and on ‖u‖); None: 10·rtol
-    max_iterations: int = 50
-    # "adaptive" (exact while full steps are accepted, projected after a shortened one), True
-    # (always projected), False (exact; projected only where the exact step is no descent).
-    projected_newton: bool | str = "adaptive"
-    # "abs" (λ → |λ|, default) or "clamp" (λ → max(λ, 0)). Clamping leaves the global tangent
-    # singular when many elements share a negative mode (measured: activated muscle without
-    # lateral expansion fails the first step; abs converges in 5 iterations).
-    hessian_projection: str = "abs"
-    petsc_options: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        for key, allowed in (("method", METHODS), ("line_search", LINE_SEARCHES),
-                             ("linear_solver", LINEAR_SOLVERS),
-                             ("hessian_projection", ("abs", "clamp"))):
-            if getattr(self, key) not in allowed:
-                raise ValueError(f"solver.{key} = {getattr(self, key)!r}: expected one of "
-                                 f"{', '.join(map(repr, allowed))}")
-        if self.projected_newton not in (True, False, "adaptive"):
-            raise ValueError(f"solver.projected_newton = {self.projected_newton!r}: expected "
-                             "true, false or 'adaptive'")
-        if not isinstance(self.petsc_options, dict):
-            raise ValueError("solver.petsc_options must be a table of PETSc option = value")
-        for k, v in self.petsc_options.items():
-            if isinstance(v, (dict, list, tuple)):
-                raise ValueError(f"solver.petsc_options.{k}: PETSc options are flat "
-                                 f"(name = value), not nested tables or lists")
-            if not isinstance(k, str) or not k or k.startswith("-") or " " in k:
-                raise ValueError(f"solver.petsc_options: {k!r} is not a PETSc option name "
-                                 "(write it without the leading '-')")
 
 
 @dataclass
@@ -186,87 +115,64 @@ class SolveStats:
     stop: str = ""                      # the criterion that ended it: residual, update, step
 
 
-def choose_linear_solver(problem: Problem, requested: str) -> tuple[str, str]:
-    """(linear solver, why) for ``linear_solver = requested``."""
-    if requested != "auto":
-        return requested, "set in the scene (solver.linear_solver)"
-    dofs = 3 * problem.mesh.V.dofmap.index_map.size_global
-    if problem.mesh.dim == 2:
-        return "gmres-ilu", ("membrane (skin) tangent: spring-dominated, possibly indefinite; "
-                             "ILU(1)-preconditioned GMRES (raccoon linear solve per frame: 0.09 s at "
-                             "19k triangles; at 80k 1.0 s vs MUMPS LU 5.6 s; CG+GAMG fails)")
-    return "cg-gamg", (f"tets ({dofs} dofs): CG + smoothed-aggregation AMG with rigid-body "
-                       "modes, 4-5x cheaper than a direct factorisation already at 5.7k dofs "
-                       "(0.055 s vs 0.25 s) and linear in size; switches to MUMPS LDLᵀ if an "
-                       "exact tangent is indefinite")
-
-
 class Solver:
     _count = 0
 
     def __init__(self, problem: Problem, options: SolverOptions | None = None):
         self.problem = problem
         self.options = opts = options or SolverOptions()
-        problem.hessian_projection = opts.hessian_projection
+        problem.set_hessian_projection(opts.hessian_projection)
         self.filters: list[LineSearchFilter] = []
-        self.linear_solver, self.linear_solver_reason = choose_linear_solver(problem, opts.linear_solver)
         Solver._count += 1
-        self._prefix = prefix = f"fem_skin_{Solver._count}_"
-        self._petsc = opts.method == "newtontr" or opts.line_search in PETSC_LINE_SEARCHES
-        ksp_opts = {**KSP_OPTIONS[self.linear_solver], **opts.petsc_options}
-        po = self._insert_options(ksp_opts)
+        entries = OptionEntries(f"fem_skin_{Solver._count}_")
+        self.linear = LinearSolver(problem, opts.linear_solver, opts.petsc_options, entries)
+        self._snes: PetscSnes | None = None
         try:
-            if self._petsc:
-                self.snes = self._make_snes(po)
-                self.ksp = self.snes.getKSP()
+            if opts.in_snes:
+                self._snes = PetscSnes(problem, opts, entries, self._filter_fraction)
+                self.linear.adopt(self._snes.ksp)
             else:
-                self.ksp = self._make_ksp()
+                self.linear.create_ksp()
         except PETSc.Error as e:
-            self._release_options()
-            raise ValueError(f"solver.petsc_options / linear_solver: PETSc refused the options "
-                             f"{_fmt_options(ksp_opts)} (PETSc error {e.ierr}: "
-                             f"{_petsc_message(e)})") from None
-        if self.linear_solver.startswith("cg-"):
-            problem.A.setNearNullSpace(_rigid_body_modes(problem))
-        # Krylov solvers get Eisenstat-Walker tolerances unless the scene fixes ksp_rtol.
-        self._krylov = (self.ksp.getType() != "preonly" and "ksp_rtol" not in opts.petsc_options
-                        and not self._petsc)
+            entries.release()
+            raise self.linear.refused(e) from None
         self._force_scale = None
 
+    @property
+    def linear_solver(self) -> str:
+        """The linear solver in use (``choose_linear_solver``'s pick, or what it switched to)."""
+        return self.linear.name
+
+    @property
+    def linear_solver_reason(self) -> str:
+        return self.linear.reason
+
+    # -- across frames -------------------------------------------------------------------------
     def new_frame(self) -> None:
-        """Forget the one piece of set-up a resumed run could not rebuild from a checkpoint: the
-        AMG aggregation, which GAMG reuses from the first tangent it saw (kept across frames it
-        drifts u by 1e-13 against a resumed run, measured on a box), by a new KSP for GAMG.
-        Everything else stays: the matrix and its sparsity, the near-nullspace, the KSP of the
-        other solvers and their symbolic factorisation (a function of the sparsity alone); ILU,
-        hypre and numeric factorisations are rebuilt from each tangent anyway. The frame loop
-        calls this before every frame, so the kept solver computes what a new one would."""
-        if self._petsc or self.ksp.getPC().getType() != "gamg":
-            return
-        # A new KSP: PCReset keeps enough of GAMG to differ from a new one by 4e-15 in u.
-        self._insert_options({**KSP_OPTIONS[self.linear_solver], **self.options.petsc_options})
-        self.ksp.destroy()
-        self.ksp = self._make_ksp()
+        """The frame loop calls this before every frame, so the kept solver computes what a new
+        one would (``LinearSolver.new_frame``: GAMG's aggregation is rebuilt)."""
+        self.linear.new_frame()
 
-    def _insert_options(self, ksp_opts: dict) -> PETSc.Options:
-        """This solver's options into PETSc's database, under its prefix, until the next solve
-        has set up the KSP (``_release_options``)."""
-        po = PETSc.Options()
-        for k, v in ksp_opts.items():
-            po[f"{self._prefix}{k}"] = v
-        self._option_keys = [f"{self._prefix}{k}" for k in ksp_opts]
-        return po
+    def state(self) -> dict:
+        """What this solver carries from frame to frame and a new one would not have: the
+        linear solver ("auto" may have switched to a factorisation) and the force scale (the
+        unit of atol, fixed at the first solve; absent before it)."""
+        state = {"linear_solver": self.linear.name}
+        if self._force_scale is not None:
+            state["force_scale"] = self._force_scale
+        return state
 
-    def _make_ksp(self) -> PETSc.KSP:
-        ksp = PETSc.KSP().create(self.problem.comm)
-        ksp.setOptionsPrefix(self._prefix)
-        ksp.setOperators(self.problem.A)
-        ksp.setFromOptions()
-        return ksp
+    def restore_state(self, state: dict) -> None:
+        """Inverse of ``state``: this solver then computes what the one that gave it would."""
+        name = str(state["linear_solver"])
+        if name != self.linear.name:        # "auto" had switched to a factorisation
+            self.linear.use(name)
+        fs = state.get("force_scale")
+        self._force_scale = None if fs is None else float(fs)
 
     def add_line_search_filter(self, f: LineSearchFilter) -> None:
         """Register f(u, du) -> admissible fraction of du in (0, 1] (see the module docstring)."""
-        if self._petsc and self.options.method == "newtontr":
+        if self._snes is not None and self.options.method == "newtontr":
             raise ValueError("line-search filters need solver.method = 'newtonls' (the trust "
                              "region takes no step fractions)")
         self.filters.append(f)
@@ -290,16 +196,17 @@ class Solver:
                 f"(J <= 0, e.g. 'neohookean') cannot start from this state",
                 "NONFINITE_START", step, [])
         try:
-            if self._petsc:
-                it, ok, reason, residuals = self._solve_snes()
+            if self._snes is not None:
+                it, ok, reason, residuals = self._snes.solve()
+                self._t_linear, self._n_projected = self._snes.t_linear, self._snes.n_projected
             else:
                 it, ok, reason, residuals = self._newton(e0)
         finally:
-            self._release_options()
+            self.linear.entries.release()
         energy = p.energy() if ok else float("nan")
         stats = SolveStats(it, ok, reason, residuals[-1] if residuals else float("nan"), energy,
                            list(residuals), p.timers.assembly, self._t_linear, p.timers.springs,
-                           time.perf_counter() - t0, self.linear_solver, self.linear_solver_reason,
+                           time.perf_counter() - t0, self.linear.name, self.linear.reason,
                            self._n_projected, self._n_cuts, STOPS.get(reason, ""))
         if not ok:
             backup.copy(u_vec)
@@ -366,7 +273,7 @@ class Solver:
                 ok, slope = self._direction(d, r, projected, eta)
                 descent = ok and (not feasible or slope < 0)
             if not ok:
-                return it, False, f"DIVERGED_LINEAR_SOLVE ({self._ksp_reason()})", residuals
+                return it, False, f"DIVERGED_LINEAR_SOLVE ({self.linear.failure()})", residuals
             # Constrained rows of the step exactly g − x_b: a Krylov solve leaves them off by its
             # tolerance, which would move a feasible state off g (and out of the energy tests).
             compat.fpetsc.set_bc(d, p.bcs, x)
@@ -419,7 +326,7 @@ class Solver:
         """Relative tolerance of an iterative linear solve (Eisenstat & Walker 1996, choice 2):
         loose far from the solution, tight as Newton converges quadratically, never tighter than
         the nonlinear target needs. Direct solvers ignore it."""
-        if not self._krylov:
+        if not self.linear.krylov:
             return 0.0
         target = self.options.rtol * r_ref / max(residuals[-1], 1e-300)
         eta = EW_FIRST if len(residuals) < 2 else \
@@ -432,40 +339,14 @@ class Solver:
         p.assemble_jacobian(p.A, projected=projected)
         if self._force_scale is None:
             self._force_scale = self._diag_force_scale()
-        if self._krylov:
-            self.ksp.setTolerances(rtol=eta)
+        self.linear.set_forcing(eta)
         t0 = time.perf_counter()
-        r.scale(-1.0)
-        try:
-            self.ksp.solve(r, d)
-            ok = self.ksp.getConvergedReason() > 0
-        except PETSc.Error:
-            ok = False
-        finally:
-            r.scale(-1.0)
+        ok = self.linear.solve(r, d)
         self._t_linear += time.perf_counter() - t0
         ok = ok and math.isfinite(d.norm())
-        if not ok and not projected and self._may_switch_to_direct():
+        if not ok and not projected and self.linear.switch_to_direct():
             return self._direction(d, r, projected)
         return ok, (r.dot(d) if ok else math.nan)
-
-    def _may_switch_to_direct(self) -> bool:
-        """"auto" picked CG and an exact tangent was indefinite (CG breaks down): from now on
-        this solver factorises (LDLᵀ handles indefinite tangents; projecting every such
-        iteration would converge only linearly where elements stay indefinite, e.g. active
-        muscle)."""
-        if self.options.linear_solver != "auto" or not self.linear_solver.startswith("cg-"):
-            return False
-        reason = self._ksp_reason()
-        self.linear_solver = "mumps-cholesky"
-        self.linear_solver_reason += f"; switched to mumps-cholesky: {reason} on an exact tangent"
-        self.ksp.setType("preonly")
-        pc = self.ksp.getPC()
-        pc.setType("cholesky")
-        pc.setFactorSolverType("mumps")
-        self.ksp.setOperators(self.problem.A)
-        self._krylov = False
-        return True
 
     def _line_search(self, x, d, trial, e0, slope, feasible, alpha, r_free):
         """(accepted fraction or 0, energy there, whether p.b already holds the residual there)."""
@@ -550,106 +431,7 @@ class Solver:
             self._force_scale = self._diag_force_scale()
         return self._force_scale
 
-    def _ksp_reason(self) -> str:
-        code = self.ksp.getConvergedReason()
-        names = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
-        return f"{self.linear_solver}: {names.get(code, code)}"
-
-    def _release_options(self):
-        """Drop this solver's entries from the global PETSc options database once KSP and the
-        preconditioner (GAMG reads its level options at set-up) have consumed them; a process
-        that builds many problems would otherwise hit PETSc's limit of 512 options."""
-        po = PETSc.Options()
-        for key in self._option_keys:
-            if po.hasName(key):
-                po.delValue(key)
-        self._option_keys = []
-
-    # -- PETSc SNES (trust region, PETSc's line searches) ---------------------------------------
-    def _make_snes(self, po):
-        p, opts = self.problem, self.options
-        snes = PETSc.SNES().create(p.comm)
-        snes.setOptionsPrefix(self._prefix)
-        po[f"{self._prefix}snes_type"] = opts.method
-        self._option_keys.append(f"{self._prefix}snes_type")
-        if opts.method == "newtonls":
-            # With an objective set, PETSc's bt tests decrease of the energy, not of ‖R‖.
-            po[f"{self._prefix}snes_linesearch_type"] = opts.line_search
-            self._option_keys.append(f"{self._prefix}snes_linesearch_type")
-            snes.setLineSearchPreCheck(self._snes_precheck)
-        snes.setTolerances(rtol=opts.rtol, atol=opts.atol, stol=opts.stol,
-                           max_it=opts.max_iterations)
-        snes.setFunction(lambda s, x, b: (p.set_state(x), p.assemble_residual(x, b)), p.b)
-        snes.setJacobian(self._snes_jacobian, p.A)
-        if opts.method == "newtonls":
-            # Not for the trust region: PETSc >= 3.21 then judges its steps by the energy,
-            # whose change near the solution is below roundoff, and ends in DIVERGED_TR_DELTA
-            # at 1e-10; older PETSc ignores the objective there and judges by ‖R‖ (as now).
-            snes.setObjective(self._snes_objective)
-        snes.setMonitor(lambda s, it, fnorm: self._snes_residuals.append(float(fnorm)))
-        snes.setFromOptions()
-        return snes
-
-    def _snes_jacobian(self, snes, x, A, P):
-        p = self.problem
-        p.set_state(x)
-        mode = self.options.projected_newton
-        r = self._snes_residuals
-        projected = mode is True or (mode == "adaptive" and not (r and r[-1] <= 1e-3 * r[0]))
-        self._n_projected += projected
-        p.assemble_jacobian(A, projected=projected)
-
-    def _snes_objective(self, snes, x):
-        self.problem.set_state(x)
-        e = self.problem.energy()
-        return e if math.isfinite(e) else math.inf
-
-    def _snes_precheck(self, x, y):
-        """PETSc will step x − y: shorten y to the filters' admissible fraction."""
-        d = x.duplicate()
-        y.copy(d)
-        d.scale(-1.0)
-        alpha = self._filter_fraction(x, d)
-        d.destroy()
-        if alpha < 1.0:
-            y.scale(max(alpha, 0.0))
-        self.problem.set_state(x)
-        return y
-
-    def _solve_snes(self):
-        p = self.problem
-        p.apply_bcs_to_state()
-        self._snes_residuals = []
-        x = compat.petsc_vec(p.u).copy()
-        t0 = time.perf_counter()
-        self.snes.solve(None, x)
-        self._t_linear += time.perf_counter() - t0 - p.timers.assembly - p.timers.springs
-        reason = self.snes.getConvergedReason()
-        names = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
-        ok = reason > 0
-        if ok:
-            p.set_state(x)
-        x.destroy()
-        return self.snes.getIterationNumber(), ok, names.get(reason, str(reason)), self._snes_residuals
-
 
 def _fmt_cells(cells, n=10):
     cells = list(map(int, cells))
     return ", ".join(map(str, cells[:n])) + (f" … ({len(cells)} in all)" if len(cells) > n else "")
-
-
-def _fmt_options(opts: dict) -> str:
-    return ", ".join(f"{k} = {v!r}" for k, v in opts.items())
-
-
-def _petsc_message(err: PETSc.Error) -> str:
-    return {86: "unknown type name", 56: "no support for this operation",
-            62: "invalid argument", 63: "argument out of range"}.get(err.ierr, "see PETSc's message above")
-
-
-def _rigid_body_modes(problem: Problem) -> PETSc.NullSpace:
-    """Six rigid-body modes of the P1 displacement space (near-nullspace for AMG)."""
-    coords = compat.petsc_vec(problem.u).duplicate()
-    coords.setBlockSize(3)
-    coords.setArray(problem.mesh.X[: problem.mesh.num_dofs_owned].ravel())
-    return PETSc.NullSpace().createRigidBody(coords)

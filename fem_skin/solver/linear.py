@@ -1,0 +1,230 @@
+"""The linear-solver policy of a Solver: which KSP solves the tangent systems, with which PETSc
+options, and when it changes.
+
+**Choice.** ``linear_solver = "auto"`` (default) picks by problem (``choose_linear_solver``); the
+choice and its reason are in ``SolveStats``. The matrix keeps its sparsity, so PETSc reuses the
+symbolic factorisation / preconditioner structure between iterations and frames.
+
+**Switch to a factorisation.** Where "auto" picked CG and an exact tangent turns out indefinite
+(CG breaks down), the solver switches to MUMPS LDLᵀ for good (``LinearSolver.switch_to_direct``).
+
+**Options database.** A Solver's options live in PETSc's global database under a prefix of its
+own (``OptionEntries``) only until its KSP (and SNES) have read them.
+"""
+from __future__ import annotations
+
+from petsc4py import PETSc
+
+from fem_skin.fem import compat
+from fem_skin.fem.problem import Problem
+
+KSP_OPTIONS = {
+    # Direct LU: robust for any tangent.
+    "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
+    # Symmetric indefinite LDLᵀ (MUMPS sym = 2): half the factor of LU; every tangent here is a
+    # Hessian, hence symmetric (the Dirichlet rows and columns are both zeroed).
+    "mumps-cholesky": {"ksp_type": "preonly", "pc_type": "cholesky",
+                       "pc_factor_mat_solver_type": "mumps"},
+    # Smoothed-aggregation AMG with the rigid-body near-nullspace (set below), GAMG's own
+    # Chebyshev/Jacobi smoothing (SOR hits zero pivots in the coarse levels' inode blocks of a
+    # 8.7k-tet box), the aggregation reused between Newton iterations (same graph).
+    # Eisenstat-Walker tolerances refer to the true residual: unpreconditioned norm.
+    "cg-gamg": {"ksp_type": "cg", "pc_type": "gamg", "ksp_rtol": 1e-10,
+                "ksp_norm_type": "unpreconditioned",
+                "pc_gamg_reuse_interpolation": "true"},
+    "cg-hypre": {"ksp_type": "cg", "pc_type": "hypre", "pc_hypre_type": "boomeramg",
+                 "ksp_rtol": 1e-10, "ksp_norm_type": "unpreconditioned"},
+    # Block-Jacobi ILU(0) GMRES: the skin tangent is spring-dominated (diagonally strong) but can
+    # be indefinite, which rules out CG and AMG (CG+GAMG fails at the raccoon's frame 0).
+    # ILU(1) per block: on the raccoon the linear solve per frame is 0.090 s against ILU(0)'s
+    # 0.113 at 19k triangles and 1.03 against 1.55 s at 80k (ILU(2) no better, ILU(3), RCM
+    # ordering, BiCGStab, GAMG, BoomerAMG and MUMPS LU all slower: 2026-12-18, quiet machine).
+    "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "sub_pc_type": "ilu",
+                  "sub_pc_factor_levels": 1, "ksp_rtol": 1e-10, "ksp_pc_side": "right"},
+}
+DIRECT_FALLBACK = "mumps-cholesky"      # what "auto" switches CG to on an indefinite tangent
+
+
+def choose_linear_solver(problem: Problem, requested: str) -> tuple[str, str]:
+    """(linear solver, why) for ``linear_solver = requested``."""
+    if requested != "auto":
+        return requested, "set in the scene (solver.linear_solver)"
+    dofs = 3 * problem.mesh.V.dofmap.index_map.size_global
+    if problem.mesh.dim == 2:
+        return "gmres-ilu", ("membrane (skin) tangent: spring-dominated, possibly indefinite; "
+                             "ILU(1)-preconditioned GMRES (raccoon linear solve per frame: 0.09 s at "
+                             "19k triangles; at 80k 1.0 s vs MUMPS LU 5.6 s; CG+GAMG fails)")
+    return "cg-gamg", (f"tets ({dofs} dofs): CG + smoothed-aggregation AMG with rigid-body "
+                       "modes, 4-5x cheaper than a direct factorisation already at 5.7k dofs "
+                       "(0.055 s vs 0.25 s) and linear in size; switches to MUMPS LDLᵀ if an "
+                       "exact tangent is indefinite")
+
+
+class OptionEntries:
+    """One Solver's entries in PETSc's global options database, under its prefix, from their
+    insertion until the next solve has set up the KSP (``release``)."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        self._keys: list[str] = []
+
+    def insert(self, options: dict) -> None:
+        """Enter ``options`` (name → value, names without the prefix); they replace the list of
+        entries to release."""
+        po = PETSc.Options()
+        for k, v in options.items():
+            po[f"{self.prefix}{k}"] = v
+        self._keys = [f"{self.prefix}{k}" for k in options]
+
+    def add(self, name: str, value) -> None:
+        """One more entry (the SNES's type and line search)."""
+        PETSc.Options()[f"{self.prefix}{name}"] = value
+        self._keys.append(f"{self.prefix}{name}")
+
+    def release(self) -> None:
+        """Drop the entries once KSP and the preconditioner (GAMG reads its level options at
+        set-up) have consumed them; a process that builds many problems would otherwise hit
+        PETSc's limit of 512 options."""
+        po = PETSc.Options()
+        for key in self._keys:
+            if po.hasName(key):
+                po.delValue(key)
+        self._keys = []
+
+
+class LinearSolver:
+    """The KSP of one Solver: our own (with Eisenstat-Walker forcing when it is a Krylov method
+    whose ``ksp_rtol`` the scene does not fix), or the one PETSc SNES made (``adopt``)."""
+
+    def __init__(self, problem: Problem, requested: str, petsc_options: dict,
+                 entries: OptionEntries):
+        self.problem = problem
+        self.requested = requested
+        self.petsc_options = petsc_options
+        self.entries = entries
+        self.name, self.reason = choose_linear_solver(problem, requested)
+        self.ksp: PETSc.KSP | None = None
+        self.krylov = False             # our Newton sets the KSP's rtol per solve
+        self._own = False
+        entries.insert(self.options())
+
+    def options(self) -> dict:
+        """The KSP options of this linear solver, the scene's petsc_options over them."""
+        return {**KSP_OPTIONS[self.name], **self.petsc_options}
+
+    def create_ksp(self) -> None:
+        """Our own KSP, from the options entered."""
+        self._own = True
+        self._attach(self._new_ksp())
+
+    def adopt(self, ksp: PETSc.KSP) -> None:
+        """The KSP of a PETSc SNES (which sets its tolerances itself)."""
+        self._attach(ksp)
+
+    def _attach(self, ksp: PETSc.KSP) -> None:
+        self.ksp = ksp
+        if self.name.startswith("cg-"):
+            self.problem.A.setNearNullSpace(rigid_body_modes(self.problem))
+        # Krylov solvers get Eisenstat-Walker tolerances unless the scene fixes ksp_rtol.
+        self.krylov = (ksp.getType() != "preonly" and "ksp_rtol" not in self.petsc_options
+                       and self._own)
+
+    def _new_ksp(self) -> PETSc.KSP:
+        ksp = PETSc.KSP().create(self.problem.comm)
+        ksp.setOptionsPrefix(self.entries.prefix)
+        ksp.setOperators(self.problem.A)
+        ksp.setFromOptions()
+        return ksp
+
+    def refused(self, err: PETSc.Error) -> ValueError:
+        """The error for options PETSc would not take (raised before any solve)."""
+        return ValueError(f"solver.petsc_options / linear_solver: PETSc refused the options "
+                          f"{_fmt_options(self.options())} (PETSc error {err.ierr}: "
+                          f"{_petsc_message(err)})")
+
+    # -- per solve -------------------------------------------------------------------------------
+    def set_forcing(self, eta: float) -> None:
+        """The relative tolerance of the next Krylov solve (no-op for factorisations)."""
+        if self.krylov:
+            self.ksp.setTolerances(rtol=eta)
+
+    def solve(self, r: PETSc.Vec, d: PETSc.Vec) -> bool:
+        """d = −J⁻¹ r with the operator assembled in ``problem.A``; whether the KSP converged
+        (r is left as it was)."""
+        r.scale(-1.0)
+        try:
+            self.ksp.solve(r, d)
+            ok = self.ksp.getConvergedReason() > 0
+        except PETSc.Error:
+            ok = False
+        finally:
+            r.scale(-1.0)
+        return ok
+
+    def failure(self) -> str:
+        """The linear solver and PETSc's name of why its last solve stopped."""
+        code = self.ksp.getConvergedReason()
+        names = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
+        return f"{self.name}: {names.get(code, code)}"
+
+    def switch_to_direct(self) -> bool:
+        """"auto" picked CG and an exact tangent was indefinite (CG breaks down): from now on
+        this solver factorises (LDLᵀ handles indefinite tangents; projecting every such
+        iteration would converge only linearly where elements stay indefinite, e.g. active
+        muscle). False where the rule does not apply."""
+        if self.requested != "auto" or not self.name.startswith("cg-"):
+            return False
+        reason = self.failure()
+        self.name = DIRECT_FALLBACK
+        self.reason += f"; switched to {DIRECT_FALLBACK}: {reason} on an exact tangent"
+        self.ksp.setType("preonly")
+        pc = self.ksp.getPC()
+        pc.setType("cholesky")
+        pc.setFactorSolverType("mumps")
+        self.ksp.setOperators(self.problem.A)
+        self.krylov = False
+        return True
+
+    # -- across frames ---------------------------------------------------------------------------
+    def new_frame(self) -> None:
+        """Forget the one piece of set-up a resumed run could not rebuild from a checkpoint: the
+        AMG aggregation, which GAMG reuses from the first tangent it saw (kept across frames it
+        drifts u by 1e-13 against a resumed run, measured on a box), by a new KSP for GAMG.
+        Everything else stays: the matrix and its sparsity, the near-nullspace, the KSP of the
+        other solvers and their symbolic factorisation (a function of the sparsity alone); ILU,
+        hypre and numeric factorisations are rebuilt from each tangent anyway."""
+        if not self._own or self.ksp.getPC().getType() != "gamg":
+            return
+        # A new KSP: PCReset keeps enough of GAMG to differ from a new one by 4e-15 in u.
+        self.entries.insert(self.options())
+        self.ksp.destroy()
+        self.ksp = self._new_ksp()
+
+    def use(self, name: str) -> None:
+        """Continue with linear solver ``name`` (a resumed run whose "auto" choice had switched
+        to a factorisation): a KSP built as a new Solver set to ``name`` would build it."""
+        if not self._own:
+            raise ValueError(f"linear solver {self.name!r} of a PETSc SNES cannot become {name!r}")
+        self.entries.release()          # the old KSP's entries, not yet read by a solve
+        self.ksp.destroy()
+        self.name = name
+        self.reason += f"; {name}, restored from a checkpoint"
+        self.entries.insert(self.options())
+        self.create_ksp()
+
+
+def rigid_body_modes(problem: Problem) -> PETSc.NullSpace:
+    """Six rigid-body modes of the P1 displacement space (near-nullspace for AMG)."""
+    coords = compat.petsc_vec(problem.u).duplicate()
+    coords.setBlockSize(3)
+    coords.setArray(problem.mesh.X[: problem.mesh.num_dofs_owned].ravel())
+    return PETSc.NullSpace().createRigidBody(coords)
+
+
+def _fmt_options(opts: dict) -> str:
+    return ", ".join(f"{k} = {v!r}" for k, v in opts.items())
+
+
+def _petsc_message(err: PETSc.Error) -> str:
+    return {86: "unknown type name", 56: "no support for this operation",
+            62: "invalid argument", 63: "argument out of range"}.get(err.ierr, "see PETSc's message above")
