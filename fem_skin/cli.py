@@ -89,7 +89,7 @@ def cmd_run(args):
 
 
 def _terminate(signum, frame):
-    from fem_skin.run.simulation import Interrupted
+    from fem_skin.run.durable import Interrupted
     raise Interrupted(signal.Signals(signum).name)
 
 
@@ -166,7 +166,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from fem_skin.run.scene import SceneError
     from fem_skin.solver.options import SolverError
-    from fem_skin.run.simulation import Interrupted
+    from fem_skin.run.durable import Interrupted
     # SIGTERM (kill, a batch system's time limit) ends a run like SIGINT: frames kept, failure
     # recorded in stats.json, one line on stderr.
     previous = signal.signal(signal.SIGTERM, _terminate)

@@ -1,19 +1,17 @@
-"""Run a scene: build the effects it names (and only those), step through its frames, write
-XDMF + stats.json + PNG renders.
+"""Run a scene: build the effects it names (and only those) and step through its frames.
 
 ``Simulation.frames()`` is the one frame loop: ``run``, the demo report, the studies and the
 tests consume it. It yields a ``FrameResult`` per frame; a frame whose solve fails is yielded with
-its ``failure`` and ends the iteration (the state is the one before that frame).
+its ``failure`` and ends the iteration (the state is the one before that frame). Writing a run
+into its folder (XDMF + stats.json + PNG renders, each frame durable) and continuing it from a
+checkpoint is ``fem_skin.run.durable``.
 """
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
-
-import numpy as np
 
 from dolfinx import fem
 from mpi4py import MPI
@@ -25,10 +23,9 @@ from fem_skin.effects.context import BuildContext
 from fem_skin.effects.registry import build_order, effect_class
 from fem_skin.fem.mesh import SimMesh
 from fem_skin.io.meshing import mesh_from_scene
-from fem_skin.io.output import gather_input_order, write_json
+from fem_skin.io.output import gather_input_order
 from fem_skin.fem.problem import Material, Problem
-from fem_skin.run.renders import FrameRenders
-from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
+from fem_skin.run import durable
 from fem_skin.run.scene import Scene, SceneError, load_scene
 from fem_skin.solver.newton import Solver, SolverOptions
 from fem_skin.solver.options import SolverError
@@ -43,15 +40,6 @@ class FrameResult:
     @property
     def ok(self) -> bool:
         return self.failure is None
-
-
-class Interrupted(BaseException):
-    """A termination signal (SIGTERM) turned into an exception so a run records it (the CLI
-    installs the handler); SIGINT arrives as KeyboardInterrupt."""
-
-    def __init__(self, signal_name: str):
-        super().__init__(signal_name)
-        self.signal_name = signal_name
 
 
 class Simulation:
@@ -84,7 +72,7 @@ class Simulation:
             self.solver = Solver(self.problem, SolverOptions(**solver_cfg))
         except ValueError as e:         # options PETSc refuses, checked before any solve
             raise SceneError(f"{sc.path}: {e}") from None
-        for eff in self.effects.values():
+        for eff in self.effects.values():     # once: the run keeps this Solver (a resume too)
             for f in eff.line_search_filters():
                 self.solver.add_line_search_filter(f)
         self.build = {"effects": built,
@@ -191,168 +179,24 @@ class Simulation:
                 return
             yield FrameResult(frame, rec)
 
-    # -- a whole run ---------------------------------------------------------------------------
+    # -- a whole run, durable ----------------------------------------------------------------
     def run(self, out_dir: str | Path, progress: bool = True, on_frame=None,
             resume: bool = False) -> list[Path]:
-        """Every frame into ``out_dir`` (layout: fem_skin.io.run_folder), each completed frame
-        durable before the next starts: its HDF5 file, a checkpoint, the XDMF index and
-        stats.json. ``on_frame(FrameResult)`` is called after each frame is written.
-        ``resume``: continue the run in ``out_dir`` from its last completed frame (the scene must
-        be the same; a completed run is left as it is).
+        """Every frame into ``out_dir``, each completed frame durable before the next starts;
+        ``resume`` continues the run there (fem_skin.run.durable.DurableRun.run says how).
+        Returns the top-level files of ``out_dir``."""
+        return durable.DurableRun(self, out_dir).run(progress, on_frame, resume)
 
-        A failed solve keeps the frames before it, records the failure in stats.json and raises
-        SolverError; an interrupt (KeyboardInterrupt, ``Interrupted``) records it likewise and
-        is re-raised. Returns the top-level files of ``out_dir``."""
-        sc = self.scene
-        frames = sc.time["frames"]
-        folder = RunFolder(out_dir, sc.name, self.comm)
-        renders = FrameRenders(self, folder)    # a png_field the scene lacks stops here
-        key = scene_hash(sc)
-        prev = folder.open(resume)
-        if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:
-            self.stats = list(prev["frames"])
-            if self.comm.rank == 0:
-                print(f"{folder.dir}: all {frames} frames were completed already; nothing to do",
-                      file=sys.stderr)
-            return folder.listing()
-        start = self._resume(folder, prev, key) if prev is not None else 0
-        self._run_info = {"scene_hash": key, "resumed_from": start if resume else None}
-        layouts = self._output_layouts() if sc.output["xdmf"] else []
-        if layouts and self.comm.rank == 0:
-            folder.write_mesh(self.mesh.data.points, self.mesh.data.cells)
-        if self.comm.rank == 0 and progress:
-            print(_build_summary(self.build), file=sys.stderr)
-        if start == 0:
-            write_json(folder.stats_path, self._stats_record("running", None), self.comm)
-        failure = None
-        from tqdm import tqdm
-        try:
-            with tqdm(total=frames, initial=start, desc=sc.name, unit="frame", file=sys.stderr,
-                      dynamic_ncols=True, disable=not (progress and self.comm.rank == 0)) as bar:
-                for res in self.frames(start):
-                    if not res.ok:
-                        failure = res.failure
-                        if on_frame is not None:
-                            on_frame(res)
-                        break
-                    ti = time.perf_counter()
-                    t = float(self.ctx.time.value)
-                    res.record["sim_time"] = t
-                    self._write_frame(folder, layouts, res.frame, t)
-                    renders.keep(res.frame)
-                    folder.save_checkpoint(res.frame, self.checkpoint(), self.mesh)
-                    res.record["time"]["io"] = time.perf_counter() - ti
-                    folder.commit(self._stats_record("running", None),
-                                  self._index_args(layouts) if layouts else None)
-                    bar.update(1)
-                    if on_frame is not None:
-                        on_frame(res)
-                    bar.set_postfix(newton=res.record["newton_iterations"], res=f"{res.record['residual']:.1e}")
-        except (KeyboardInterrupt, Interrupted) as e:
-            # No collective calls here: the ranks may be anywhere. stats.json on disk names the
-            # frames whose files and checkpoints are complete; only the failure is added.
-            name = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
-            folder.record_interrupt(name, sc.path, {**self._stats_record("running", None),
-                                                    "frames_completed": 0, "frames": []})
-            raise
-        renders.finish()            # every kept frame on one colour range and one set of axes
-        for eff in self.effects.values():
-            eff.finish(folder.dir, len(self.stats))
-        complete = failure is None
-        write_json(folder.stats_path, self._stats_record("complete" if complete else "failed", failure),
-                   self.comm)
-        if complete:
-            folder.drop_checkpoints()
-        files = folder.listing()
-        if failure is not None:
-            raise SolverError(failure["message"], failure["reason"], failure["frame"], [])
-        return files
-
-    def _resume(self, folder: RunFolder, prev: dict, key: str) -> int:
-        """Check that ``prev`` (the folder's stats.json) is this scene's run and restore the
-        state after its last completed frame; returns the frame to continue from."""
-        where = f"{folder.dir}: --resume"
-        if prev.get("scene_hash") != key:
-            raise ResumeError(f"{where}: the folder holds a run of another scene or other --set "
-                              f"overrides ({prev.get('scene')}, scene hash "
-                              f"{str(prev.get('scene_hash'))[:12]}; now {self.scene.path}, {key[:12]}); "
-                              f"run without --resume to start over, or choose another --out")
-        done = int(prev["frames_completed"])
-        if done > 0:
-            self.restore(folder.load_checkpoint(done - 1, self.mesh))
-        self.stats = list(prev["frames"][:done])
-        return done
-
-    def _stats_record(self, status: str, failure) -> dict:
-        return {"scene": str(self.scene.path), **self._run_info, "ranks": self.comm.size,
-                "build": self.build, "frames_requested": self.scene.time["frames"],
-                "frames_completed": len(self.stats), "status": status, "failure": failure,
-                "frames": self.stats}
-
-    def _output_layouts(self) -> list:
-        """(Function, FieldLayout) of the displacement and every effect's output field."""
-        out, names = [], set()
-        for f in [self.problem.u, *self.output_fields()]:
-            name = "displacement" if f is self.problem.u else f.name
-            while name in names:
-                name += "_"
-            names.add(name)
-            out.append((f, field_layout(self.mesh, f, name)))
-        return out
-
-    def _index_args(self, layouts):
-        data = self.mesh.data
-        frames = [(r["frame"], r["sim_time"]) for r in self.stats]
-        return data.cells.shape, len(data.points), [fl for _, fl in layouts], frames
-
-    def _write_frame(self, folder: RunFolder, layouts, frame: int, t: float):
-        if layouts:
-            data = self.mesh.data
-            counts = {"Node": len(data.points), "Cell": len(data.cells)}
-            arrays = {fl.name: gather_field(fl, f, self.comm, counts[fl.center]) for f, fl in layouts}
-            if self.comm.rank == 0:
-                folder.write_frame(frame, t, arrays)
-
-    # -- checkpoints -----------------------------------------------------------------------------
     def checkpoint(self) -> dict:
-        """This rank's state after a completed frame: everything the next frame reads (the
-        displacement, each effect's checkpoint, what the solver keeps across frames). Keys
-        "vertex/…" and "cell/…" are per local vertex / cell (fem_skin.io.run_folder stores them in
-        input order), the others are the same on every rank."""
-        state = {"vertex/u": self.problem.u.x.array.reshape(-1, 3).copy(),
-                 "time": float(self.ctx.time.value),
-                 **{f"solver.{k}": v for k, v in self.solver.state().items()}}
-        for name, eff in self.effects.items():
-            for k, v in eff.checkpoint().items():
-                kind, _, rest = k.rpartition("/")
-                state[f"{kind}/{name}.{rest}" if kind else f"{name}.{rest}"] = v
-        return state
+        """This rank's state after a completed frame (fem_skin.run.durable.checkpoint)."""
+        return durable.checkpoint(self)
 
     def restore(self, state: dict) -> None:
         """Inverse of ``checkpoint``."""
-        self.problem.u.x.array[:] = np.asarray(state["vertex/u"]).ravel()
-        self.problem.u.x.scatter_forward()
-        self.ctx.time.value = float(state["time"])
-        # the one Solver of the run is kept across frames: only what it carries is restored
-        self.solver.restore_state({k[len("solver."):]: v for k, v in state.items()
-                                   if k.startswith("solver.")})
-        for name, eff in self.effects.items():
-            mine = {}
-            for k, v in state.items():
-                kind, _, rest = k.rpartition("/")
-                if rest.startswith(name + "."):
-                    mine[f"{kind}/{rest[len(name) + 1:]}" if kind else rest[len(name) + 1:]] = v
-            eff.restore(mine)
+        durable.restore(self, state)
 
     def displacement_input_order(self):
         return gather_input_order(self.mesh, self.problem.u_blocks)
-
-
-def _build_summary(build: dict) -> str:
-    effects = ", ".join(f"{e['name']} ({e['build_s']:.2f} s)" for e in build["effects"])
-    forms = build["forms"]
-    terms = ", ".join(forms["energies"] + forms["python_terms"])
-    return f"built effects: {effects}; energies: {terms} (compiled in {forms['compile_s']:.2f} s)"
 
 
 def _merge(rec, extra):

@@ -1,0 +1,222 @@
+"""Durable runs: a Simulation's frames into a run folder, every completed frame on disk before the
+next starts, and a run continued from its last completed frame (``--resume``).
+
+``DurableRun.run`` is ``Simulation.run``: per frame it writes the frame's fields (HDF5), keeps its
+render, saves a checkpoint and then commits stats.json and the XDMF index, so stats.json never
+names a frame whose files are incomplete (layout and atomic writes: fem_skin.io.run_folder). A
+failed solve or an interrupt is recorded in stats.json with the frames before it.
+
+``checkpoint`` / ``restore`` say what a checkpoint holds: the displacement, the time, the solver's
+``state()`` and each effect's checkpoint, their keys prefixed with the owner's name.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fem_skin.io.output import write_json
+from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
+from fem_skin.run.renders import FrameRenders
+from fem_skin.solver.options import SolverError
+
+
+class Interrupted(BaseException):
+    """A termination signal (SIGTERM) turned into an exception so a run records it (the CLI
+    installs the handler); SIGINT arrives as KeyboardInterrupt."""
+
+    def __init__(self, signal_name: str):
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+
+
+# -- what a checkpoint holds -----------------------------------------------------------------------
+def checkpoint(sim) -> dict:
+    """This rank's state of ``sim`` (a Simulation) after a completed frame: everything the next
+    frame reads (the displacement, each effect's checkpoint, what the solver keeps across
+    frames). Keys "vertex/…" and "cell/…" are per local vertex / cell (fem_skin.io.run_folder
+    stores them in input order), the others are the same on every rank."""
+    state = {"vertex/u": sim.problem.u.x.array.reshape(-1, 3).copy(),
+             "time": float(sim.ctx.time.value),
+             **_prefixed("solver", sim.solver.state())}
+    for name, eff in sim.effects.items():
+        state.update(_prefixed(name, eff.checkpoint()))
+    return state
+
+
+def restore(sim, state: dict) -> None:
+    """Inverse of ``checkpoint``. The one Solver of a run is kept across frames
+    (``Solver.new_frame`` drops what a checkpoint cannot hold), so only what it carries is
+    restored into it (``Solver.restore_state``)."""
+    sim.problem.u.x.array[:] = np.asarray(state["vertex/u"]).ravel()
+    sim.problem.u.x.scatter_forward()
+    sim.ctx.time.value = float(state["time"])
+    sim.solver.restore_state(_owned_by("solver", state))
+    for name, eff in sim.effects.items():
+        eff.restore(_owned_by(name, state))
+
+
+def _prefixed(owner: str, state: dict) -> dict:
+    """``owner``'s state under checkpoint keys: "kind/key" → "kind/owner.key", "key" → "owner.key"."""
+    out = {}
+    for k, v in state.items():
+        kind, _, rest = k.rpartition("/")
+        out[f"{kind}/{owner}.{rest}" if kind else f"{owner}.{rest}"] = v
+    return out
+
+
+def _owned_by(owner: str, state: dict) -> dict:
+    """Inverse of ``_prefixed``: the entries of ``state`` that belong to ``owner``."""
+    mine = {}
+    for k, v in state.items():
+        kind, _, rest = k.rpartition("/")
+        if rest.startswith(owner + "."):
+            mine[f"{kind}/{rest[len(owner) + 1:]}" if kind else rest[len(owner) + 1:]] = v
+    return mine
+
+
+# -- a run into a folder ---------------------------------------------------------------------------
+class DurableRun:
+    """``sim`` (a Simulation) run into ``out_dir`` (layout: fem_skin.io.run_folder)."""
+
+    def __init__(self, sim, out_dir: str | Path):
+        self.sim = sim
+        self.folder = RunFolder(out_dir, sim.scene.name, sim.comm)
+        self.run_info: dict = {}
+
+    def run(self, progress: bool = True, on_frame=None, resume: bool = False) -> list[Path]:
+        """Every frame, each durable before the next starts; ``on_frame(FrameResult)`` is
+        called after each frame is written. ``resume``: continue the run in the folder from its
+        last completed frame (the scene must be the same; a completed run is left as it is).
+
+        A failed solve keeps the frames before it, records the failure in stats.json and raises
+        SolverError; an interrupt (KeyboardInterrupt, ``Interrupted``) records it likewise and
+        is re-raised. Returns the top-level files of the folder."""
+        sim, folder = self.sim, self.folder
+        sc, comm = sim.scene, sim.comm
+        frames = sc.time["frames"]
+        renders = FrameRenders(sim, folder)     # a png_field the scene lacks stops here
+        key = scene_hash(sc)
+        prev = folder.open(resume)
+        if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:
+            sim.stats = list(prev["frames"])
+            if comm.rank == 0:
+                print(f"{folder.dir}: all {frames} frames were completed already; nothing to do",
+                      file=sys.stderr)
+            return folder.listing()
+        start = self._resume(prev, key) if prev is not None else 0
+        self.run_info = {"scene_hash": key, "resumed_from": start if resume else None}
+        layouts = self._output_layouts() if sc.output["xdmf"] else []
+        if layouts and comm.rank == 0:
+            folder.write_mesh(sim.mesh.data.points, sim.mesh.data.cells)
+        if comm.rank == 0 and progress:
+            print(_build_summary(sim.build), file=sys.stderr)
+        if start == 0:
+            write_json(folder.stats_path, self._stats_record("running", None), comm)
+        failure = None
+        from tqdm import tqdm
+        try:
+            with tqdm(total=frames, initial=start, desc=sc.name, unit="frame", file=sys.stderr,
+                      dynamic_ncols=True, disable=not (progress and comm.rank == 0)) as bar:
+                for res in sim.frames(start):
+                    if not res.ok:
+                        failure = res.failure
+                        if on_frame is not None:
+                            on_frame(res)
+                        break
+                    self._make_durable(res, layouts, renders)
+                    bar.update(1)
+                    if on_frame is not None:
+                        on_frame(res)
+                    bar.set_postfix(newton=res.record["newton_iterations"], res=f"{res.record['residual']:.1e}")
+        except (KeyboardInterrupt, Interrupted) as e:
+            # No collective calls here: the ranks may be anywhere. stats.json on disk names the
+            # frames whose files and checkpoints are complete; only the failure is added.
+            name = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
+            folder.record_interrupt(name, sc.path, {**self._stats_record("running", None),
+                                                    "frames_completed": 0, "frames": []})
+            raise
+        renders.finish()            # every kept frame on one colour range and one set of axes
+        for eff in sim.effects.values():
+            eff.finish(folder.dir, len(sim.stats))
+        complete = failure is None
+        write_json(folder.stats_path, self._stats_record("complete" if complete else "failed", failure),
+                   comm)
+        if complete:
+            folder.drop_checkpoints()
+        files = folder.listing()
+        if failure is not None:
+            raise SolverError(failure["message"], failure["reason"], failure["frame"], [])
+        return files
+
+    def _make_durable(self, res, layouts, renders: FrameRenders) -> None:
+        """A completed frame onto disk, in the order that keeps the folder consistent: its
+        fields, its render, its checkpoint, then stats.json and the XDMF index naming it."""
+        sim, folder = self.sim, self.folder
+        ti = time.perf_counter()
+        t = float(sim.ctx.time.value)
+        res.record["sim_time"] = t
+        self._write_frame(layouts, res.frame, t)
+        renders.keep(res.frame)
+        folder.save_checkpoint(res.frame, checkpoint(sim), sim.mesh)
+        res.record["time"]["io"] = time.perf_counter() - ti
+        folder.commit(self._stats_record("running", None),
+                      self._index_args(layouts) if layouts else None)
+
+    def _resume(self, prev: dict, key: str) -> int:
+        """Check that ``prev`` (the folder's stats.json) is this scene's run and restore the
+        state after its last completed frame; returns the frame to continue from."""
+        sim, folder = self.sim, self.folder
+        where = f"{folder.dir}: --resume"
+        if prev.get("scene_hash") != key:
+            raise ResumeError(f"{where}: the folder holds a run of another scene or other --set "
+                              f"overrides ({prev.get('scene')}, scene hash "
+                              f"{str(prev.get('scene_hash'))[:12]}; now {sim.scene.path}, {key[:12]}); "
+                              f"run without --resume to start over, or choose another --out")
+        done = int(prev["frames_completed"])
+        if done > 0:
+            restore(sim, folder.load_checkpoint(done - 1, sim.mesh))
+        sim.stats = list(prev["frames"][:done])
+        return done
+
+    def _stats_record(self, status: str, failure) -> dict:
+        sim = self.sim
+        return {"scene": str(sim.scene.path), **self.run_info, "ranks": sim.comm.size,
+                "build": sim.build, "frames_requested": sim.scene.time["frames"],
+                "frames_completed": len(sim.stats), "status": status, "failure": failure,
+                "frames": sim.stats}
+
+    def _output_layouts(self) -> list:
+        """(Function, FieldLayout) of the displacement and every effect's output field."""
+        sim = self.sim
+        out, names = [], set()
+        for f in [sim.problem.u, *sim.output_fields()]:
+            name = "displacement" if f is sim.problem.u else f.name
+            while name in names:
+                name += "_"
+            names.add(name)
+            out.append((f, field_layout(sim.mesh, f, name)))
+        return out
+
+    def _index_args(self, layouts):
+        data = self.sim.mesh.data
+        frames = [(r["frame"], r["sim_time"]) for r in self.sim.stats]
+        return data.cells.shape, len(data.points), [fl for _, fl in layouts], frames
+
+    def _write_frame(self, layouts, frame: int, t: float):
+        if layouts:
+            sim = self.sim
+            data = sim.mesh.data
+            counts = {"Node": len(data.points), "Cell": len(data.cells)}
+            arrays = {fl.name: gather_field(fl, f, sim.comm, counts[fl.center]) for f, fl in layouts}
+            if sim.comm.rank == 0:
+                self.folder.write_frame(frame, t, arrays)
+
+
+def _build_summary(build: dict) -> str:
+    effects = ", ".join(f"{e['name']} ({e['build_s']:.2f} s)" for e in build["effects"])
+    forms = build["forms"]
+    terms = ", ".join(forms["energies"] + forms["python_terms"])
+    return f"built effects: {effects}; energies: {terms} (compiled in {forms['compile_s']:.2f} s)"
