@@ -61,7 +61,7 @@ BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2)
 
 
 def options(spec):
-    from fem_skin.solver.newton import SolverOptions
+    from fem_skin.solver.options import SolverOptions
     kw = {"rtol": spec.get("rtol", 1e-9), "max_iterations": 100,
           "projected_newton": spec.get("newton", "adaptive"),
           "linear_solver": spec.get("linear_solver", "auto")}

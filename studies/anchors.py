@@ -187,7 +187,7 @@ def measure_scene(name, spec) -> dict:
 def run_simulation(name, spec) -> dict:
     from fem_skin.run.scene import SceneError, load_scene
     from fem_skin.run.simulation import Simulation
-    from fem_skin.solver.newton import SolverError
+    from fem_skin.solver.options import SolverError
     over = {"effects": {"skin": {"anchor_update": spec["method"]}}, "output": {"xdmf": False, "png_frames": []}}
     if spec["frames"] is not None:
         over["time"] = {"frames": spec["frames"]}

@@ -124,7 +124,7 @@ def internal_force(p) -> np.ndarray:
 def solve_record(solver, step) -> dict:
     """One solve as a flat record: converged, reason, iterations and the wall-time split."""
     from petsc4py import PETSc
-    from fem_skin.solver.newton import SolverError
+    from fem_skin.solver.options import SolverError
     t0 = time.perf_counter()
     failed = {"converged": False, "assembly_s": 0.0, "linear_s": 0.0}
     try:

@@ -27,7 +27,7 @@ from fem_skin.io.output import gather_input_order
 from fem_skin.io.png import fit_axes, lambert
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
-from fem_skin.solver.newton import SolverError
+from fem_skin.solver.options import SolverError
 from fem_skin.trimesh.barycentric import anchor_points
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -52,7 +52,7 @@ def extra_of(model):
 
 
 def options(**kw):
-    from fem_skin.solver.newton import SolverOptions
+    from fem_skin.solver.options import SolverOptions
     # Direct LU on these tiny problems: the comparison is of the models, not of the linear
     # solvers (measured: "auto"'s LDLᵀ failed the set-up on 946 of 1,000 inverted co-rotated
     # tets, DIVERGED_PCSETUP_FAILED, where LU recovers them).

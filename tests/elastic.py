@@ -10,7 +10,8 @@ from fem_skin.fem import compat
 from fem_skin.fem.compat import fpetsc
 from fem_skin.fem.mesh import SimMesh, grid_box, grid_sheet
 from fem_skin.fem.problem import Material, Problem
-from fem_skin.solver.newton import Solver, SolverOptions
+from fem_skin.solver.newton import Solver
+from fem_skin.solver.options import SolverOptions
 from oracles import closed_forms
 from oracles.closed_forms import lame  # noqa: F401  (re-exported for the tests)
 from forms import models

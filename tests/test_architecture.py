@@ -169,3 +169,11 @@ def test_a_new_anchor_update_is_one_adapter_in_the_table(monkeypatch, scene_file
         "time": {"frames": 2}, "effects": {"skin": {"anchor_update": "stay"}}}))
     assert all(r.ok for r in sim.frames())
     assert sim.effects["skin"].skin.updater.calls > 0
+
+
+def test_solver_options_import_no_petsc():
+    """The scene schema validates against fem_skin.solver.options' lists: reading them must not
+    load PETSc."""
+    python_ok("import sys\nimport fem_skin.solver.options\n"
+              "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'petsc4py')\n"
+              "assert not bad, bad\n")

@@ -339,7 +339,8 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
     earlier tangents (kept, u differs by 1e-10 here)."""
     from studies.bench.bench import _fem_skin_box
     from fem_skin.fem.mesh import SimMesh, grid_box
-    from fem_skin.solver.newton import Solver, SolverOptions
+    from fem_skin.solver.newton import Solver
+    from fem_skin.solver.options import SolverOptions
     mesh = SimMesh(grid_box((10, 5, 5), (2.0, 1.0, 1.0)))
     p, end = _fem_skin_box(mesh)
     kept = Solver(p, SolverOptions(rtol=1e-3))
@@ -351,7 +352,7 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
     for solver in (kept, Solver(p, SolverOptions(rtol=1e-3))):
         p.u.x.array[:] = u1
         p.u.x.scatter_forward()
-        solver._force_scale = kept._force_scale       # what the checkpoint carries
+        solver.restore_state(kept.state())            # what the checkpoint carries
         solver.new_frame()
         end.value = 2 / 3
         solver.solve(2)

@@ -5,7 +5,8 @@ import pytest
 
 from fem_skin.fem.mesh import MeshData, SimMesh
 from fem_skin.fem.problem import Material, Problem
-from fem_skin.solver.newton import Solver, SolverError, SolverOptions
+from fem_skin.solver.newton import Solver
+from fem_skin.solver.options import SolverError, SolverOptions
 
 TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
 

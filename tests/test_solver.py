@@ -16,7 +16,8 @@ from studies.bench.bench import LENGTH, LOAD_STEPS, STRETCH, _fem_skin_box, _lat
 from fem_skin.fem.mesh import MeshData, SimMesh, grid_box
 from studies.bench.plain_dolfinx import solve_snh_stretch
 from fem_skin.fem.problem import Material, Problem
-from fem_skin.solver.newton import Solver, SolverError, SolverOptions
+from fem_skin.solver.newton import Solver
+from fem_skin.solver.options import SolverError, SolverOptions
 
 TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
 

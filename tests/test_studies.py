@@ -168,7 +168,8 @@ def test_dead_load_on_a_corotated_bar_gives_the_exact_stretch():
     """Rollers on x = 0, y = 0, z = 0 and a uniform end traction F: co-rotated P₁₁ = E(s − 1)
     exactly, so s = 1 + F/(E A) and t = 1 − ν(s − 1)."""
     from fem_skin.fem.problem import Material, Problem
-    from fem_skin.solver.newton import Solver, SolverOptions
+    from fem_skin.solver.newton import Solver
+    from fem_skin.solver.options import SolverOptions
     from mpi4py import MPI
     data = grid_box((2, 1, 1))
     p = Problem(SimMesh(data, MPI.COMM_SELF))

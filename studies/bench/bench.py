@@ -35,7 +35,8 @@ from mpi4py import MPI
 from fem_skin.fem.mesh import SimMesh, grid_box
 from studies.bench.plain_dolfinx import solve_snh_stretch
 from fem_skin.fem.problem import Material, Problem
-from fem_skin.solver.newton import Solver, SolverError, SolverOptions
+from fem_skin.solver.newton import Solver
+from fem_skin.solver.options import SolverError, SolverOptions
 from forms.lame import lame
 
 E, NU, LENGTH, STRETCH, LOAD_STEPS = 1.0, 0.45, 2.0, 1.5, 3
