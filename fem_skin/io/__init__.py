@@ -1,0 +1,5 @@
+"""Files in and out: ``meshing`` (a scene's mesh from grids, gmsh shapes, surface generators or a
+file), ``output`` (stats.json and surface series, written atomically; distributed values in input
+order), ``png`` (what a render can show, and the drawing), ``run_folder`` (the per-frame durable
+run folder: HDF5 frames, XDMF index, checkpoints), ``surface_export`` (a layer's surface for the
+next layer)."""
