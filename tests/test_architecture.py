@@ -27,21 +27,44 @@ def test_no_import_circle():
     assert r.returncode == 0, r.stdout
 
 
-def test_the_checker_finds_a_circle(tmp_path):
-    """The checker is not vacuous: two modules importing each other lazily are reported."""
-    pkg = tmp_path / "fem_skin"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    (pkg / "a.py").write_text("def f():\n    from fem_skin import b\n")
-    (pkg / "b.py").write_text("from fem_skin.a import f\n")
-    for name in ("forms", "meshes", "studies"):
-        (tmp_path / name).mkdir()
+def _check_planted(tmp_path, files: dict) -> tuple[int, str]:
+    """check_imports.main on a tree of ``files`` (path → source); its exit code and output."""
+    import contextlib
+    import io
+    for name in ("fem_skin", "forms", "meshes", "oracles", "studies"):
+        (tmp_path / name).mkdir(exist_ok=True)
+    for path, text in files.items():
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text(text)
     sys.path.insert(0, str(ROOT / "scripts"))
     try:
         import check_imports
-        assert check_imports.main(tmp_path) == 1
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            code = check_imports.main(tmp_path)
+        return code, out.getvalue()
     finally:
         sys.path.pop(0)
+
+
+def test_the_checker_finds_a_circle(tmp_path):
+    """The checker is not vacuous: two modules importing each other lazily are reported."""
+    code, out = _check_planted(tmp_path, {"fem_skin/__init__.py": "",
+                                          "fem_skin/a.py": "def f():\n    from fem_skin import b\n",
+                                          "fem_skin/b.py": "from fem_skin.a import f\n"})
+    assert code == 1 and "import circle" in out
+
+
+def test_the_checker_finds_a_type_only_circle_and_an_import_up_the_layers(tmp_path):
+    code, out = _check_planted(tmp_path, {
+        "fem_skin/__init__.py": "", "fem_skin/fem/__init__.py": "", "fem_skin/run/__init__.py": "",
+        "fem_skin/fem/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from fem_skin.fem import b\n",
+        "fem_skin/fem/b.py": "from fem_skin.fem import a\n",
+        "fem_skin/fem/c.py": "def f():\n    from fem_skin.run import d\n",
+        "fem_skin/run/d.py": ""})
+    assert code == 1
+    assert "import circle: fem_skin.fem.a ↔ fem_skin.fem.b" in out
+    assert "import up the layers: fem_skin.fem.c → fem_skin.run.d" in out
 
 
 @pytest.mark.parametrize("name", effect_names())
@@ -148,7 +171,9 @@ def test_a_new_gmsh_shape_is_one_builder_in_the_table(monkeypatch):
 
 
 def test_a_new_anchor_update_is_one_adapter_in_the_table(monkeypatch, scene_file):
-    """An updater that keeps every anchor where it is, named by a scene, is built and called."""
+    """An updater that keeps every anchor where it is, named by a scene, is built and called
+    (the skin effect's module is loaded first: its schema must read the table at check time)."""
+    import fem_skin.effects.skin  # noqa: F401
     from fem_skin.run.simulation import Simulation
     from fem_skin.sliding.anchor_updates import UPDATERS, UpdateResult
 
