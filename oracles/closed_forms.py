@@ -1,13 +1,25 @@
 """Independent numpy statements of every constitutive model in signed principal stretches, written
 from the reference formulas (constitutive-models.md §1–4), not from ``forms/``, so a wrong UFL
-energy cannot agree with them. The tests and the models study both measure against these."""
+energy cannot agree with them. The tests and the studies both measure against these.
+
+``CLOSED_FORMS`` holds one Ψ(σ) per model of ``forms.models.MODELS`` (tests/test_architecture.py
+checks that none is missing): a new model adds its function and its line there. ``psi_sigma``
+evaluates one; the uniaxial and shear closed forms are derived from it numerically."""
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import brentq
 
-# The biphasic keys the models study uses (README, "Studies"): stiff phase E₂ = 5 E above σ = 1.2.
+# The biphasic keys the studies and tests run with (README, "Studies"): stiff phase E₂ = 5 E above
+# σ = 1.2. The oracle assumes them for the biphasic model when it is given no keys.
 BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2)
+
+
+def extra_of(model, biphasic=BIPHASIC) -> dict:
+    """The extra keys a model is run with: `biphasic`'s for the biphasic model, none otherwise."""
+    return biphasic if model == "biphasic" else {}
 
 
 def lame(E, nu, dim):
@@ -15,6 +27,26 @@ def lame(E, nu, dim):
     mu = E / (2 * (1 + nu))
     lam = E * nu / ((1 + nu) * (1 - 2 * nu)) if dim == 3 else E * nu / (1 - nu ** 2)
     return mu, lam
+
+
+class Stretches(NamedTuple):
+    """What a closed form reads: the signed principal stretches σ (2 for a membrane, 3 for a
+    tet), their count d, the material (E, ν, μ, λ) and the invariants I_C = Σσ², J = Πσ."""
+    sig: np.ndarray
+    d: int
+    E: float
+    nu: float
+    mu: float
+    lam: float
+    I_C: float
+    J: float
+
+    @classmethod
+    def of(cls, sig, E, nu) -> "Stretches":
+        sig = np.asarray(sig, float)
+        d = len(sig)
+        mu, lam = lame(E, nu, d)
+        return cls(sig, d, E, nu, mu, lam, np.sum(sig ** 2), np.prod(sig))
 
 
 def _hinge(x, dk, transition, width):
@@ -27,38 +59,63 @@ def _hinge(x, dk, transition, width):
                                           dk * (x ** 2 / 2 - w * x / 2 + w ** 2 / 6)))
 
 
+# -- one closed form per model: Ψ(s: Stretches, extra: the model's extra keys or None) ------------
+
+def _snh(s, extra):
+    l2 = s.lam + s.mu
+    return s.mu / 2 * (s.I_C - s.d) + l2 / 2 * (s.J - 1 - s.mu / l2) ** 2
+
+
+def _snh_log(s, extra):
+    if s.d == 3:
+        m2, l2 = 4 / 3 * s.mu, s.lam + 5 / 6 * s.mu
+        a = 1 + 3 * m2 / (4 * l2)
+    else:
+        m2, l2 = 1.5 * s.mu, s.lam + 2 / 3 * s.mu
+        a = 1 + 2 * m2 / (3 * l2)
+    return m2 / 2 * (s.I_C - s.d) + l2 / 2 * (s.J - a) ** 2 - m2 / 2 * np.log(s.I_C + 1)
+
+
+def _neohookean(s, extra):
+    return s.mu / 2 * (s.I_C - s.d) - s.mu * np.log(s.J) + s.lam / 2 * np.log(s.J) ** 2
+
+
+def _corotated(s, extra):
+    return s.mu * np.sum((s.sig - 1) ** 2) + s.lam / 2 * (np.sum(s.sig) - s.d) ** 2
+
+
+def _arap(s, extra):
+    return s.mu * np.sum((s.sig - 1) ** 2)
+
+
+def _stvk(s, extra):
+    e = (s.sig ** 2 - 1) / 2
+    return s.mu * np.sum(e ** 2) + s.lam / 2 * np.sum(e) ** 2
+
+
+def _biphasic(s, extra):
+    """The base model plus a stiff phase per principal stretch past the threshold."""
+    e = {"transition": "C2", "ramp_width": 0.05, "base": "snh", **(extra or BIPHASIC)}
+    stiff = np.sum(_hinge(s.sig - e["stretch_threshold"], e["stiff_youngs_modulus"] - s.E,
+                          e["transition"], e["ramp_width"]))
+    return CLOSED_FORMS[e["base"]](s, None) + stiff
+
+
+# Model name (as in forms.models.MODELS) → its closed form. A new model adds its line here.
+CLOSED_FORMS = {
+    "snh": _snh,
+    "snh_log": _snh_log,
+    "neohookean": _neohookean,
+    "corotated": _corotated,
+    "arap": _arap,
+    "stvk": _stvk,
+    "biphasic": _biphasic,
+}
+
+
 def psi_sigma(model, sig, E, nu, extra=None):
     """Ψ(σ) from the reference, σ the signed principal stretches (2 for a membrane, 3 for a tet)."""
-    sig = np.asarray(sig, float)
-    d = len(sig)
-    mu, lam = lame(E, nu, d)
-    I_C, J = np.sum(sig ** 2), np.prod(sig)
-    if model == "biphasic":
-        e = {"transition": "C2", "ramp_width": 0.05, "base": "snh", **(extra or BIPHASIC)}
-        stiff = np.sum(_hinge(sig - e["stretch_threshold"], e["stiff_youngs_modulus"] - E,
-                              e["transition"], e["ramp_width"]))
-        return psi_sigma(e["base"], sig, E, nu) + stiff
-    if model == "snh":
-        l2 = lam + mu
-        return mu / 2 * (I_C - d) + l2 / 2 * (J - 1 - mu / l2) ** 2
-    if model == "snh_log":
-        if d == 3:
-            m2, l2 = 4 / 3 * mu, lam + 5 / 6 * mu
-            a = 1 + 3 * m2 / (4 * l2)
-        else:
-            m2, l2 = 1.5 * mu, lam + 2 / 3 * mu
-            a = 1 + 2 * m2 / (3 * l2)
-        return m2 / 2 * (I_C - d) + l2 / 2 * (J - a) ** 2 - m2 / 2 * np.log(I_C + 1)
-    if model == "neohookean":
-        return mu / 2 * (I_C - d) - mu * np.log(J) + lam / 2 * np.log(J) ** 2
-    if model == "corotated":
-        return mu * np.sum((sig - 1) ** 2) + lam / 2 * (np.sum(sig) - d) ** 2
-    if model == "arap":
-        return mu * np.sum((sig - 1) ** 2)
-    if model == "stvk":
-        e = (sig ** 2 - 1) / 2
-        return mu * np.sum(e ** 2) + lam / 2 * np.sum(e) ** 2
-    raise KeyError(model)
+    return CLOSED_FORMS[model](Stretches.of(sig, E, nu), extra)
 
 
 def rest_energy(model, dim, E, nu, extra=None) -> float:

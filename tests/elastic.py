@@ -3,6 +3,8 @@ assemblies, measured against the independent numpy statement of every model in p
 stretches (oracles/closed_forms.py, written from the reference formulas, not from forms/)."""
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 from petsc4py import PETSc
 
@@ -16,20 +18,16 @@ from oracles.closed_forms import lame  # noqa: F401  (re-exported for the tests)
 from forms import models
 
 # Every registered model gets every patch and derivative test; a model without a closed form
-# in studies/closed_forms.psi_sigma fails them loudly (KeyError) instead of going untested.
+# in oracles/closed_forms.CLOSED_FORMS fails them loudly (KeyError) instead of going untested.
 MODELS = sorted(models.MODELS)
 KINDS = ["tet", "membrane"]
-BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2, transition="C1")
+# This suite's biphasic keys: the studies' with the C1 hinge.
+BIPHASIC = {**closed_forms.BIPHASIC, "transition": "C1"}
 
-
-def psi_sigma(model, sig, E, nu, extra=None):
-    """Ψ(σ) from the reference (oracles/closed_forms.py), with this suite's biphasic keys."""
-    return closed_forms.psi_sigma(model, sig, E, nu, extra or BIPHASIC)
-
-
-def uniaxial_closed_form(model, dim, s, E, nu, extra=None):
-    """Traction-free lateral stretch t and P₁₁ for F = diag(s, t, t) (or diag(s, t))."""
-    return closed_forms.uniaxial_closed_form(model, dim, s, E, nu, extra or BIPHASIC)
+# The oracle with this suite's biphasic keys (the other models ignore them): Ψ(σ), and the
+# traction-free lateral stretch t and P₁₁ for F = diag(s, t, t) (or diag(s, t)).
+psi_sigma = partial(closed_forms.psi_sigma, extra=BIPHASIC)
+uniaxial_closed_form = partial(closed_forms.uniaxial_closed_form, extra=BIPHASIC)
 
 
 def make_mesh(kind, n=None):
@@ -41,8 +39,8 @@ def make_mesh(kind, n=None):
 def make_problem(model, kind, E=1.0, nu=0.3, extra=None, mesh=None, n=None):
     mesh = mesh or make_mesh(kind, n)
     p = Problem(mesh)
-    if model == "biphasic" and extra is None:
-        extra = BIPHASIC
+    if extra is None:
+        extra = closed_forms.extra_of(model, BIPHASIC)
     p.add_elasticity([Material(model, E, nu, extra=extra or {})])
     return p
 

@@ -69,3 +69,16 @@ def test_a_box_scene_imports_no_skin_module_numba_or_contact():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "['attachments', 'elasticity']" in r.stdout
+
+
+def test_every_model_has_a_closed_form_in_the_oracle():
+    """A new constitutive model takes its forms/ file, its line in forms/models.py and its closed
+    form in oracles/closed_forms.CLOSED_FORMS: the patch and derivative tests measure it there."""
+    import numpy as np
+    from forms import models
+    from oracles import closed_forms
+    missing = sorted(set(models.MODELS) - set(closed_forms.CLOSED_FORMS))
+    assert not missing, f"no closed form in oracles/closed_forms.CLOSED_FORMS for {missing}"
+    for name in models.MODELS:
+        for dim in (2, 3):
+            assert np.isfinite(closed_forms.rest_energy(name, dim, 1.0, 0.3)), (name, dim)
