@@ -20,17 +20,17 @@ test-quick: setup
 bench: setup
 	$(PY) -m fem_skin bench --large --out out/bench
 
-# Every figure the README quotes, from the command that makes it, into $(FIGURES); then copied
-# to docs/ with the date, machine and commit in docs/figures.md (studies/figures.py).
+# Every figure the README quotes, from the command that makes it, into $(FIGURES): each study of
+# studies/registry.py on its ranks into $(FIGURES)/NAME, the bench and the demo; then copied to
+# docs/ with the date, machine and commit in docs/figures.md (studies/figures.py).
 FIGURES ?= out/figures
 figures: setup
-	$(PY) -m fem_skin study models --out $(FIGURES)/models
-	$(PY) -m fem_skin study accuracy --out $(FIGURES)/accuracy
-	$(MPIRUN) -n 2 $(PY) -m fem_skin study contraction --out $(FIGURES)/contraction
-	$(MPIRUN) -n 2 $(PY) -m fem_skin study fiber_fields --out $(FIGURES)/fibers
-	$(PY) -m fem_skin study anchors --out $(FIGURES)/anchors
-	$(PY) -m fem_skin study contact --out $(FIGURES)/contact
-	$(PY) -m fem_skin study layering --out $(FIGURES)/layering
+	@set -e; studies=$$($(PY) -m studies.registry); for study in $$studies; do \
+	  name=$${study%:*}; ranks=$${study#*:}; \
+	  if [ "$$ranks" = 1 ]; then run="$(PY)"; else run="$(MPIRUN) -n $$ranks $(PY)"; fi; \
+	  echo "$$run -m fem_skin study $$name --out $(FIGURES)/$$name"; \
+	  $$run -m fem_skin study $$name --out $(FIGURES)/$$name; \
+	done
 	$(PY) -m fem_skin bench --large --out $(FIGURES)/bench
 	$(PY) -m fem_skin demo --out $(FIGURES)/demo
 	$(PY) -m studies.figures $(FIGURES)

@@ -103,11 +103,14 @@ def cmd_demo(args):
 
 
 def cmd_study(args):
-    import studies
     from mpi4py import MPI
-    if args.name not in studies.STUDIES:
-        raise SystemExit(f"unknown study {args.name!r}; known: {', '.join(sorted(studies.STUDIES))}")
-    studies.STUDIES[args.name](args.out, MPI.COMM_WORLD, **({"full": True} if args.full else {}))
+    from studies.registry import STUDIES, WITH_FULL, entry
+    if args.name not in STUDIES:
+        raise SystemExit(f"unknown study {args.name!r}; known: {', '.join(sorted(STUDIES))}")
+    if args.full and args.name not in WITH_FULL:
+        raise SystemExit(f"study {args.name!r} has no --full variant; those with one: "
+                         f"{', '.join(WITH_FULL)}")
+    entry(args.name)(args.out, MPI.COMM_WORLD, **({"full": True} if args.full else {}))
 
 
 def cmd_bench(args):
@@ -145,15 +148,12 @@ def main(argv=None):
     d.add_argument("--out", default="out/demo")
     d.set_defaults(func=cmd_demo)
     s = sub.add_parser("study", help="run a study from studies/ (CSV + plots)")
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["study"]:        # other commands never import the studies
-        import studies
-        s.add_argument("name", choices=sorted(studies.STUDIES), metavar="NAME",
-                       help=f"one of: {', '.join(sorted(studies.STUDIES))}")
-    else:
-        s.add_argument("name")
+    from studies.registry import STUDIES, WITH_FULL   # the list only: a study is imported when it runs
+    s.add_argument("name", choices=sorted(STUDIES), metavar="NAME",
+                   help=f"one of: {', '.join(sorted(STUDIES))}")
     s.add_argument("--out", required=True)
-    s.add_argument("--full", action="store_true", help="the bigger variant (models, accuracy, anchors)")
+    s.add_argument("--full", action="store_true",
+                   help=f"the bigger variant ({', '.join(WITH_FULL)})")
     s.set_defaults(func=cmd_study)
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
     b.add_argument("--out", default="out/bench")

@@ -1,4 +1,6 @@
-"""Shared helpers of the studies: round-robin cases over ranks, per-cell geometry, glyph renders."""
+"""Shared helpers of the studies, the demo and the benchmarks: the repository's paths, the plotting
+backend, round-robin cases over ranks, per-cell geometry, the independent penetration check, glyph
+renders, CSV/JSON writers, direct problems and Richardson extrapolation."""
 from __future__ import annotations
 
 import time
@@ -9,6 +11,18 @@ from mpi4py import MPI
 
 from fem_skin.io.output import boundary_triangles
 from fem_skin.run.renders import cell_gradients  # noqa: F401 (the studies' name for it)
+
+ROOT = Path(__file__).resolve().parent.parent     # the repository
+SCENES = ROOT / "scenes"
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files only, no display), chosen when a plot is
+    drawn rather than at import, so importing a study changes no global state."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
 
 
 def prepare_meshes(meshes, comm: MPI.Comm):
@@ -42,6 +56,21 @@ def tet_volumes(x_cells: np.ndarray) -> np.ndarray:
     return np.linalg.det(x_cells[:, 1:] - x_cells[:, :1]) / 6.0
 
 
+def penetration(x: np.ndarray, bones, t: float) -> float:
+    """Deepest muscle vertex inside any bone at time t (0 when none is inside): a vertex is inside
+    where its generalised winding number against the posed bone exceeds ½, and its depth is its
+    distance to that bone's surface. Independent of the contact barrier it checks."""
+    from fem_skin.trimesh.closest_point import closest_point
+    from fem_skin.contact.bones import winding_number
+    depth = 0.0
+    for b in bones:
+        xb = b.vertices(t)
+        inside = winding_number(x, xb, b.faces) > 0.5
+        if inside.any():
+            depth = max(depth, float(closest_point(xb, b.faces, x[inside]).distance.max()))
+    return depth
+
+
 def render_fibers(path: Path, points: np.ndarray, cells: np.ndarray, fibers: np.ndarray,
                   title: str, view=(22.0, -65.0), max_glyphs: int = 500, color_by=None,
                   color_label: str = ""):
@@ -51,9 +80,7 @@ def render_fibers(path: Path, points: np.ndarray, cells: np.ndarray, fibers: np.
     (already pushed forward, F d / |F d|). Glyphs are coloured by |d_x| (alignment with the muscle
     axis) unless `color_by` (per cell) is given.
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     tris = boundary_triangles(cells)

@@ -28,9 +28,9 @@ from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
 from fem_skin.solver.newton import SolverError
 from fem_skin.trimesh.surface import anchor_points
+from studies.common import SCENES, pyplot
 
-ROOT = Path(__file__).resolve().parents[1]
-DEMO_SCENE = ROOT / "scenes" / "raccoon.toml"
+DEMO_SCENE = SCENES / "raccoon.toml"
 METHODS = ("raywalk", "projection")
 
 
@@ -153,9 +153,7 @@ MARK_H = 5.0
 
 
 def _plots(out: Path, runs):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from matplotlib.ticker import FuncFormatter
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), dpi=100)
     panels = [("max_jump_rest", "anchors", "largest anchor jump on the rest surface", "jump [h]"),
@@ -191,9 +189,7 @@ def _plots(out: Path, runs):
 
 
 def _renders(out: Path, runs, frames):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
     slides = {(m, f): v[1] for m, run in runs.items() for f, v in run["positions"].items() if f in frames}
     # one colour scale for both runs and every frame: 0 .. the largest slide of any of them (>= MARK_H)

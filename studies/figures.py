@@ -17,34 +17,42 @@ import sys
 import time
 from pathlib import Path
 
-from studies.common import machine
+from studies.common import ROOT, machine
+from studies.registry import STUDIES
 
-ROOT = Path(__file__).resolve().parent.parent
-# docs name → (output under OUT, the command of `make figures` that writes it)
+# docs name → the output under OUT that ``make figures`` writes it to; the output's folder names
+# the command that made it (``command``).
 FIGURES = {
-    "models.png": ("models/models.png", "fem-skin study models"),
-    "models_robustness.png": ("models/models_robustness.png", "fem-skin study models"),
-    "accuracy.png": ("accuracy/accuracy.png", "fem-skin study accuracy"),
-    "accuracy_locking.png": ("accuracy/accuracy_locking.png", "fem-skin study accuracy"),
-    "muscle_contraction.png": ("contraction/contraction.png", "fem-skin study contraction"),
-    "muscle_fibers_bipennate.png": ("fibers/bipennate_fibers.png", "fem-skin study fiber_fields"),
-    "anchors.png": ("anchors/anchors.png", "fem-skin study anchors"),
-    "contact.png": ("contact/contact.png", "fem-skin study contact"),
-    "contact_render.png": ("contact/contact_render.png", "fem-skin study contact"),
-    "layering.png": ("layering/layering.png", "fem-skin study layering"),
-    "bench_solvers.png": ("bench/bench.png", "fem-skin bench"),
-    "skin_raywalk_vs_projection.png": ("demo/anchor_metrics.png", "fem-skin demo"),
-    "skin_side_by_side_worst.png": ("demo/side_by_side_worst.png", "fem-skin demo"),
+    "models.png": "models/models.png",
+    "models_robustness.png": "models/models_robustness.png",
+    "accuracy.png": "accuracy/accuracy.png",
+    "accuracy_locking.png": "accuracy/accuracy_locking.png",
+    "muscle_contraction.png": "contraction/contraction.png",
+    "muscle_fibers_bipennate.png": "fiber_fields/bipennate_fibers.png",
+    "anchors.png": "anchors/anchors.png",
+    "contact.png": "contact/contact.png",
+    "contact_render.png": "contact/contact_render.png",
+    "layering.png": "layering/layering.png",
+    "bench_solvers.png": "bench/bench.png",
+    "skin_raywalk_vs_projection.png": "demo/anchor_metrics.png",
+    "skin_side_by_side_worst.png": "demo/side_by_side_worst.png",
 }
 # The tables the README quotes, copied beside the figures (docs/summaries/), so every number in it
 # can be traced to the run that printed it.
 SUMMARIES = {
-    "models.md": ("models/summary.md", "fem-skin study models"),
-    "accuracy.md": ("accuracy/summary.md", "fem-skin study accuracy"),
-    "contraction.md": ("contraction/summary.md", "fem-skin study contraction"),
-    "anchors.md": ("anchors/summary.md", "fem-skin study anchors"),
-    "demo.md": ("demo/report.md", "fem-skin demo"),
+    "models.md": "models/summary.md",
+    "accuracy.md": "accuracy/summary.md",
+    "contraction.md": "contraction/summary.md",
+    "anchors.md": "anchors/summary.md",
+    "demo.md": "demo/report.md",
 }
+
+
+def command(source: str) -> str:
+    """The ``make figures`` command that writes `source` (a path under OUT): its folder is a
+    study's name, ``bench`` or ``demo``."""
+    folder = Path(source).parts[0]
+    return f"fem-skin study {folder}" if folder in STUDIES else f"fem-skin {folder}"
 
 
 def _commit() -> str:
@@ -58,7 +66,7 @@ def _commit() -> str:
 def _relink(text: str, folder: Path) -> str:
     """A summary's image links made to work from docs/summaries/: an image published to docs/
     points there, any other names the run folder it stays in (the link would be broken)."""
-    published = {str(Path(src)): name for name, (src, _) in FIGURES.items()}
+    published = {str(Path(src)): name for name, src in FIGURES.items()}
 
     def link(m):
         alt, target = m.group(1), m.group(2)
@@ -77,8 +85,7 @@ def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
     missing = []
     docs.mkdir(exist_ok=True)
     (docs / "summaries").mkdir(exist_ok=True)
-    for name, (source, command) in [*FIGURES.items(),
-                                    *((f"summaries/{k}", v) for k, v in SUMMARIES.items())]:
+    for name, source in [*FIGURES.items(), *((f"summaries/{k}", v) for k, v in SUMMARIES.items())]:
         src = out / source
         if not src.exists():
             missing.append(source)
@@ -87,7 +94,7 @@ def publish(out: Path, docs: Path = ROOT / "docs") -> list[str]:
             (docs / name).write_text(_relink(src.read_text(), Path(source).parent))
         else:
             shutil.copyfile(src, docs / name)
-        lines.append(f"| `docs/{name}` | `{source}` | `{command}` |")
+        lines.append(f"| `docs/{name}` | `{source}` | `{command(source)}` |")
     if missing:
         lines += ["", "Not produced by this run (left as they were): "
                   + ", ".join(f"`{m}`" for m in missing) + "."]

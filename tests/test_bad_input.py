@@ -281,12 +281,12 @@ def test_out_on_read_only_file_system(tmp_path, capsys, monkeypatch):
 # -- help ---------------------------------------------------------------------------------------
 
 def test_study_help_lists_the_studies(capsys):
-    import studies
+    from studies import registry
     with pytest.raises(SystemExit) as e:
         main(["study", "--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for name in studies.STUDIES:
+    for name in registry.STUDIES:
         assert name in out
 
 

@@ -1,4 +1,4 @@
-"""Bone → muscle → skin (studies/layering.py) on a small muscle: a slab contracting along x
+"""Bone → muscle → skin (studies/layering/study.py) on a small muscle: a slab contracting along x
 (origin attached) while a capsule bone below rises 0.04 into it (gap 0.015); the skin slides on
 the slab's exported surface. Checked independently of both layers' own metrics: no muscle vertex
 inside the bone (winding numbers), every skin vertex on the muscle surface of its frame (closest
@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("ipctk")
 
-from studies.layering import layered  # noqa: E402
+from studies.layering.study import layered  # noqa: E402
 
 MUSCLE = """
 name = "slab_muscle"

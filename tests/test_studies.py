@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from fem_skin.fem.mesh import SimMesh, grid_box
-from studies import accuracy, cook
 from oracles import closed_forms as cf
-from studies import models as M
-from studies.accuracy_report import pareto
+from studies.accuracy import cook, study as accuracy
+from studies.accuracy.report import pareto
 from studies.common import richardson
+from studies.models import study as M
 
 E, NU = M.E, M.NU
 
@@ -245,9 +245,10 @@ def test_published_summaries_link_to_published_images_only(tmp_path):
 def test_anchor_study_runs_write_no_xdmf_when_the_study_asks_for_none(tmp_path):
     """The study's raccoon runs override output.xdmf = false: no index, no kinematic series, no
     renders; the frame statistics are still recorded."""
-    from studies import anchors
+    from studies.anchors import study as anchors
+    from studies.common import ROOT
     out = tmp_path / "run"
-    r = anchors.run_simulation("x", {"scene": anchors.ROOT / "scenes" / "raccoon.toml", "method": "raywalk",
+    r = anchors.run_simulation("x", {"scene": ROOT / "scenes" / "raccoon.toml", "method": "raywalk",
                                      "frames": 1, "label": "raccoon", "out": out})
     assert r["row"]["frames_completed"] == 1 and r["row"]["frames_requested"] == 1
     assert sorted(p.name for p in out.iterdir()) == ["stats.json"]

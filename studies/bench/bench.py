@@ -37,6 +37,7 @@ from studies.bench.plain_dolfinx import solve_snh_stretch
 from fem_skin.fem.problem import Material, Problem
 from fem_skin.solver.newton import Solver, SolverError, SolverOptions
 from forms.lame import lame
+from studies.common import ROOT, SCENES, pyplot
 
 E, NU, LENGTH, STRETCH, LOAD_STEPS = 1.0, 0.45, 2.0, 1.5, 3
 TET_SIZES = [(18, 9, 9)]
@@ -45,8 +46,7 @@ SKIN_TRIANGLES = [5000, 19000]
 SKIN_TRIANGLES_LARGE = [80000]
 SKIN_FRAMES = 8
 RANKS = (1, 2)
-ROOT = Path(__file__).resolve().parents[2]
-RACCOON = ROOT / "scenes" / "raccoon.toml"
+RACCOON = SCENES / "raccoon.toml"
 # What the skin rows run: the scene's own solver settings except the linear solver ("auto";
 # the scene file still names MUMPS, see README), no PNG renders.
 RACCOON_SET = ["--set", 'solver.linear_solver="auto"', "--set", "output.png_frames=[]"]
@@ -277,9 +277,7 @@ def run(out_dir: str | Path, large: bool = False, skin: bool = True) -> dict:
 
 
 def _plot(out, tets, skins, ranks):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(17, 5))
     for solver in sorted({r["solver"] for r in tets}):
         sel = [r for r in tets if r["solver"] == solver]

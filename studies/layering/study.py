@@ -1,4 +1,6 @@
-"""Layering study: bone → muscle → skin, one command (``fem-skin study layering``).
+"""Layering study: bone → muscle → skin, one command (``fem-skin study layering``). Does a skin
+run as its own simulation ride on the exported surface of a muscle pressed by bones, neither
+sinking into it nor lifting off, while the muscle stays out of the bones?
 
 1. ``scenes/bicep_bone.toml``: the bicep contracts on a humerus while the forearm flexes 90° at
    the elbow; IPC contact keeps every muscle vertex outside both bones. The muscle exports its
@@ -9,15 +11,20 @@
    over the contracting, bone-pressed belly with projection springs and ray-walk anchors.
 
 Checked per frame, independently of either layer's own metrics: the deepest muscle vertex inside
-a bone (generalised winding number against each posed bone, as in ``studies.contact``), and the
-distance of every skin vertex to the muscle surface it rides on (closest point on the exported
-triangles of that frame), in units of the surface's mean edge. "Sliding" is the skin vertex's
-offset from the surface vertex it started on, along the surface.
+a bone (generalised winding number against each posed bone, ``studies.common.penetration``, as in
+the contact study), and the distance of every skin vertex to the muscle surface it rides on
+(closest point on the exported triangles of that frame), in units of the surface's mean edge.
+"Sliding" is the skin vertex's offset from the surface vertex it started on, along the surface.
 
 Outputs: ``muscle/`` and ``skin/`` (each layer's XDMF, stats.json, PNG), ``layering.json`` (per
 frame: Newton iterations of both layers, penetration, skin offset max/mean, sliding, the skin's
 anchor health) and ``layering.png`` (the final skin on the bones, coloured by its offset from the
 muscle surface). Contact runs on one rank, so both layers run on rank 0.
+
+How to read ``layering.png``: the skin of the last frame on the bones (wheat), each face
+coloured by its distance to the muscle surface in mean edges: the skin's rest mesh is the
+surface's frame 0, so near 0 everywhere means it rides the surface; bright spots are where it
+lifts off or sinks in.
 """
 from __future__ import annotations
 
@@ -27,9 +34,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from studies.contact import penetration
+from studies.common import SCENES, penetration, pyplot
 
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
 MUSCLE = SCENES / "bicep_bone.toml"
 
 SKIN_SCENE = """
@@ -144,9 +150,7 @@ def _merge(base: dict, extra: dict) -> dict:
 
 
 def _render(path, x_skin, faces, surface, bones, bone_faces, h):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from fem_skin.trimesh.closest_point import closest_point
     d = closest_point(surface, faces, x_skin).distance / h
     fig = plt.figure(figsize=(10, 5))

@@ -32,9 +32,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from studies.common import cell_gradients, render_fibers, run_cases, tet_volumes, write_csv
-
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
+from studies.common import (SCENES, cell_gradients, machine, pyplot, render_fibers, run_cases,
+                            tet_volumes, write_csv)
 
 CASES = {
     "cylinder": {"scene": "muscle_cylinder.toml", "closed_form_length": True},
@@ -109,9 +108,7 @@ def _activated_rest_energy(sim):
 
 
 def plot(path: Path, results: dict):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), dpi=90)
     a = np.linspace(0, 0.4, 20)
@@ -164,7 +161,6 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None) -> 
 
 def write_summary(path: Path, results: dict, ranks: int):
     """The numbers the README quotes: every frame's L/L0 and V/V0 per case, against 1 − a."""
-    from studies.common import machine
     lines = ["# Active-strain contraction", "",
              f"{time.strftime('%Y-%m-%d')}, {machine()}, {ranks} rank(s). Fibers: angle to the axis x "
              "(median / max) says how far a case is from the homogeneous closed form.", "",

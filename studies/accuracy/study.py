@@ -33,6 +33,14 @@ references for ν → ½; plane-stress membranes beside them.
 
 Times are the solver's (assembly, linear solve, other), FFCx compilation and mesh building
 excluded; one run per setting (the machine is shared, so ±30 %).
+
+How to read ``accuracy.png``: one panel per knob, relative error against solver time on log–log
+axes, each point labelled with its setting. For h and substeps the legend gives the observed
+order in h and in time. For the solver knobs (quadrature, Newton rtol, linear rtol) the error is
+against the default run on the same mesh, and the dashed line is that mesh's discretisation
+error: tightening a knob below it only costs time. The last panel draws the Pareto fronts of
+Cook's membrane (grey: a run another beats in both time and error). ``accuracy_locking.png``:
+the error of P1 against the P2 references as ν → ½, tets in plane strain beside membranes.
 """
 from __future__ import annotations
 
@@ -46,18 +54,17 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from forms import models as model_registry
-from studies import cook
-from studies.accuracy_levels import (BETA, BICEP_H, BICEP_H_FULL, CANTILEVER_K, CANTILEVER_K_FULL,
+from oracles.closed_forms import extra_of
+from studies.accuracy import cook
+from studies.accuracy.levels import (BETA, BICEP_H, BICEP_H_FULL, CANTILEVER_K, CANTILEVER_K_FULL,
                                      CANTILEVER_STEPS, COOK_FORCE, COOK_LINEAR_FORCE, COOK_LINEAR_N,
-                                     COOK_N, COOK_N_FULL, COOK_STEPS, ELASTICA_TIP, KNOB_BICEP_H,
-                                     KNOB_K, KNOB_N, LOCKING_NU, SLENDERNESS, SWING,
+                                     COOK_N, COOK_N_FULL, COOK_STEPS, KNOB_BICEP_H, KNOB_K,
+                                     KNOB_N, LOCKING_NU, SLENDERNESS, SWING,
                                      SWING_SUBSTEPS, SWING_SUBSTEPS_FULL)
-from studies.common import (elastic_problem, machine, richardson, run_cases, solve_record,
+from studies.common import (SCENES, elastic_problem, machine, richardson, run_cases, solve_record,
                             write_csv, write_json)
 
-SCENES = Path(__file__).resolve().parent.parent / "scenes"
 MODELS = sorted(model_registry.MODELS)
-BIPHASIC = dict(stiff_youngs_modulus=5.0, stretch_threshold=1.2)
 
 
 def options(spec):
@@ -89,7 +96,7 @@ def solve_cook(spec):
     nu = spec.get("nu", 1 / 3)
     data = cook.cook_mesh(kind, n)
     model = spec.get("model", "snh")
-    p = elastic_problem(data, model, 1.0, nu, BIPHASIC if model == "biphasic" else {},
+    p = elastic_problem(data, model, 1.0, nu, extra_of(model),
                         quadrature_degree=spec.get("quadrature", 2))
     load = cook.DeadLoad(p.mesh, cook.edge_load(data, spec.get("force", COOK_FORCE)))
     p.add_python_term(load)
@@ -124,7 +131,7 @@ def solve_cantilever(spec):
     k, model = spec["k"], spec.get("model", "snh")
     L, h = 1.0, 1.0 / SLENDERNESS
     data = grid_box((SLENDERNESS * k, k, k), (L, h, h))
-    p = elastic_problem(data, model, 1.0, 0.0, BIPHASIC if model == "biphasic" else {},
+    p = elastic_problem(data, model, 1.0, 0.0, extra_of(model),
                         quadrature_degree=spec.get("quadrature", 2))
     # β = ρ g A L³ / (E I) = 12 ρ g L³ / (E h²), ρ = E = 1.
     g_full = BETA * h ** 2 / (12 * L ** 3)
@@ -332,12 +339,12 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None,
                         meshes_of(cases))
     if comm.rank != 0:
         return None
-    from studies import accuracy_report
-    rows, refs = accuracy_report.rows_with_errors(cases, results)
+    from studies.accuracy import report
+    rows, refs = report.rows_with_errors(cases, results)
     write_csv(out / "accuracy.csv", rows)
     meta = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "ranks": comm.size,
             "wall_s": time.perf_counter() - t0, "full": full}
     write_json(out / "accuracy.json", {"meta": meta, "references": refs, "runs": rows})
-    accuracy_report.plot(out, rows, refs)
-    accuracy_report.write_summary(out / "summary.md", rows, refs, meta)
+    report.plot(out, rows, refs)
+    report.write_summary(out / "summary.md", rows, refs, meta)
     return rows

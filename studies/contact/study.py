@@ -1,4 +1,5 @@
-"""``fem-skin study contact``: scenes/bicep_bone.toml with contact off and on.
+"""``fem-skin study contact``: scenes/bicep_bone.toml with contact off and on. Does the IPC
+barrier keep the contracting muscle out of the bones, and what does it cost per frame?
 
 Off, the muscle is free to sink into the bones: the penetration depth is the largest distance
 from a muscle vertex inside a bone (winding number > ½) to that bone's surface. On, the IPC
@@ -6,6 +7,11 @@ barrier keeps a gap: its minimum distance, checked independently by the same win
 test (penetration must be 0). Per frame: both, frame time and Newton iterations. Writes
 contact.csv, contact.json, contact.png (curves) and contact_render.png (final frames side by side).
 Contact runs on one rank, so both cases are solved on rank 0.
+
+How to read ``contact.png``: left, per frame, the penetration depth with contact off against
+the minimum distance with it on (on must stay above 0); middle, the frame time; right, the Newton
+iterations, off and on. ``contact_render.png``: the last frame of both runs, muscle red, bones
+wheat.
 """
 from __future__ import annotations
 
@@ -17,20 +23,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-SCENE = Path(__file__).resolve().parent.parent / "scenes" / "bicep_bone.toml"
+from studies.common import SCENES, penetration, pyplot
 
-
-def penetration(x: np.ndarray, bones, t: float) -> float:
-    """Deepest muscle vertex inside any bone (0 when none is inside)."""
-    from fem_skin.trimesh.closest_point import closest_point
-    from fem_skin.contact.bones import winding_number
-    depth = 0.0
-    for b in bones:
-        xb = b.vertices(t)
-        inside = winding_number(x, xb, b.faces) > 0.5
-        if inside.any():
-            depth = max(depth, float(closest_point(xb, b.faces, x[inside]).distance.max()))
-    return depth
+SCENE = SCENES / "bicep_bone.toml"
 
 
 def run_case(scene, contact: bool, bones):
@@ -88,9 +83,7 @@ def run(out_dir, comm=MPI.COMM_WORLD):
 
 
 def _plot(path, cases):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
     off, on = cases["off"]["rows"], cases["on"]["rows"]
     ax[0].plot([r["frame"] for r in off], [r["penetration"] for r in off], "o-", label="off: penetration depth")
@@ -107,9 +100,7 @@ def _plot(path, cases):
 
 
 def _render(path, cases, bones):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from fem_skin.io.output import boundary_triangles
     fig = plt.figure(figsize=(12, 5))
     for i, key in enumerate(("off", "on")):

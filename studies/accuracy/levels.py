@@ -1,5 +1,5 @@
 """The accuracy study's mesh levels, knob settings and reference constants, shared by the study
-(studies/accuracy.py) and its report (studies/accuracy_report.py)."""
+(study.py) and its report (report.py)."""
 
 COOK_FORCE, COOK_LINEAR_FORCE, COOK_STEPS = 0.5, 1e-3, 2
 COOK_N, COOK_N_FULL, KNOB_N = [4, 8, 16, 32], [64], 16

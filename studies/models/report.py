@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from studies.common import pyplot
+
 KINDS = ("tet", "membrane")
 
 
@@ -14,9 +16,7 @@ def _models(rows):
 
 
 def plot(out: Path, tables: dict):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     models = _models(tables["uniaxial"])
     colors = {m: plt.cm.tab10(i) for i, m in enumerate(models)}
@@ -61,7 +61,7 @@ def plot(out: Path, tables: dict):
 
 
 def _plot_robustness(out, tables, models, colors):
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.6), dpi=90)
     a_r, a_i, a_c = axes
     for m in models:

@@ -1,4 +1,6 @@
 """Models study: every constitutive model on the same problems, tets and membranes, same (E, ν).
+Does each model meet its closed form, which keep volume as ν → ½, which survive large rotation
+and inverted elements, and what does each cost in Newton iterations?
 
 ``fem-skin study models --out DIR`` writes ``models_*.csv``, ``models.json``, ``models.png``,
 ``models_robustness.png`` and ``summary.md``. Problems (E = 1, ν = 0.3 unless varied; biphasic
@@ -19,6 +21,13 @@ with stiff_youngs_modulus = 5, stretch_threshold = 1.2):
 Energies are reported above each model's rest energy Ψ(I) (SNH's μ²/2λ', SNH-log's negative
 offset), per unit rest volume (area). All meshes are homogeneous patch tests, so P1 is exact:
 any gap to the closed form is the solver's or the model's, not the mesh's.
+
+How to read ``models.png``: one row per element kind (tets, membranes). From the left: P₁₁ and
+the traction-free lateral stretch against λ (lines the closed form, circles the FEM: a circle off
+its line is a gap), P₁₂ under simple shear, and |J − 1| at λ = 1.5 against 0.5 − ν on log–log
+axes (a model that keeps volume falls with 0.5 − ν). ``models_robustness.png``: the energy above
+rest of the rigidly turned bar (it should stay at the floor), the outcome of the random inverted
+elements per model, and the mean Newton iterations per model and problem.
 """
 from __future__ import annotations
 
@@ -47,10 +56,6 @@ INVERSIONS = 1000
 TOL = 1e-9
 
 
-def extra_of(model):
-    return cf.BIPHASIC if model == "biphasic" else {}
-
-
 def options(**kw):
     from fem_skin.solver.newton import SolverOptions
     # Direct LU on these tiny problems: the comparison is of the models, not of the linear
@@ -75,7 +80,7 @@ def uniaxial_path(model, kind, nu, stretches, E=E):
     """Continuation along `stretches` (from 1) with rollers on x = 0, y = 0 (z = 0; a sheet's z
     everywhere) and u_x = λ − 1 on x = 1: one row per step, stopping at the first failure."""
     from fem_skin.solver.newton import Solver
-    p = elastic_problem(_uniaxial_mesh(kind), model, E, nu, extra_of(model))
+    p = elastic_problem(_uniaxial_mesh(kind), model, E, nu, cf.extra_of(model))
     X = p.mesh.X
     pull = fem.Constant(p.mesh.msh, 0.0)
     p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] < TOL), 0.0)
@@ -86,19 +91,19 @@ def uniaxial_path(model, kind, nu, stretches, E=E):
     p.compile()
     solver = Solver(p, options())
     d = dim_of(kind)
-    rest = cf.rest_energy(model, d, E, nu, extra_of(model))
+    rest = cf.rest_energy(model, d, E, nu, cf.extra_of(model))
     top, face = X[:, 1] > 1 - TOL, X[:, 0] > 1 - TOL
     rows = []
     for s in stretches:
         pull.value = s - 1.0
         rec = solve_record(solver, f"stretch {s}")
-        t_ref, P_ref = cf.uniaxial_closed_form(model, d, s, E, nu, extra_of(model))
+        t_ref, P_ref = cf.uniaxial_closed_form(model, d, s, E, nu, cf.extra_of(model))
         row = {"model": model, "kind": kind, "nu": nu, "stretch": s, **rec,
                "lateral_stretch": np.nan, "J": np.nan, "P11": np.nan,
                "energy_above_rest": np.nan, "lateral_spread": np.nan,
                "lateral_stretch_closed_form": t_ref, "J_closed_form": s * t_ref ** (d - 1),
                "P11_closed_form": P_ref, "energy_above_rest_closed_form":
-                   cf.psi_sigma(model, [s] + [t_ref] * (d - 1), E, nu, extra_of(model)) - rest}
+                   cf.psi_sigma(model, [s] + [t_ref] * (d - 1), E, nu, cf.extra_of(model)) - rest}
         if rec["converged"]:
             t = 1 + p.u_blocks[top, 1].mean()
             # A homogeneous state has one lateral displacement on the whole y = 1 face; a
@@ -132,7 +137,7 @@ def homogeneous_boundary_problem(model, kind, data):
     """Problem whose whole boundary follows a prescribed displacement field g (returned);
     a sheet's z is held everywhere (its interior has no out-of-plane stiffness at rest)."""
     from fem_skin.io.output import boundary_triangles
-    p = elastic_problem(data, model, E, NU, extra_of(model))
+    p = elastic_problem(data, model, E, NU, cf.extra_of(model))
     X = p.mesh.X
     cells = p.mesh.data.cells
     if kind == "tet":
@@ -158,7 +163,7 @@ def solve_shear(name, spec):
     p, g, X = homogeneous_boundary_problem(model, kind, data)
     solver = Solver(p, options())
     d = dim_of(kind)
-    rest = cf.rest_energy(model, d, E, NU, extra_of(model))
+    rest = cf.rest_energy(model, d, E, NU, cf.extra_of(model))
     top = X[:, 1] > 1 - TOL
     rows = []
     for gamma in SHEAR:
@@ -166,7 +171,7 @@ def solve_shear(name, spec):
         shift[:, 0] = gamma * X[:, 1]
         g.x.array[:] = shift.ravel()
         rec = solve_record(solver, f"shear {gamma}")
-        psi_ref, P12_ref = cf.shear_closed_form(model, d, gamma, E, NU, extra_of(model))
+        psi_ref, P12_ref = cf.shear_closed_form(model, d, gamma, E, NU, cf.extra_of(model))
         row = {"model": model, "kind": kind, "gamma": gamma, **rec, "P12": np.nan,
                "energy_above_rest": np.nan, "P12_closed_form": P12_ref,
                "energy_above_rest_closed_form": psi_ref}
@@ -198,7 +203,7 @@ def solve_rotation(name, spec):
         data, axis, centre = grid_box((6, 3, 3), (3.0, 1.0, 1.0)), "x", np.array([0, 0.5, 0.5])
     else:
         data, axis, centre = grid_sheet((6, 2), (3.0, 1.0)), "z", np.array([1.5, 0.5, 0.0])
-    p = elastic_problem(data, model, E, NU, extra_of(model))
+    p = elastic_problem(data, model, E, NU, cf.extra_of(model))
     X = p.mesh.X
     ends = np.flatnonzero((X[:, 0] < TOL) | (X[:, 0] > 3 - TOL)).astype(np.int32)
     g = fem.Function(p.V)
@@ -209,7 +214,7 @@ def solve_rotation(name, spec):
     solver = Solver(p, options())
     d = dim_of(kind)
     volume = float(p.cellkin.measure.sum())
-    rest = cf.rest_energy(model, d, E, NU, extra_of(model)) * volume
+    rest = cf.rest_energy(model, d, E, NU, cf.extra_of(model)) * volume
     rows = []
     for deg in ANGLES_DEG:
         R = _rotation(np.radians(deg), axis)
@@ -285,7 +290,7 @@ def solve_inversion(name, spec):
     else:
         Xr = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
     p = elastic_problem(MeshData(Xr, np.arange(d + 1)[None], np.ones(1, np.int32)), model, E, NU,
-                        extra_of(model))
+                        cf.extra_of(model))
     X = p.mesh.X
     vid = [int(np.flatnonzero(np.all(np.isclose(X, v), axis=1))[0]) for v in Xr]
     # Vertex 0 fixed, vertex 1 on the x-axis, vertex 2 in the xy-plane (a sheet: every z held).
@@ -294,7 +299,7 @@ def solve_inversion(name, spec):
     p.add_dirichlet_component(2, np.array(vid[1:] if kind == "membrane" else vid[1:3]), 0.0)
     p.compile()
     solver = Solver(p, options())
-    rest = cf.rest_energy(model, d, E, NU, extra_of(model)) * float(p.cellkin.measure.sum())
+    rest = cf.rest_energy(model, d, E, NU, cf.extra_of(model)) * float(p.cellkin.measure.sum())
     rng = np.random.default_rng(spec.get("seed", 1))
     Fs = random_inverted_gradients(count, d, rng)
     rows = []
@@ -388,9 +393,9 @@ def run(out_dir, comm: MPI.Comm = MPI.COMM_WORLD, cases: dict | None = None,
             "wall_s": time.perf_counter() - t0, "E": E, "nu": NU, "biphasic": cf.BIPHASIC}
     findings = conclusions(tables)
     write_json(out / "models.json", {"meta": meta, "findings": findings, **tables})
-    from studies import models_report
-    models_report.plot(out, tables)
-    models_report.write_summary(out / "summary.md", tables, findings, meta)
+    from studies.models import report
+    report.plot(out, tables)
+    report.write_summary(out / "summary.md", tables, findings, meta)
     return tables
 
 

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from studies.common import richardson
+from studies.accuracy.levels import COOK_LINEAR_FORCE, ELASTICA_TIP, KNOB_BICEP_H, KNOB_K, KNOB_N
+from studies.common import pyplot, richardson
 
 LITERATURE_COOK = 23.96          # linear plane stress u_y(48, 52) / F (studies.md §1)
 SOLVER_KNOBS = ("quadrature", "newton_rtol", "linear_rtol")
@@ -55,18 +56,15 @@ def rows_with_errors(cases: dict, results: dict):
         refs["swing/tet"].update(check=results[swing[0]["case"]]["check"],
                                  check_name="rigid lumped-mass pendulum K(k)/ω [s]")
     if "cantilever/tet" in refs:
-        from studies.accuracy_levels import ELASTICA_TIP
         # P1 tets are far from their asymptotic range in bending (order ≈ 1 from 22 % off), so
         # the elastica, not the extrapolation, is the reference; the extrapolation is the check.
         refs["cantilever/tet"].update(value=ELASTICA_TIP, source="elastica, β = 4 (studies.md §2)",
                                       check=refs["cantilever/tet"]["extrapolated"],
                                       check_name="Richardson extrapolation of the FE sequence")
     if "cook_linear/membrane" in refs:
-        from studies.accuracy_levels import COOK_LINEAR_FORCE
         per_force = refs["cook_linear/membrane"]["value"] / COOK_LINEAR_FORCE
         refs["cook_linear/membrane"].update(per_unit_force=per_force, check=LITERATURE_COOK,
                                             check_name="small-strain literature u_y/F")
-    from studies.accuracy_levels import KNOB_BICEP_H, KNOB_K, KNOB_N
     knob_mesh = {"cook/tet": KNOB_N, "cantilever/tet": KNOB_K, "bicep/tet": KNOB_BICEP_H}
     baseline = {r["series"]: r["value"] for r in rows
                 if r["knob"] == "h" and knob_mesh.get(r["series"]) == r["setting"]}
@@ -101,9 +99,7 @@ def _loglog_order(x, y):
 
 
 def plot(out: Path, rows, refs):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     import matplotlib.ticker
 
     knobs = ["h", "quadrature", "newton_rtol", "linear_rtol", "newton", "model", "substeps"]
@@ -177,7 +173,7 @@ def _plot_pareto(ax, rows):
 
 
 def _plot_locking(out, rows):
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=100)
     for series, label in (("locking/tet", "P1 tets, plane strain"),
                           ("locking/membrane", "P1 membranes, plane stress")):
@@ -278,7 +274,6 @@ def conclusions(rows, refs):
                                + ("" if r["converged"] else f" ({r['reason']})") for r in lr) + ".")
     for s in ("cook/tet", "cantilever/tet", "bicep/tet"):
         nm = _by(rows, s, "newton")
-        from studies.accuracy_levels import KNOB_BICEP_H, KNOB_K, KNOB_N
         base = [r for r in _by(rows, s, "h") if r["setting"] == {"cook/tet": KNOB_N,
                 "cantilever/tet": KNOB_K, "bicep/tet": KNOB_BICEP_H}[s]]
         if nm:
@@ -287,7 +282,6 @@ def conclusions(rows, refs):
                                    f"{r['total_s']:.2f} s" + ("" if r["converged"]
                                                               else f" ({r['reason']})")
                                    for r in base + nm) + ".")
-    from studies.accuracy_levels import KNOB_K
     ms = [r for r in _by(rows, "cantilever/tet", "h") if r["setting"] == KNOB_K] + \
         _by(rows, "cantilever/tet", "model")
     if len(ms) > 1 and "cantilever/tet" in refs:
