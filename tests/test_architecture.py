@@ -10,8 +10,8 @@ from fem_skin.effects.base import Effect
 from fem_skin.effects.registry import build_order, effect_class, effect_names
 from fem_skin.config.schema import ListOfTables, Table
 from fem_skin.sliding.anchor_updates import UPDATERS
+from tests.support.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def python_ok(code: str) -> str:
@@ -112,6 +112,7 @@ def test_a_box_scene_imports_no_skin_module_numba_or_contact():
 DUMMY_EFFECT = '''
 from fem_skin.config.schema import Table, number
 from fem_skin.effects.base import Effect
+from tests.support.paths import ROOT
 
 
 class Dummy(Effect):

@@ -3,7 +3,7 @@ anchor points and normals, reference normals and the signed area ratio phi of ea
 
 Why compiled: they run on every anchor and cell before and after every solve; the numpy forms
 (``fem_skin.trimesh.barycentric.anchor_points``, ``fem_skin.trimesh.geometry.unit_face_normals``) gather (n, 3, 3) triangles and build
-several (n, 3) temporaries each. Same formulas, one pass each (tests/test_skin_kernels.py).
+several (n, 3) temporaries each. Same formulas, one pass each (tests/sliding/test_skin_kernels.py).
 """
 from __future__ import annotations
 

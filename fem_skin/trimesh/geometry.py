@@ -2,7 +2,7 @@
 vectors, areas, unit normals, the mean edge length, Rodrigues' rotation, smoothstep.
 
 numpy, vectorised over faces. The skin's per-solve loops have compiled twins of the normals
-(``fem_skin.sliding.frame_kernels``), checked against these in tests/test_skin_kernels.py.
+(``fem_skin.sliding.frame_kernels``), checked against these in tests/sliding/test_skin_kernels.py.
 """
 from __future__ import annotations
 

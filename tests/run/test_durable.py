@@ -18,8 +18,8 @@ import h5py
 import meshio
 import numpy as np
 import pytest
+from tests.support.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
 SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frames=12",

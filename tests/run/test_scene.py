@@ -1,5 +1,5 @@
 """Scenes: bad input is refused before any work with a message naming file and key; a run writes
-XDMF, stats.json and PNGs; a failed run records its failure (tests/test_durable.py: kill/resume)."""
+XDMF, stats.json and PNGs; a failed run records its failure (tests/run/test_durable.py: kill/resume)."""
 import json
 from pathlib import Path
 

@@ -1,6 +1,6 @@
 """Run a skin scene and save, per frame, the energy, the walk counts and every anchor in input
 order (rank 0): vertex anchors by input vertex, face anchors by input cell. Used by
-tests/test_skin_mpi.py under ``mpirun -n 1`` and ``-n 2``.
+tests/sliding/test_skin_mpi.py under ``mpirun -n 1`` and ``-n 2``.
 
     python skin_scene_mpi_case.py OUT.npz raccoon N_TRIANGLES FRAMES
     python skin_scene_mpi_case.py OUT.npz folded N FRAMES
@@ -16,7 +16,7 @@ from fem_skin.io.output import gather_input_order
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
 
-RACCOON = Path(__file__).parent.parent / "scenes" / "raccoon.toml"
+RACCOON = Path(__file__).resolve().parents[2] / "scenes" / "raccoon.toml"
 # A sheet that starts flat and still, sagging under gravity, then folds: at frame 0 every skin
 # point's offset is normal to the surface (its tangential part is round-off), and the fold line
 # is a grid line whose vertices touch faces of both leaves. Tight tolerances: the solves agree

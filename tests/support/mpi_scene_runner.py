@@ -1,6 +1,6 @@
 """Run a scene for its frames and save the displacement in input vertex order (rank 0).
 
-Used by tests/test_mpi.py under ``mpirun -n 2`` and serially, to compare the two."""
+Used by tests/run/test_mpi.py under ``mpirun -n 2`` and serially, to compare the two."""
 import sys
 
 import numpy as np

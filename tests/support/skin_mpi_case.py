@@ -1,6 +1,6 @@
 """Run a small skin scene and save the input-order displacement and vertex anchors (rank 0).
 
-Used by tests/test_skin.py::test_skin_two_ranks_equal_serial under `mpirun -n 1` and `-n 2`.
+Used by tests/sliding/test_skin.py::test_skin_two_ranks_equal_serial under `mpirun -n 1` and `-n 2`.
 """
 import sys
 import tempfile

@@ -7,21 +7,20 @@ is normal to the surface and fold-line vertices touch faces at an angle."""
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from test_mpi import mpirun
+from tests.support.mpi import mpirun
+from tests.support.paths import ROOT, SUPPORT
 
-HERE = Path(__file__).parent
-CASE = HERE / "skin_scene_mpi_case.py"
+CASE = SUPPORT / "skin_scene_mpi_case.py"
 
 
 def run_both(tmp_path, kind, size, frames):
     serial, parallel = tmp_path / "serial.npz", tmp_path / "parallel.npz"
     r1 = subprocess.run([sys.executable, str(CASE), str(serial), kind, str(size), str(frames)],
-                        capture_output=True, text=True, timeout=600, cwd=HERE.parent)
+                        capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert r1.returncode == 0, r1.stderr[-3000:]
     r2 = mpirun(2, str(CASE), str(parallel), kind, str(size), str(frames))
     assert r2.returncode == 0, r2.stderr[-3000:]

@@ -11,52 +11,12 @@ from fem_skin.trimesh import raywalk as rw
 from fem_skin.trimesh.surface import KinematicSurface
 from fem_skin.trimesh.geometry import unit_face_normals
 from fem_skin.trimesh.topology import face_neighbors
-
-
-# --- analytic meshes -------------------------------------------------------------------------------------------
-
-def grid(nx, ny, x0=0.0, x1=1.0, y0=0.0, y1=1.0):
-    """Regular grid, two triangles per cell split along the (i,j)-(i+1,j+1) diagonal; z = 0."""
-    xs, ys = np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1)
-    U = np.array([[x, y] for y in ys for x in xs])
-    F = []
-    for j in range(ny):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            b, c = a + 1, a + nx + 1
-            F += [[a, b, c + 1], [a, c + 1, c]]
-    return np.column_stack([U, np.zeros(len(U))]), np.array(F), U
-
-
-def fold(x, y, bend):
-    """Map unfolded (x, y) of the strip to 3D: leaf A (x <= 0) flat, leaf B rotated by `bend` about the y axis."""
-    xb = np.maximum(x, 0.0)
-    return np.column_stack([np.minimum(x, 0.0) + xb * np.cos(bend), y, xb * np.sin(bend)])
-
-
-def locate_on_grid(U, F, p):
-    """(face, bary) of 2D points p on a flat 2D triangulation U, by brute force."""
-    faces, barys = [], []
-    for q in np.atleast_2d(p):
-        A = U[F]
-        e1, e2, w = A[:, 1] - A[:, 0], A[:, 2] - A[:, 0], q - A[:, 0]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        b1 = (w[:, 0] * e2[:, 1] - w[:, 1] * e2[:, 0]) / det
-        b2 = (e1[:, 0] * w[:, 1] - e1[:, 1] * w[:, 0]) / det
-        B = np.column_stack([1 - b1 - b2, b1, b2])
-        f = int(np.argmax(B.min(axis=1)))
-        faces.append(f)
-        barys.append(B[f])
-    return np.array(faces), np.array(barys)
+from tests.support.surfaces import cylinder_section, fold, grid, locate_on_grid, unfolded_coords
 
 
 def end_points(X, F, res):
     assert np.isfinite(res.bary).all()
     return rw.anchor_points(X, F, res.face, res.bary)
-
-
-def unfolded_coords(U, F, res):
-    return np.einsum("ni,nij->nj", res.bary, U[F[res.face]])
 
 
 # --- folded strip and cylinder: the walk reproduces the unfolded straight line -------------------------------
@@ -93,17 +53,6 @@ def test_scaled_displacement_variant_falls_short_across_a_bent_edge():
     assert abs(u_exact - 0.5) < 1e-12
     # after the fold the remaining 0.5 is projected onto leaf B: cos(60 deg) * 0.5
     assert abs(u_scaled - 0.5 * np.cos(bend)) < 1e-12
-
-
-def cylinder_section(radius, arc, n_arc, n_len, length=1.0):
-    """Polyhedral cylinder: polygon vertices at angles theta_k in [0, arc], generators along y."""
-    theta = np.linspace(0.0, arc, n_arc + 1)
-    X2, F, U = grid(n_arc, n_len, 0.0, 1.0, 0.0, length)
-    k = np.rint(U[:, 0] * n_arc).astype(int)
-    X = np.column_stack([radius * np.sin(theta[k]), U[:, 1], radius * np.cos(theta[k])])
-    chord = 2 * radius * np.sin(arc / n_arc / 2)
-    Uu = np.column_stack([k * chord, U[:, 1]])  # unrolled polygon: exact intrinsic coordinates
-    return X, F, Uu
 
 
 def test_length_preserving_walk_on_cylinder_below_quarter_turn_lands_on_exact_geodesic():

@@ -1,14 +1,13 @@
 """The same problem on 2 MPI ranks equals the serial result (distributed mesh, PETSc MUMPS)."""
-import os
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.support.mpi import mpirun
+from tests.support.paths import ROOT, SUPPORT
 
-HERE = Path(__file__).parent
 SCENE = """
 name = "mpi"
 [mesh]
@@ -38,23 +37,16 @@ displacement = ["2.0 * t"]
 """
 
 
-def mpirun(n, *args):
-    exe = shutil.which("mpirun")
-    cmd = [exe, "--allow-run-as-root", "--oversubscribe", "-n", str(n), sys.executable, "-m", "mpi4py", *args]
-    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1")
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=HERE.parent)
-
-
 @pytest.mark.mpi
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
 def test_two_ranks_equal_serial(tmp_path):
     scene = tmp_path / "mpi.toml"
     scene.write_text(SCENE)
     serial, parallel = tmp_path / "serial.npy", tmp_path / "parallel.npy"
-    r1 = subprocess.run([sys.executable, str(HERE / "mpi_scene_runner.py"), str(scene), str(serial)],
-                        capture_output=True, text=True, timeout=300, cwd=HERE.parent)
+    r1 = subprocess.run([sys.executable, str(SUPPORT / "mpi_scene_runner.py"), str(scene), str(serial)],
+                        capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r1.returncode == 0, r1.stderr[-2000:]
-    r2 = mpirun(2, str(HERE / "mpi_scene_runner.py"), str(scene), str(parallel))
+    r2 = mpirun(2, str(SUPPORT / "mpi_scene_runner.py"), str(scene), str(parallel))
     assert r2.returncode == 0, r2.stderr[-2000:]
     a, b = np.load(serial), np.load(parallel)
     assert a.shape == b.shape and np.abs(a).max() > 0.01

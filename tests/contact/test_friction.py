@@ -10,8 +10,9 @@ pytest.importorskip("ipctk")
 
 from fem_skin.run.scene import load_scene  # noqa: E402
 from fem_skin.run.simulation import Simulation  # noqa: E402
+from tests.support.paths import SCENES
 
-SCENE = Path(__file__).resolve().parent.parent / "scenes" / "friction_slab.toml"
+SCENE = SCENES / "friction_slab.toml"
 MU = 0.3
 
 

@@ -14,7 +14,7 @@ from fem_skin.sliding import metrics as M
 from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.trimesh.geometry import unit_face_normals
 from fem_skin.trimesh.topology import face_neighbors
-from tests.test_raywalk import cylinder_section, fold, grid, locate_on_grid, unfolded_coords
+from tests.support.surfaces import cylinder_section, fold, grid, locate_on_grid, unfolded_coords
 
 
 def folded_strip(bend_deg):

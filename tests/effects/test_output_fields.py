@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from fem_skin.run.simulation import Simulation
-from tests.elastic import lame, uniaxial_closed_form
+from tests.support.elastic import lame, uniaxial_closed_form
 
 ROLLERS = [{"where": "x[0] < 1e-9", "components": [0]}, {"where": "x[1] < 1e-9", "components": [1]},
            {"where": "x[2] < 1e-9", "components": [2]},

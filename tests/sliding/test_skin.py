@@ -21,8 +21,8 @@ from fem_skin.fem import compat
 from fem_skin.trimesh import raywalk
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.paths import ROOT, SUPPORT
 
-ROOT = Path(__file__).resolve().parents[1]
 
 BASE = """
 [[materials]]
@@ -224,7 +224,7 @@ def test_skin_scene_errors_name_the_key(tmp_path):
 def test_skin_two_ranks_equal_serial(tmp_path):
     """A skin sliding on a rotating, folding sheet (walk + springs + inertia): the displacement
     and the anchors after 3 frames on 2 ranks equal the serial run."""
-    script = ROOT / "tests" / "skin_mpi_case.py"
+    script = SUPPORT / "skin_mpi_case.py"
     outs = []
     for n in (1, 2):
         out = tmp_path / f"r{n}.npz"

@@ -3,7 +3,7 @@ dolfinx and compared with closed forms (constitutive-models.md §5)."""
 import numpy as np
 import pytest
 
-from tests.elastic import (KINDS, MODELS, homogeneous_energy, lame, make_problem, psi_sigma,
+from tests.support.elastic import (KINDS, MODELS, homogeneous_energy, lame, make_problem, psi_sigma,
                            solve_uniaxial, uniaxial_closed_form)
 
 
@@ -133,7 +133,7 @@ def test_every_solver_variant_reaches_the_closed_form(method, linear_solver, pro
     tangents all converge to the same SNH uniaxial state."""
     from fem_skin.solver.newton import Solver
     from fem_skin.solver.options import SolverOptions
-    from tests.elastic import make_problem, roller_bcs
+    from tests.support.elastic import make_problem, roller_bcs
     s = 1.35
     p = make_problem("snh", "tet", n=(3, 2, 2))
     roller_bcs(p, "tet", s - 1)

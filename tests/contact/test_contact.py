@@ -25,8 +25,8 @@ from fem_skin.fem.problem import Material, Problem  # noqa: E402
 from fem_skin.run.scene import SceneError  # noqa: E402
 from fem_skin.run.simulation import Simulation  # noqa: E402
 from meshes.bones import capsule_surface, cavity_cylinder  # noqa: E402
+from tests.support.paths import ROOT
 
-HERE = Path(__file__).parent
 
 
 def write_scene(tmp_path, text, name="contact"):
@@ -393,7 +393,7 @@ def test_contact_refuses_two_ranks(tmp_path):
     code = f"from fem_skin.run.simulation import Simulation; Simulation({str(scene)!r})"
     cmd = [shutil.which("mpirun"), "--allow-run-as-root", "--oversubscribe", "-n", "2",
            sys.executable, "-c", code]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=HERE.parent,
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT,
                        env=dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1"))
     assert r.returncode != 0
     assert "contact runs on one rank for now" in r.stderr
@@ -404,7 +404,7 @@ def test_scene_without_contact_imports_none_of_it():
             "Simulation('scenes/stretch_box.toml'); "
             "assert 'ipctk' not in sys.modules and 'fem_skin.contact' not in sys.modules")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       cwd=HERE.parent, timeout=300)
+                       cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
 
 

@@ -12,8 +12,8 @@ import pytest
 from fem_skin.config.expressions import (MAX_LENGTH, POSITION, POSITION_TIME, TIME, check,
                                   compile_expression, evaluate)
 from fem_skin.run.scene import SceneError
+from tests.support.paths import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 WHERE = "scene.toml: key 'effects.attachments[0].where'"
 # Points as columns: x[0] = X etc. (the callers pass mesh.X.T).
 X = np.array([[0.0, 0.0, 0.0], [0.25, 0.5, 0.75], [1.0, 1.0, 1.0], [-0.5, 2.0, 0.4]]).T
@@ -237,9 +237,9 @@ DELIBERATELY_BAD = {"test_bad_input.py", "test_expressions.py"}
 
 
 def _scene_keys_of_tests():
-    """Tables {key: value} for the scene keys written in tests/*.py; fragments that are Python
+    """Tables {key: value} for the scene keys written in tests/**/*.py; fragments that are Python
     format templates (holding '{') are not expressions and are skipped."""
-    for path in sorted((ROOT / "tests").glob("*.py")):
+    for path in sorted((ROOT / "tests").rglob("*.py")):
         if path.name in DELIBERATELY_BAD:
             continue
         for key, rhs in TEST_SCENE_KEY.findall(path.read_text()):

@@ -15,7 +15,7 @@ from fem_skin.sliding import metrics as M
 from fem_skin.trimesh.barycentric import anchor_points
 from fem_skin.trimesh.geometry import unit_face_normals
 from fem_skin.trimesh.topology import face_neighbors
-from tests.test_raywalk import grid
+from tests.support.surfaces import grid
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ from petsc4py import PETSc
 
 from fem_skin.fem import compat
 from fem_skin.fem.compat import fpetsc
-from tests.elastic import (KINDS, MODELS, homogeneous_energy, lame, make_problem, random_rotation,
+from tests.support.elastic import (KINDS, MODELS, homogeneous_energy, lame, make_problem, random_rotation,
                            set_homogeneous)
 
 

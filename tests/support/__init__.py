@@ -1,0 +1,1 @@
+"""Helpers of the tests (not tests): the scene writer, elastic problems, MPI cases, paths."""
