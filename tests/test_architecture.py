@@ -216,3 +216,23 @@ def test_every_model_has_a_closed_form_in_the_oracle():
     for name in models.MODELS:
         for dim in (2, 3):
             assert np.isfinite(closed_forms.rest_energy(name, dim, 1.0, 0.3)), (name, dim)
+
+
+def test_a_new_study_is_its_folder_plus_its_registry_line(tmp_path, monkeypatch):
+    import studies
+    from fem_skin import cli
+    from studies import registry
+    (tmp_path / "dummy_study").mkdir()
+    (tmp_path / "dummy_study" / "__init__.py").write_text("")
+    (tmp_path / "dummy_study" / "study.py").write_text(
+        '"""Does a study run? Writes one file."""\nfrom pathlib import Path\n\n\n'
+        'def run(out_dir, comm):\n    Path(out_dir).mkdir(parents=True, exist_ok=True)\n'
+        '    Path(out_dir, "ran.txt").write_text(str(comm.size))\n')
+    monkeypatch.setattr(studies, "__path__", [*studies.__path__, str(tmp_path)])
+    monkeypatch.setitem(registry.STUDIES, "dummy_study", registry.Study("dummy_study"))
+    try:
+        cli.main(["study", "dummy_study", "--out", str(tmp_path / "out")])
+    finally:
+        sys.modules.pop("studies.dummy_study.study", None)
+        sys.modules.pop("studies.dummy_study", None)
+    assert (tmp_path / "out" / "ran.txt").read_text() == "1"
