@@ -1,56 +1,33 @@
 """Scenes: bad input is refused before any work with a message naming file and key; a run writes
 XDMF, stats.json and PNGs; a failed run records its failure (tests/run/test_durable.py: kill/resume)."""
 import json
-from pathlib import Path
 
-import numpy as np
 import pytest
 
 from fem_skin.cli import main
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.scenes import edited, grid_box, snh, stretch
 
-GOOD = """
-name = "t"
-[mesh]
-generator = "grid_box"
-params = { n = [2, 1, 1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[time]
-frames = 2
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.2 * t"]
-"""
+# A bar 2 cells long stretched by 0.2 over 2 frames.
+GOOD = {"name": "t", "mesh": grid_box([2, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 2},
+        "effects": {"attachments": stretch("0.2 * t")}}
 
 
-def _write(tmp_path, text, name="scene.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-@pytest.mark.parametrize("edit,message", [
-    (("poisson_ratio = 0.3", "poisson_ratio = 0.5"), r"materials\[0\]\.poisson_ratio.*\(-1, 0.5\)"),
-    (("youngs_modulus = 10.0", "youngs_modulus = -1.0"), r"materials\[0\]\.youngs_modulus"),
-    (("[time]", "[time]\ndt = 0.0"), r"'time\.dt': must lie in \(0"),
-    (("[time]", "[time]\nfrmes = 3"), r"unknown key 'time\.frmes'"),
-    (("frames = 2", "frames = \"two\""), r"'time\.frames': expected an integer"),
-    (('model = "snh"', 'model = "snhh"'), r"materials\[0\]\.model.*must be one of"),
-    (('generator = "grid_box"', 'file = "missing.msh"'), r"mesh\.file.*missing\.msh does not exist"),
-    (('where = "x[0] < 1e-9"', 'where = "x[0] <"'), r"attachments\[0\]\.where.*cannot parse"),
-    (("[effects.elasticity]", "[effects.elasticity]\n[effects.gravty]"), r"unknown key 'effects\.gravty'"),
-    (("[time]", "[time]\nmode = \"dynamic\""), r"needs \[effects\.inertia\]"),
+@pytest.mark.parametrize("changes,message", [
+    ({"materials[0].poisson_ratio": 0.5}, r"materials\[0\]\.poisson_ratio.*\(-1, 0.5\)"),
+    ({"materials[0].youngs_modulus": -1.0}, r"materials\[0\]\.youngs_modulus"),
+    ({"time.dt": 0.0}, r"'time\.dt': must lie in \(0"),
+    ({"time.frmes": 3}, r"unknown key 'time\.frmes'"),
+    ({"time.frames": "two"}, r"'time\.frames': expected an integer"),
+    ({"materials[0].model": "snhh"}, r"materials\[0\]\.model.*must be one of"),
+    ({"mesh.generator": None, "mesh.file": "missing.msh"}, r"mesh\.file.*missing\.msh does not exist"),
+    ({"effects.attachments[0].where": "x[0] <"}, r"attachments\[0\]\.where.*cannot parse"),
+    ({"effects.gravty": {}}, r"unknown key 'effects\.gravty'"),
+    ({"time.mode": "dynamic"}, r"needs \[effects\.inertia\]"),
 ])
-def test_bad_scene_is_refused_naming_file_and_key(tmp_path, edit, message):
-    path = _write(tmp_path, GOOD.replace(*edit))
+def test_bad_scene_is_refused_naming_file_and_key(scene_file, changes, message):
+    path = scene_file(edited(GOOD, changes))
     with pytest.raises(SceneError, match=message) as err:
         load_scene(path)
     assert str(path) in str(err.value)
@@ -61,8 +38,8 @@ def test_missing_scene_file_is_reported(tmp_path):
         load_scene(tmp_path / "nope.toml")
 
 
-def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
-    path = _write(tmp_path, GOOD)
+def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path, scene_file):
+    path = scene_file(GOOD)
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
     names = sorted(f.name for f in out.iterdir())
@@ -75,8 +52,8 @@ def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
         assert s["time"]["total"] >= s["time"]["assembly"] >= 0
 
 
-def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, capsys):
-    path = _write(tmp_path, GOOD.replace("[time]", "[solver]\nmax_iterations = 1\n[time]"))
+def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, scene_file, capsys):
+    path = scene_file({**GOOD, "solver": {"max_iterations": 1}})
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
@@ -88,17 +65,17 @@ def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, capsys):
     assert not any(p.name.startswith(".partial") for p in out.iterdir())
 
 
-def test_cli_refuses_bad_scene_before_work(tmp_path, capsys):
-    path = _write(tmp_path, GOOD.replace("poisson_ratio = 0.3", "poisson_ratio = 0.7"))
+def test_cli_refuses_bad_scene_before_work(tmp_path, scene_file, capsys):
+    path = scene_file(edited(GOOD, {"materials[0].poisson_ratio": 0.7}))
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
     assert "materials[0].poisson_ratio" in capsys.readouterr().err
     assert not out.exists()
 
 
-def test_only_named_effects_are_built(tmp_path):
-    sim = Simulation(load_scene(_write(tmp_path, GOOD)))
+def test_only_named_effects_are_built(scene_file):
+    sim = Simulation(load_scene(scene_file(GOOD)))
     assert set(sim.problem.energies) == {"elasticity"}
-    dyn = GOOD.replace("[time]", "[time]\nmode = \"dynamic\"\ndt = 0.01") + "[effects.inertia]\n[effects.gravity]\n"
-    sim = Simulation(load_scene(_write(tmp_path, dyn, "dyn.toml")))
+    dyn = edited(GOOD, {"time.mode": "dynamic", "time.dt": 0.01, "effects.inertia": {}, "effects.gravity": {}})
+    sim = Simulation(load_scene(scene_file(dyn, "dyn")))
     assert set(sim.problem.energies) == {"elasticity", "inertia", "gravity"}

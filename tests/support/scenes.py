@@ -2,19 +2,56 @@
 
 ``make_scene(tmp_path, {...})`` fills what a test does not care about (a small grid box, one SNH
 material, the elasticity effect), so tests state only the keys they are about and scenes go
-through the same loader as a user's file.
+through the same loader as a user's file. The pieces many scenes share (a grid box, an SNH
+material, a bar's supports, quiet output) are written once here; ``edited`` changes one key of a
+scene, for the tests that refuse one bad value.
 """
 from __future__ import annotations
 
 import copy
 import json
+import re
 from pathlib import Path
 
+
+def grid_box(n, **params) -> dict:
+    """[mesh] of the grid_box generator: ``n`` cells per axis, then size, origin ..."""
+    return {"generator": "grid_box", "params": {"n": n, **params}}
+
+
+def snh(youngs_modulus, poisson_ratio=0.3, **keys) -> dict:
+    """One [[materials]] element of the stable neo-Hookean model (density, region ... in ``keys``)."""
+    return {"model": "snh", "youngs_modulus": youngs_modulus, "poisson_ratio": poisson_ratio, **keys}
+
+
+# Roller supports on the three coordinate planes through the origin: they remove the rigid modes
+# and let every homogeneous diagonal stretch happen without a reaction.
+ROLLERS = [{"where": f"x[{i}] < 1e-9", "components": [i]} for i in range(3)]
+
+# [output] of a run that writes no XDMF and no PNG.
+NO_FILES = {"xdmf": False, "png_frames": []}
+
+
+def pulled_face(displacement, length=1) -> dict:
+    """The attachment moving the face x[0] = ``length`` along x by ``displacement`` (an expression
+    of t, or a number)."""
+    return {"where": f"x[0] > {length} - 1e-9", "components": [0], "displacement": [displacement]}
+
+
+def stretch(displacement, length=1) -> list[dict]:
+    """[[effects.attachments]] of a bar stretched along x: the face x[0] = 0 held, the face
+    x[0] = ``length`` pulled by ``displacement``."""
+    return [{"where": "x[0] < 1e-9"}, pulled_face(displacement, length)]
+
+
 DEFAULTS = {
-    "mesh": {"generator": "grid_box", "params": {"n": [2, 2, 2]}},
-    "materials": [{"model": "snh", "youngs_modulus": 1.0, "poisson_ratio": 0.3}],
+    "mesh": grid_box([2, 2, 2]),
+    "materials": [snh(1.0)],
     "effects": {"elasticity": {}},
 }
+
+# Tables written inline (``key = { ... }``) rather than as [sections]: the same TOML either way.
+INLINE = ("params", "surface", "fibers", "rotation", "regions", "capsule", "motion")
 
 
 def _value(v) -> str:
@@ -33,10 +70,10 @@ def _value(v) -> str:
 
 def to_toml(data: dict, prefix: str = "") -> str:
     """TOML text of nested dicts: plain keys first, then [tables] and [[arrays of tables]];
-    dicts under "params", "surface", "fibers" and "rotation" stay inline."""
+    dicts under the keys of INLINE stay inline."""
     lines, tables = [], []
     for k, v in data.items():
-        if isinstance(v, dict) and k not in ("params", "surface", "fibers", "rotation", "regions"):
+        if isinstance(v, dict) and k not in INLINE:
             tables.append((k, v))
         elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
             tables.append((k, v))
@@ -54,13 +91,38 @@ def to_toml(data: dict, prefix: str = "") -> str:
 
 
 def make_scene(tmp_path: Path, scene: dict, name: str = "scene", defaults: bool = True) -> Path:
+    """Write ``scene`` (over DEFAULTS unless ``defaults`` is false; its effects join elasticity) to
+    ``tmp_path/NAME.toml``: the name first, the effects last, as a user writes a scene."""
     data = copy.deepcopy(DEFAULTS) if defaults else {}
-    for k, v in scene.items():
+    for k, v in copy.deepcopy(scene).items():
         if k == "effects" and defaults:
             data["effects"].update(v)
         else:
             data[k] = v
-    data.setdefault("name", name)
+    data = {"name": data.pop("name", name), **data}
+    if "effects" in data:
+        data["effects"] = data.pop("effects")
     path = Path(tmp_path) / f"{name}.toml"
-    path.write_text(to_toml({"name": data.pop("name"), **data}))
+    path.write_text(to_toml(data))
     return path
+
+
+_INDEXED = re.compile(r"(?P<key>[^\[\]]+)\[(?P<index>\d+)\]")
+
+
+def edited(scene: dict, changes: dict) -> dict:
+    """A copy of ``scene`` with each dotted key of ``changes`` set to its value, or removed where
+    the value is None: ``edited(s, {"materials[0].poisson_ratio": 0.5, "mesh.generator": None})``.
+    Tables on the way are made where missing."""
+    out = copy.deepcopy(scene)
+    for dotted, value in changes.items():
+        *path, last = dotted.split(".")
+        node = out
+        for part in path:
+            m = _INDEXED.fullmatch(part)
+            node = node[m["key"]][int(m["index"])] if m else node.setdefault(part, {})
+        if value is None:
+            del node[last]
+        else:
+            node[last] = copy.deepcopy(value)
+    return out
