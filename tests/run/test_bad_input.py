@@ -11,29 +11,11 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.fem.mesh import orient, read_meshio
 from fem_skin.run.scene import SceneError, load_scene
+from tests.support.scenes import NO_FILES, edited, grid_box, snh, stretch
 
-GOOD = """
-name = "t"
-[mesh]
-generator = "grid_box"
-params = { n = [1, 1, 1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[time]
-frames = 1
-[output]
-xdmf = false
-png_frames = []
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.1 * t"]
-"""
+# One cell stretched by 0.1 in one frame, writing no files.
+GOOD = {"name": "t", "mesh": grid_box([1, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 1},
+        "output": NO_FILES, "effects": {"attachments": stretch("0.1 * t")}}
 UNIT_TET = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 
 
@@ -51,15 +33,8 @@ def assert_clean(err, *names):
         assert str(n) in err, (n, err)
 
 
-def scene_file(tmp_path, text=GOOD, name="scene.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-def with_mesh_file(tmp_path, mesh_name):
-    return scene_file(tmp_path, GOOD.replace('generator = "grid_box"\nparams = { n = [1, 1, 1] }',
-                                             f'file = "{mesh_name}"'))
+def with_mesh_file(scene_file, mesh_name):
+    return scene_file({**GOOD, "mesh": {"file": mesh_name}})
 
 
 def write_tets(path, points, tets):
@@ -73,7 +48,7 @@ def write_tets(path, points, tets):
 
 def test_scene_not_utf8(tmp_path, capsys):
     p = tmp_path / "scene.toml"
-    p.write_bytes(GOOD.encode().replace(b'name = "t"', b'name = "\xff\xfe"'))
+    p.write_bytes(b'# the name is Latin-1, not UTF-8\nname = "\xff\xfe"\n')
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "UTF-8", "line 2")
@@ -93,19 +68,19 @@ def test_scene_path_is_folder(tmp_path, capsys):
     ("bad.vtu", b"<VTKFile garbage"),
     ("random.msh", bytes(range(256)) * 4),
 ])
-def test_unreadable_mesh_file(tmp_path, capsys, name, content):
+def test_unreadable_mesh_file(tmp_path, scene_file, capsys, name, content):
     (tmp_path / name).write_bytes(content)
-    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, name), "--out", tmp_path / "o")
+    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, name), "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, "mesh.file", tmp_path / name)
 
 
-def test_mesh_path_is_folder_or_toml(tmp_path, capsys):
+def test_mesh_path_is_folder_or_toml(tmp_path, scene_file, capsys):
     (tmp_path / "meshdir").mkdir()
-    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, "meshdir"), "--out", tmp_path / "o")
+    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, "meshdir"), "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, "mesh.file", tmp_path / "meshdir", "folder")
-    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, "scene.toml"), "--out", tmp_path / "o")
+    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, "scene.toml"), "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, "mesh.file", tmp_path / "scene.toml")
 
@@ -116,9 +91,9 @@ def test_mesh_path_is_folder_or_toml(tmp_path, capsys):
     (UNIT_TET, [[0, 1, 2, 3], [0, 1, 1, 3]], "element 1 repeats a vertex"),
     (np.vstack([UNIT_TET, [[np.nan, 0.0, 1.0]]]), [[0, 1, 2, 3], [1, 2, 3, 4]], "vertex 4"),
 ])
-def test_bad_tets_named(tmp_path, capsys, points, tets, message):
+def test_bad_tets_named(tmp_path, scene_file, capsys, points, tets, message):
     write_tets(tmp_path / "m.msh", points, tets)
-    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, "m.msh"), "--out", tmp_path / "o")
+    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, "m.msh"), "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, "mesh.file", tmp_path / "m.msh", message)
 
@@ -147,30 +122,30 @@ def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
 # -- generators ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("params,message", [
-    ("n = [0, 3, 3]", "parameter 'n'"),
-    ("n = [-2, 3, 3]", "parameter 'n'"),
-    ("n = [2, 2]", "parameter 'n'"),
-    ("n = [1, 1, 1], size = [1.0, 0.0, 1.0]", "parameter 'size'"),
-    ("n = [1, 1, 1], origin = [nan, 0.0, 0.0]", "parameter 'origin'"),
+    ({"n": [0, 3, 3]}, "parameter 'n'"),
+    ({"n": [-2, 3, 3]}, "parameter 'n'"),
+    ({"n": [2, 2]}, "parameter 'n'"),
+    ({"n": [1, 1, 1], "size": [1.0, 0.0, 1.0]}, "parameter 'size'"),
+    ({"n": [1, 1, 1], "origin": [float("nan"), 0.0, 0.0]}, "parameter 'origin'"),
 ])
-def test_grid_counts_and_sizes(tmp_path, capsys, params, message):
-    p = scene_file(tmp_path, GOOD.replace("n = [1, 1, 1]", params))
+def test_grid_counts_and_sizes(tmp_path, scene_file, capsys, params, message):
+    p = scene_file(edited(GOOD, {"mesh.params": params}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "mesh.params", message)
 
 
 @pytest.mark.parametrize("params,message", [
-    ("h = 0.0", "'h' must be a positive length"),
-    ("h = -0.1", "'h' must be a positive length"),
-    ("h = 1e-9", "'h' = 1e-09 is below"),
-    ("lx = inf", "'lx' must be a finite number"),
-    ("hh = 0.1", "unknown parameter 'hh'"),
+    ({"h": 0.0}, "'h' must be a positive length"),
+    ({"h": -0.1}, "'h' must be a positive length"),
+    ({"h": 1e-9}, "'h' = 1e-09 is below"),
+    ({"lx": float("inf")}, "'lx' must be a finite number"),
+    ({"hh": 0.1}, "unknown parameter 'hh'"),
 ])
-def test_gmsh_parameters_checked_before_gmsh(tmp_path, capsys, monkeypatch, params, message):
+def test_gmsh_parameters_checked_before_gmsh(tmp_path, scene_file, capsys, monkeypatch, params, message):
     from meshes import gmsh_shapes
     monkeypatch.setattr(gmsh_shapes, "_write_mesh", lambda *a: pytest.fail("gmsh was called"))
-    p = scene_file(tmp_path, GOOD.replace('"grid_box"', '"box"').replace("n = [1, 1, 1]", params))
+    p = scene_file({**GOOD, "mesh": {"generator": "box", "params": params}})
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "mesh.params", message)
@@ -178,10 +153,10 @@ def test_gmsh_parameters_checked_before_gmsh(tmp_path, capsys, monkeypatch, para
 
 # -- expressions, regions -----------------------------------------------------------------------
 
-def test_where_of_wrong_shape(tmp_path, capsys, monkeypatch):
+def test_where_of_wrong_shape(tmp_path, scene_file, capsys, monkeypatch):
     """A bare vector is refused by the compiler; a value of another shape (a guard: the grammar
     gives one value per point) is refused by fields.at_points, naming the key."""
-    p = scene_file(tmp_path, GOOD.replace('where = "x[0] < 1e-9"', 'where = "x"'))
+    p = scene_file(edited(GOOD, {"effects.attachments[0].where": "x"}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "effects.attachments[0].where", "'x' is a point")
@@ -192,9 +167,9 @@ def test_where_of_wrong_shape(tmp_path, capsys, monkeypatch):
         fields.at_points("x[0]", "key 'w'", np.zeros((4, 3)), dtype=bool)
 
 
-@pytest.mark.parametrize("region,message", [('"belly"', "has no region 'belly'"), ("7", "region 7 has no cells")])
-def test_region_without_cells(tmp_path, capsys, region, message):
-    p = scene_file(tmp_path, GOOD.replace("poisson_ratio = 0.3", f"poisson_ratio = 0.3\nregion = {region}"))
+@pytest.mark.parametrize("region,message", [("belly", "has no region 'belly'"), (7, "region 7 has no cells")])
+def test_region_without_cells(tmp_path, scene_file, capsys, region, message):
+    p = scene_file(edited(GOOD, {"materials[0].region": region}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "materials[0].region", message)
@@ -210,15 +185,15 @@ def test_region_without_cells(tmp_path, capsys, region, message):
     ('materials[x].model="arap"', ["materials[x]", "not a key"]),
     ('time.frames', ["KEY=VALUE"]),
 ])
-def test_set_through_arrays(tmp_path, capsys, setting, names):
-    p = scene_file(tmp_path)
+def test_set_through_arrays(tmp_path, scene_file, capsys, setting, names):
+    p = scene_file(GOOD)
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--set", setting)
     assert code == 2
     assert_clean(err, *names)
 
 
-def test_set_indexes_one_array_element(tmp_path):
-    scene = load_scene(scene_file(tmp_path), {"materials[0]": {"model": "arap"},
+def test_set_indexes_one_array_element(scene_file):
+    scene = load_scene(scene_file(GOOD), {"materials[0]": {"model": "arap"},
                                               "effects": {"attachments[1]": {"components": [1]}}})
     assert scene.materials[0]["model"] == "arap"
     att = scene.effects["attachments"]
@@ -232,23 +207,21 @@ def test_cli_set_parses_indices():
         {"materials[0]": {"model": "arap"}, "solver": {"rtol": 1e-6}}
 
 
-@pytest.mark.parametrize("edit,names", [
-    (("[time]", '[solver]\npetsc_options = { ksp = { type = "cg" } }\n[time]'),
-     ["solver.petsc_options", "option 'ksp' is a table"]),
-    (("[time]", '[solver]\npetsc_options = { ksp_type = ["cg"] }\n[time]'),
-     ["solver.petsc_options", "option 'ksp_type' is a list"]),
-    (("frames = 1", "frames = 1000000"), ["time.frames", "100000"]),
-    (("frames = 1", "frames = 1\nsubsteps = 100000"), ["time.substeps", "1000"]),
+@pytest.mark.parametrize("changes,names", [
+    ({"solver.petsc_options": {"ksp": {"type": "cg"}}}, ["solver.petsc_options", "option 'ksp' is a table"]),
+    ({"solver.petsc_options": {"ksp_type": ["cg"]}}, ["solver.petsc_options", "option 'ksp_type' is a list"]),
+    ({"time.frames": 1000000}, ["time.frames", "100000"]),
+    ({"time.substeps": 100000}, ["time.substeps", "1000"]),
 ])
-def test_solver_and_time_bounds(tmp_path, capsys, edit, names):
-    p = scene_file(tmp_path, GOOD.replace(*edit))
+def test_solver_and_time_bounds(tmp_path, scene_file, capsys, changes, names):
+    p = scene_file(edited(GOOD, changes))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, *names)
 
 
-def test_unknown_petsc_option_value(tmp_path, capsys):
-    p = scene_file(tmp_path, GOOD.replace("[time]", '[solver]\npetsc_options = { ksp_type = "nosuchksp" }\n[time]'))
+def test_unknown_petsc_option_value(tmp_path, scene_file, capsys):
+    p = scene_file(edited(GOOD, {"solver.petsc_options": {"ksp_type": "nosuchksp"}}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "nosuchksp")
@@ -256,8 +229,8 @@ def test_unknown_petsc_option_value(tmp_path, capsys):
 
 # -- the output folder --------------------------------------------------------------------------
 
-def test_out_is_a_file_or_under_a_file(tmp_path, capsys):
-    p = scene_file(tmp_path)
+def test_out_is_a_file_or_under_a_file(tmp_path, scene_file, capsys):
+    p = scene_file(GOOD)
     f = tmp_path / "taken"
     f.write_text("x")
     for out, names in ((f, [f, "is a file"]), (f / "sub" / "dir", [f, "is a file"])):
@@ -267,8 +240,8 @@ def test_out_is_a_file_or_under_a_file(tmp_path, capsys):
     assert f.read_text() == "x"
 
 
-def test_out_on_read_only_file_system(tmp_path, capsys, monkeypatch):
-    p = scene_file(tmp_path)
+def test_out_on_read_only_file_system(tmp_path, scene_file, capsys, monkeypatch):
+    p = scene_file(GOOD)
 
     def read_only(self, data):
         raise OSError(errno.EROFS, "Read-only file system", str(self))

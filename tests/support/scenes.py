@@ -51,7 +51,7 @@ DEFAULTS = {
 }
 
 # Tables written inline (``key = { ... }``) rather than as [sections]: the same TOML either way.
-INLINE = ("params", "surface", "fibers", "rotation", "regions", "capsule", "motion")
+INLINE = ("params", "surface", "fibers", "rotation", "regions", "capsule", "motion", "petsc_options")
 
 
 def _value(v) -> str:
