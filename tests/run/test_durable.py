@@ -19,6 +19,7 @@ import meshio
 import numpy as np
 import pytest
 from tests.support.paths import ROOT
+from tests.support.scenes import grid_box, make_scene, snh, stretch
 
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
@@ -26,55 +27,16 @@ SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frame
             "output.png_frames=[]"]
 
 # A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
-BOX = """
-name = "box"
-[mesh]
-generator = "grid_box"
-params = { n = [6, 3, 3] }
-[[materials]]
-model = "snh"
-youngs_modulus = 200.0
-poisson_ratio = 0.3
-density = 2.0
-[time]
-mode = "dynamic"
-frames = 60
-dt = 0.05
-substeps = 2
-[effects.elasticity]
-[effects.inertia]
-[effects.gravity]
-g = [0.0, 0.0, -9.81]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
-[output]
-png_frames = []
-"""
+BOX = {"name": "box", "mesh": grid_box([6, 3, 3]), "materials": [snh(200.0, density=2.0)],
+       "time": {"mode": "dynamic", "frames": 60, "dt": 0.05, "substeps": 2}, "output": {"png_frames": []},
+       "effects": {"inertia": {}, "gravity": {"g": [0.0, 0.0, -9.81]},
+                   "attachments": [{"where": "x[0] < 1e-9", "displacement": ["0.0", "0.0", "0.2 * sin(3 * t)"]}]}}
 
 # Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
 # iterations, frame 3 needs more than the 4 allowed.
-FAILS_AT_3 = """
-name = "fail"
-[mesh]
-generator = "grid_box"
-params = { n = [3, 2, 2] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[solver]
-max_iterations = 4
-[time]
-frames = 5
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
-"""
+FAILS_AT_3 = {"name": "fail", "mesh": grid_box([3, 2, 2]), "materials": [snh(10.0)],
+              "solver": {"max_iterations": 4}, "time": {"frames": 5},
+              "effects": {"attachments": stretch("0.05 * t + 1.5 * (t > 0.7)")}}
 
 
 def _env():
@@ -163,8 +125,7 @@ def _no_leftovers(out):
 def box(tmp_path_factory):
     """The box scene and its uninterrupted run."""
     d = tmp_path_factory.mktemp("box")
-    scene = d / "box.toml"
-    scene.write_text(BOX)
+    scene = make_scene(d, BOX, "box")
     r = _run(scene, d / "straight")
     assert r.returncode == 0, r.stderr
     return scene, d / "straight"
@@ -234,9 +195,8 @@ def test_interrupt_records_the_failure_exits_with_one_line_and_resumes(box, tmp_
     _no_leftovers(out)
 
 
-def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path):
-    scene = tmp_path / "fail.toml"
-    scene.write_text(FAILS_AT_3)
+def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path, scene_file):
+    scene = scene_file(FAILS_AT_3, "fail")
     out = tmp_path / "out"
     r = _run(scene, out)
     assert r.returncode == 2
