@@ -6,8 +6,6 @@ lateral supports (no Poisson coupling), and SNH's §3.4 parameters reproduce lin
 small strain, so the remaining differences are geometric nonlinearity, O(strain) ≈ 1e-3, and the
 P1 error of a quadratic displacement.
 """
-import textwrap
-
 import meshio
 import numpy as np
 import pytest
@@ -16,31 +14,16 @@ from dolfinx import fem
 from fem_skin.fem.mesh import grid_box
 from fem_skin.run.scene import SceneError
 from fem_skin.run.simulation import Simulation
+from tests.support.scenes import ROLLERS, contraction, edited, grid_mesh, pulled_face, snh
 
 RHO, G, E, L = 1000.0, 9.81, 1.0e7, 1.0
 
 
-def write(tmp_path, text, name="flesh"):
-    p = tmp_path / f"{name}.toml"
-    p.write_text(textwrap.dedent(text))
-    return p
-
-
-def hanging_bar(tmp_path, support: str, name="bar"):
-    return Simulation(write(tmp_path, f"""
-        name = "{name}"
-        [mesh]
-        generator = "grid_box"
-        params = {{ n = [2, 2, 16], size = [0.1, 0.1, {L}] }}
-        [[materials]]
-        model = "snh"
-        youngs_modulus = {E}
-        poisson_ratio = 0.0
-        density = {RHO}
-        [effects.elasticity]
-        [effects.gravity]
-        g = [0.0, 0.0, {-G}]
-        """ + textwrap.dedent(support), name))
+def hanging_bar(scene_file, support: dict, name="bar"):
+    """A bar of length L hanging under gravity; ``support``: the effects that hold its top."""
+    return Simulation(scene_file({"name": name, "mesh": grid_mesh([2, 2, 16], size=[0.1, 0.1, L]),
+                                  "materials": [snh(E, 0.0, density=RHO)],
+                                  "effects": {"gravity": {"g": [0.0, 0.0, -G]}, **support}}, name))
 
 
 def tip_drop(sim):
@@ -48,43 +31,36 @@ def tip_drop(sim):
     return -U[X[:, 2] < 1e-9, 2].mean()
 
 
-HARD_TOP = """
-[[effects.attachments]]
-where = "x[2] > 1.0 - 1e-9"
-"""
+TOP = "x[2] > 1.0 - 1e-9"
+HARD_TOP = {"attachments": [{"where": TOP}]}
 
 
-def soft_top(k):
-    return f"""
-    [[effects.constraints]]
-    where = "x[2] > 1.0 - 1e-9"
-    stiffness = {k}
-    measure = "area"
-    """
+def soft_top(k, **keys):
+    return {"constraints": [{"where": TOP, "stiffness": k, "measure": "area", **keys}]}
 
 
-def test_hanging_bar_tip_drop_matches_small_strain_formula(tmp_path):
-    sim = hanging_bar(tmp_path, HARD_TOP)
+def test_hanging_bar_tip_drop_matches_small_strain_formula(scene_file):
+    sim = hanging_bar(scene_file, HARD_TOP)
     sim.step(0)
     delta = RHO * G * L ** 2 / (2 * E)
     assert tip_drop(sim) == pytest.approx(delta, rel=5e-3)
 
 
-def test_soft_attachment_adds_rho_g_L_over_k_and_tends_to_the_hard_one(tmp_path):
-    hard = hanging_bar(tmp_path, HARD_TOP, "hard")
+def test_soft_attachment_adds_rho_g_L_over_k_and_tends_to_the_hard_one(scene_file):
+    hard = hanging_bar(scene_file, HARD_TOP, "hard")
     hard.step(0)
     k = E / L                                  # N/m³: as compliant as the bar itself
-    soft = hanging_bar(tmp_path, soft_top(k), "soft")
+    soft = hanging_bar(scene_file, soft_top(k), "soft")
     soft.step(0)
     # Uniform top stress ρgL over springs of k per unit area: an extra rigid drop ρgL/k.
     assert tip_drop(soft) - tip_drop(hard) == pytest.approx(RHO * G * L / k, rel=2e-3)
-    stiff = hanging_bar(tmp_path, soft_top(1e5 * k), "stiff")
+    stiff = hanging_bar(scene_file, soft_top(1e5 * k), "stiff")
     stiff.step(0)
     assert abs(tip_drop(stiff) - tip_drop(hard)) < 2e-5 * tip_drop(hard) + RHO * G * L / (1e5 * k) * 1.01
 
 
-def test_soft_constraint_weights_sum_to_stiffness_times_weighted_area(tmp_path):
-    sim = hanging_bar(tmp_path, soft_top(2.0e6) + 'weights = "1.0 + 10.0 * x[0]"\n', "weighted")
+def test_soft_constraint_weights_sum_to_stiffness_times_weighted_area(scene_file):
+    sim = hanging_bar(scene_file, soft_top(2.0e6, weights="1.0 + 10.0 * x[0]"), "weighted")
     p = sim.problem
     kw = next(f for f in p.energies["constraint_0"].coefficients() if f.name == "constraint_0_weight")
     total = sim.mesh.comm.allreduce(fem.assemble_scalar(fem.form(kw * p.dx_vertex)))
@@ -92,14 +68,11 @@ def test_soft_constraint_weights_sum_to_stiffness_times_weighted_area(tmp_path):
     assert total == pytest.approx(2.0e6 * (0.01 + 10.0 * 0.05 * 0.01), rel=1e-12)
 
 
-def test_rigid_bone_target_drags_the_attached_end(tmp_path):
-    sim = hanging_bar(tmp_path, """
-        [[effects.constraints]]
-        where = "x[2] > 1.0 - 1e-9"
-        stiffness = 1.0e12
-        rotation = { axis = [0.0, 0.0, 1.0], angle = "0.3 * t", center = [0.05, 0.05, 0.0] }
-        displacement = ["0.0", "0.0", "0.01 * t"]
-        """, "bone")
+def test_rigid_bone_target_drags_the_attached_end(scene_file):
+    sim = hanging_bar(scene_file, {"constraints": [{
+        "where": TOP, "stiffness": 1.0e12,
+        "rotation": {"axis": [0.0, 0.0, 1.0], "angle": "0.3 * t", "center": [0.05, 0.05, 0.0]},
+        "displacement": ["0.0", "0.0", "0.01 * t"]}]}, "bone")
     sim.step(0)
     X, U = sim.mesh.X, sim.problem.u_blocks
     top = X[:, 2] > 1.0 - 1e-9
@@ -109,7 +82,7 @@ def test_rigid_bone_target_drags_the_attached_end(tmp_path):
     assert np.abs(X[top] + U[top] - expect).max() < 1e-6
 
 
-def test_two_region_bar_from_a_mesh_file_gets_each_region_stiffness(tmp_path):
+def test_two_region_bar_from_a_mesh_file_gets_each_region_stiffness(tmp_path, scene_file):
     data = grid_box((16, 2, 2), (2.0, 0.2, 0.2))
     c = data.points[data.cells].mean(axis=1)
     tags = np.where(c[:, 0] < 1.0, 1, 2).astype(np.int32)
@@ -119,34 +92,9 @@ def test_two_region_bar_from_a_mesh_file_gets_each_region_stiffness(tmp_path):
         field_data={"soft": np.array([1, 3]), "stiff": np.array([2, 3])}), file_format="gmsh22",
         binary=False)
     E1, E2, pull = 1.0e4, 4.0e4, 2.0e-4
-    sim = Simulation(write(tmp_path, f"""
-        [mesh]
-        file = "bar.msh"
-        [[materials]]
-        region = "soft"
-        model = "snh"
-        youngs_modulus = {E1}
-        poisson_ratio = 0.0
-        [[materials]]
-        region = "stiff"
-        model = "snh"
-        youngs_modulus = {E2}
-        poisson_ratio = 0.0
-        [effects.elasticity]
-        [[effects.attachments]]
-        where = "x[0] < 1e-9"
-        components = [0]
-        [[effects.attachments]]
-        where = "x[1] < 1e-9"
-        components = [1]
-        [[effects.attachments]]
-        where = "x[2] < 1e-9"
-        components = [2]
-        [[effects.attachments]]
-        where = "x[0] > 2.0 - 1e-9"
-        components = [0]
-        displacement = [{pull}]
-        """))
+    sim = Simulation(scene_file({"mesh": {"file": "bar.msh"},
+                                 "materials": [{"region": "soft", **snh(E1, 0.0)}, {"region": "stiff", **snh(E2, 0.0)}],
+                                 "effects": {"attachments": [*ROLLERS, pulled_face(pull, 2.0)]}}, "flesh"))
     sim.step(0)
     X, U = sim.mesh.X, sim.problem.u_blocks
     mid = np.abs(X[:, 0] - 1.0) < 1e-9
@@ -154,18 +102,9 @@ def test_two_region_bar_from_a_mesh_file_gets_each_region_stiffness(tmp_path):
     assert U[mid, 0].mean() == pytest.approx(pull * E2 / (E1 + E2), rel=1e-3)
 
 
-RETARGET_BAR = """
-[mesh]
-generator = "grid_box"
-params = { n = [6, 3, 3], size = [1.0, 0.4, 0.4] }
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.45
-[effects.elasticity]
-[effects.retarget]
-displacement = ["0.1 * x[0] * x[1]", "0.15 * sin(2.0 * x[0])", "0.2 * x[0] ** 2 - 0.05 * x[2]"]
-"""
+RETARGET_BAR = {"mesh": grid_mesh([6, 3, 3], size=[1.0, 0.4, 0.4]), "materials": [snh(1.0e4, 0.45)],
+                "effects": {"retarget": {"displacement": ["0.1 * x[0] * x[1]", "0.15 * sin(2.0 * x[0])",
+                                                          "0.2 * x[0] ** 2 - 0.05 * x[2]"]}}}
 
 
 def target_of(X):
@@ -173,16 +112,15 @@ def target_of(X):
                                 0.2 * X[:, 0] ** 2 - 0.05 * X[:, 2]])
 
 
-def test_retargeted_rest_state_is_the_stress_free_equilibrium(tmp_path):
+def test_retargeted_rest_state_is_the_stress_free_equilibrium(scene_file):
     # Pin three corners at their target positions: this removes the rigid modes without loading
     # the body, so the equilibrium must be the target itself.
-    pins = ""
+    pins = []
     for corner in ([0, 0, 0], [1, 0, 0], [0, 0.4, 0]):
         tgt = target_of(np.array([corner], float))[0] - corner
-        cond = " and ".join(f"abs(x[{i}] - {v}) < 1e-9" for i, v in enumerate(corner))
-        pins += (f'[[effects.attachments]]\nwhere = "({cond.replace(" and ", ") & (")})"\n'
-                 f"displacement = [{float(tgt[0])!r}, {float(tgt[1])!r}, {float(tgt[2])!r}]\n")
-    sim = Simulation(write(tmp_path, RETARGET_BAR + pins))
+        where = " & ".join(f"(abs(x[{i}] - {v}) < 1e-9)" for i, v in enumerate(corner))
+        pins.append({"where": where, "displacement": [float(t) for t in tgt]})
+    sim = Simulation(scene_file(edited(RETARGET_BAR, {"effects.attachments": pins}), "flesh"))
     rec = sim.step(0)
     X, U = sim.mesh.X, sim.problem.u_blocks
     assert np.abs(X + U - target_of(X)).max() < 1e-8
@@ -195,39 +133,22 @@ def test_retargeted_rest_state_is_the_stress_free_equilibrium(tmp_path):
     assert rec["newton_iterations"] <= 12
 
 
-def test_retarget_target_with_other_topology_is_rejected(tmp_path):
+def test_retarget_target_with_other_topology_is_rejected(scene_file):
     with pytest.raises(SceneError, match="topology"):
-        Simulation(write(tmp_path, RETARGET_BAR.replace(
-            'displacement = ["0.1 * x[0] * x[1]", "0.15 * sin(2.0 * x[0])", "0.2 * x[0] ** 2 - 0.05 * x[2]"]',
-            'generator = "grid_box"\nparams = { n = [5, 3, 3], size = [1.0, 0.4, 0.4] }')))
+        Simulation(scene_file(edited(RETARGET_BAR, {"effects.retarget": grid_mesh([5, 3, 3], size=[1.0, 0.4, 0.4])}),
+                              "flesh"))
 
 
 @pytest.mark.parametrize("fmt", ["obj", "xdmf"])
-def test_exported_boundary_surface_reads_back_as_a_kinematic_surface(tmp_path, fmt):
+def test_exported_boundary_surface_reads_back_as_a_kinematic_surface(scene_file, fmt):
     from fem_skin.io.surface_export import boundary_surface
     from fem_skin.io.output import gather_input_order
     from fem_skin.trimesh.surface import KinematicSurface
-    sim = Simulation(write(tmp_path, f"""
-        name = "layer"
-        [mesh]
-        generator = "grid_box"
-        params = {{ n = [6, 2, 2], size = [1.0, 0.2, 0.2] }}
-        [[materials]]
-        model = "snh"
-        youngs_modulus = 1.0e4
-        poisson_ratio = 0.45
-        [time]
-        frames = 2
-        [effects.elasticity]
-        [effects.activation]
-        fibers = {{ source = "axis", axis = [1.0, 0.0, 0.0] }}
-        curve = [[0.0, 0.0], [1.0, 0.3]]
-        [effects.export_surface]
-        folder = "surface_{fmt}"
-        format = "{fmt}"
-        [[effects.attachments]]
-        where = "x[0] < 1e-9"
-        """, f"layer_{fmt}"))
+    sim = Simulation(scene_file({
+        "name": "layer", "mesh": grid_mesh([6, 2, 2], size=[1.0, 0.2, 0.2]), "materials": [snh(1.0e4, 0.45)],
+        "time": {"frames": 2},
+        "effects": {"activation": contraction(), "export_surface": {"folder": f"surface_{fmt}", "format": fmt},
+                    "attachments": [{"where": "x[0] < 1e-9"}]}}, f"layer_{fmt}"))
     frames = [gather_input_order(sim.mesh, sim.mesh.X)]
     for f in range(2):
         sim.step(f)

@@ -11,10 +11,10 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.fem.mesh import orient, read_meshio
 from fem_skin.run.scene import SceneError, load_scene
-from tests.support.scenes import NO_FILES, edited, grid_box, snh, stretch
+from tests.support.scenes import NO_FILES, edited, grid_mesh, snh, stretch
 
 # One cell stretched by 0.1 in one frame, writing no files.
-GOOD = {"name": "t", "mesh": grid_box([1, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 1},
+GOOD = {"name": "t", "mesh": grid_mesh([1, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 1},
         "output": NO_FILES, "effects": {"attachments": stretch("0.1 * t")}}
 UNIT_TET = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 

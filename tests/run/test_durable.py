@@ -19,7 +19,7 @@ import meshio
 import numpy as np
 import pytest
 from tests.support.paths import ROOT
-from tests.support.scenes import grid_box, make_scene, snh, stretch
+from tests.support.scenes import grid_mesh, make_scene, snh, stretch
 
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
@@ -27,14 +27,14 @@ SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frame
             "output.png_frames=[]"]
 
 # A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
-BOX = {"name": "box", "mesh": grid_box([6, 3, 3]), "materials": [snh(200.0, density=2.0)],
+BOX = {"name": "box", "mesh": grid_mesh([6, 3, 3]), "materials": [snh(200.0, density=2.0)],
        "time": {"mode": "dynamic", "frames": 60, "dt": 0.05, "substeps": 2}, "output": {"png_frames": []},
        "effects": {"inertia": {}, "gravity": {"g": [0.0, 0.0, -9.81]},
                    "attachments": [{"where": "x[0] < 1e-9", "displacement": ["0.0", "0.0", "0.2 * sin(3 * t)"]}]}}
 
 # Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
 # iterations, frame 3 needs more than the 4 allowed.
-FAILS_AT_3 = {"name": "fail", "mesh": grid_box([3, 2, 2]), "materials": [snh(10.0)],
+FAILS_AT_3 = {"name": "fail", "mesh": grid_mesh([3, 2, 2]), "materials": [snh(10.0)],
               "solver": {"max_iterations": 4}, "time": {"frames": 5},
               "effects": {"attachments": stretch("0.05 * t + 1.5 * (t > 0.7)")}}
 

@@ -7,10 +7,10 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
-from tests.support.scenes import edited, grid_box, snh, stretch
+from tests.support.scenes import edited, grid_mesh, snh, stretch
 
 # A bar 2 cells long stretched by 0.2 over 2 frames.
-GOOD = {"name": "t", "mesh": grid_box([2, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 2},
+GOOD = {"name": "t", "mesh": grid_mesh([2, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 2},
         "effects": {"attachments": stretch("0.2 * t")}}
 
 

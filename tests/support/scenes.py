@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 
 
-def grid_box(n, **params) -> dict:
+def grid_mesh(n, **params) -> dict:
     """[mesh] of the grid_box generator: ``n`` cells per axis, then size, origin ..."""
     return {"generator": "grid_box", "params": {"n": n, **params}}
 
@@ -27,6 +27,15 @@ def snh(youngs_modulus, poisson_ratio=0.3, **keys) -> dict:
 # Roller supports on the three coordinate planes through the origin: they remove the rigid modes
 # and let every homogeneous diagonal stretch happen without a reaction.
 ROLLERS = [{"where": f"x[{i}] < 1e-9", "components": [i]} for i in range(3)]
+
+# Muscle fibers along x, and an activation along them that ramps from 0 to ``peak`` over the run.
+X_FIBERS = {"source": "axis", "axis": [1.0, 0.0, 0.0]}
+
+
+def contraction(peak=0.3) -> dict:
+    """[effects.activation] of fibers along x activated from 0 at t = 0 to ``peak`` at t = 1."""
+    return {"fibers": X_FIBERS, "curve": [[0.0, 0.0], [1.0, peak]]}
+
 
 # [output] of a run that writes no XDMF and no PNG.
 NO_FILES = {"xdmf": False, "png_frames": []}
@@ -45,7 +54,7 @@ def stretch(displacement, length=1) -> list[dict]:
 
 
 DEFAULTS = {
-    "mesh": grid_box([2, 2, 2]),
+    "mesh": grid_mesh([2, 2, 2]),
     "materials": [snh(1.0)],
     "effects": {"elasticity": {}},
 }
