@@ -7,8 +7,6 @@ fibers has L/L0 = s = 1 − a, lateral stretch s^(−1/2) and V/V0 = 1 (volume p
 remove the rigid modes and are compatible with every homogeneous diagonal stretch, so they carry
 no reaction.
 """
-import textwrap
-
 import numpy as np
 import pytest
 
@@ -17,38 +15,16 @@ from fem_skin.fem.mesh import SimMesh
 from fem_skin.io.meshing import generate
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.scenes import ROLLERS, X_FIBERS, contraction, grid_mesh, snh
 
 E, NU = 1.0e4, 0.45
-ROLLERS = """
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-components = [0]
-[[effects.attachments]]
-where = "x[1] < 1e-9"
-components = [1]
-[[effects.attachments]]
-where = "x[2] < 1e-9"
-components = [2]
-"""
+BAR = grid_mesh([8, 3, 3], size=[1.0, 0.25, 0.25])
 
 
-def scene(tmp_path, body: str, mesh='generator = "grid_box"\nparams = { n = [8, 3, 3], size = [1.0, 0.25, 0.25] }',
-          frames=1, name="muscle"):
-    text = f"""
-name = "{name}"
-[mesh]
-{mesh}
-[[materials]]
-model = "snh"
-youngs_modulus = {E}
-poisson_ratio = {NU}
-[time]
-frames = {frames}
-[effects.elasticity]
-"""
-    p = tmp_path / f"{name}.toml"
-    p.write_text(textwrap.dedent(text) + textwrap.dedent(body))
-    return p
+def scene(scene_file, effects: dict, mesh=BAR, frames=1, name="muscle", **tables):
+    """A body of SNH (E, NU) over ``frames`` static frames with ``effects`` besides elasticity."""
+    return scene_file({"name": name, "mesh": mesh, "materials": [snh(E, NU)], "time": {"frames": frames},
+                       "effects": effects, **tables}, name)
 
 
 def deformed(sim):
@@ -82,13 +58,8 @@ def rest_energy(volume0):
     return volume0 * p["mu"] ** 2 / (2 * p["lambda"])   # Ψ(I) = λ/2 (1 − α)², α = 1 + μ/λ
 
 
-def test_free_bar_with_axial_fibers_shortens_to_one_minus_a_at_constant_volume(tmp_path):
-    curve = [[0.0, 0.0], [1.0, 0.3]]
-    sim = Simulation(scene(tmp_path, f"""
-        [effects.activation]
-        fibers = {{ source = "axis", axis = [1.0, 0.0, 0.0] }}
-        curve = {curve}
-        """ + ROLLERS, frames=3))
+def test_free_bar_with_axial_fibers_shortens_to_one_minus_a_at_constant_volume(scene_file):
+    sim = Simulation(scene(scene_file, {"activation": contraction(0.3), "attachments": ROLLERS}, frames=3))
     V0 = volume(sim)
     for frame in range(3):
         rec = sim.step(frame)
@@ -102,17 +73,11 @@ def test_free_bar_with_axial_fibers_shortens_to_one_minus_a_at_constant_volume(t
     assert sim.problem.energy() == pytest.approx(rest_energy(V0), rel=1e-8)
 
 
-def test_activation_without_lateral_expansion_shrinks_volume_to_one_minus_a(tmp_path):
+def test_activation_without_lateral_expansion_shrinks_volume_to_one_minus_a(scene_file):
     # Exact Newton: at F_e = diag(1/s, 1, 1) (J_e > α) SNH's Hessian has negative twist modes,
     # and clamping them to zero leaves the projected global matrix singular.
-    sim = Simulation(scene(tmp_path, """
-        [effects.activation]
-        fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }
-        level = 0.3
-        mode = "no_lateral"
-        [solver]
-        projected_newton = false
-        """ + ROLLERS))
+    sim = Simulation(scene(scene_file, {"activation": {"fibers": X_FIBERS, "level": 0.3, "mode": "no_lateral"},
+                                        "attachments": ROLLERS}, solver={"projected_newton": False}))
     V0 = volume(sim)
     sim.step(0)
     assert abs(extent(sim, 0) - 0.7) < 1e-8
@@ -161,13 +126,9 @@ def test_painted_directions_are_sign_agnostic_and_reproduce_a_uniform_field():
     assert np.abs(np.abs(d2[:, 2]) - 1).max() < 1e-12
 
 
-def test_submesh_activation_leaves_far_cells_nearly_undeformed(tmp_path):
-    sim = Simulation(scene(tmp_path, """
-        [effects.activation]
-        fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }
-        level = 0.3
-        where = "x[0] > 0.7"
-        """ + ROLLERS, mesh='generator = "grid_box"\nparams = { n = [20, 3, 3], size = [1.0, 0.15, 0.15] }'))
+def test_submesh_activation_leaves_far_cells_nearly_undeformed(scene_file):
+    sim = Simulation(scene(scene_file, {"activation": {"fibers": X_FIBERS, "level": 0.3, "where": "x[0] > 0.7"},
+                                        "attachments": ROLLERS}, mesh=grid_mesh([20, 3, 3], size=[1.0, 0.15, 0.15])))
     sim.step(0)
     xc = deformed(sim)[sim.mesh.cell_dofs]
     X = sim.mesh.X[sim.mesh.cell_dofs]
@@ -181,22 +142,18 @@ def test_submesh_activation_leaves_far_cells_nearly_undeformed(tmp_path):
     assert np.median(F[active][:, 0, 0]) == pytest.approx(0.7, abs=0.02)
 
 
-def test_scene_without_activation_builds_no_activation_term(tmp_path):
-    sim = Simulation(scene(tmp_path, ROLLERS))
+def test_scene_without_activation_builds_no_activation_term(scene_file):
+    sim = Simulation(scene(scene_file, {"attachments": ROLLERS}))
     assert sim.ctx.rest_maps == []
     assert "activation" not in sim.effects
     assert not any(f.name in ("activation", "fiber") for f in sim.output_fields())
 
 
-def test_activation_per_region_sets_only_that_region(tmp_path):
-    sim = Simulation(scene(tmp_path, """
-        [effects.activation]
-        fibers = { source = "laplace" }
-        level = 0.2
-        regions = { belly = 1.0 }
-        [[effects.attachments]]
-        group = "origin"
-        """, mesh='generator = "bicep"\nparams = { h = 0.05 }'))
+def test_activation_per_region_sets_only_that_region(scene_file):
+    sim = Simulation(scene(scene_file, {"activation": {"fibers": {"source": "laplace"}, "level": 0.2,
+                                                       "regions": {"belly": 1.0}},
+                                        "attachments": [{"group": "origin"}]},
+                           mesh={"generator": "bicep", "params": {"h": 0.05}}))
     term = sim.effects["activation"]
     belly = sim.mesh.cell_tags == sim.mesh.names["belly"]
     from fem_skin.fem import compat
@@ -205,12 +162,12 @@ def test_activation_per_region_sets_only_that_region(tmp_path):
     assert np.min(term.d_local[:, 0]) > 0.5          # fusiform: origin → insertion along +x
 
 
-@pytest.mark.parametrize("body, message", [
-    ('fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }\nlevel = 1.0', "must lie in"),
-    ('fibers = { source = "axis" }\nlevel = 0.2', "needs 'fibers.axis'"),
-    ('fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }', "exactly one of 'level'"),
-    ('fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }\ncurve = [[0.0, 0.0], [1.0, 1.2]]', "[0, 1)"),
+@pytest.mark.parametrize("activation, message", [
+    ({"fibers": X_FIBERS, "level": 1.0}, "must lie in"),
+    ({"fibers": {"source": "axis"}, "level": 0.2}, "needs 'fibers.axis'"),
+    ({"fibers": X_FIBERS}, "exactly one of 'level'"),
+    (contraction(1.2), "[0, 1)"),
 ])
-def test_activation_schema_errors_name_the_key(tmp_path, body, message):
+def test_activation_schema_errors_name_the_key(scene_file, activation, message):
     with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
-        load_scene(scene(tmp_path, "[effects.activation]\n" + body))
+        load_scene(scene(scene_file, {"activation": activation}))
