@@ -21,10 +21,10 @@ E, NU = 1.0e4, 0.45
 BAR = grid_mesh([8, 3, 3], size=[1.0, 0.25, 0.25])
 
 
-def scene(scene_file, effects: dict, mesh=BAR, frames=1, name="muscle", **tables):
+def scene(scene_file, effects: dict, mesh=BAR, frames=1, **tables):
     """A body of SNH (E, NU) over ``frames`` static frames with ``effects`` besides elasticity."""
-    return scene_file({"name": name, "mesh": mesh, "materials": [snh(E, NU)], "time": {"frames": frames},
-                       "effects": effects, **tables}, name)
+    return scene_file({"mesh": mesh, "materials": [snh(E, NU)], "time": {"frames": frames},
+                       "effects": effects, **tables}, "muscle")
 
 
 def deformed(sim):
