@@ -4,45 +4,25 @@ the slab's exported surface. Checked independently of both layers' own metrics: 
 inside the bone (winding numbers), every skin vertex on the muscle surface of its frame (closest
 point on the exported triangles), and the skin slid along it (not glued to its start vertex)."""
 import json
-import textwrap
 
 import pytest
 
 pytest.importorskip("ipctk")
 
 from studies.layering.study import layered  # noqa: E402
+from tests.support.scenes import contraction, grid_mesh, snh  # noqa: E402
 
-MUSCLE = """
-name = "slab_muscle"
-[mesh]
-generator = "grid_box"
-params = { n = [8, 3, 3], size = [0.8, 0.24, 0.24], origin = [0.0, -0.12, 0.0] }
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.45
-[solver]
-max_iterations = 100
-[time]
-frames = 3
-[effects.elasticity]
-[effects.activation]
-fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }
-curve = [[0.0, 0.0], [1.0, 0.3]]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[effects.contact]
-dhat = 0.01
-[[effects.contact.bones]]
-name = "bone"
-capsule = { length = 0.6, radius = 0.05, h = 0.02, center = [0.4, 0.0, -0.065] }
-motion = { translation = ["0", "0", "0.04 * t"] }
-"""
+# A capsule below the slab (gap 0.015) rising 0.04 into it.
+BONE = {"name": "bone", "capsule": {"length": 0.6, "radius": 0.05, "h": 0.02, "center": [0.4, 0.0, -0.065]},
+        "motion": {"translation": ["0", "0", "0.04 * t"]}}
+MUSCLE = {"name": "slab_muscle", "mesh": grid_mesh([8, 3, 3], size=[0.8, 0.24, 0.24], origin=[0.0, -0.12, 0.0]),
+          "materials": [snh(1.0e4, 0.45)], "solver": {"max_iterations": 100}, "time": {"frames": 3},
+          "effects": {"activation": contraction(0.3), "attachments": [{"where": "x[0] < 1e-9"}],
+                      "contact": {"dhat": 0.01, "bones": [BONE]}}}
 
 
-def test_skin_slides_on_a_muscle_pressed_by_a_bone(tmp_path):
-    scene = tmp_path / "slab_muscle.toml"
-    scene.write_text(textwrap.dedent(MUSCLE))
+def test_skin_slides_on_a_muscle_pressed_by_a_bone(tmp_path, scene_file):
+    scene = scene_file(MUSCLE, "slab_muscle")
     s = layered(tmp_path / "out", scene, progress=False)
     assert s["muscle_frames"] == 3 and s["skin_frames"] == 4
     for f in s["frames"]:
