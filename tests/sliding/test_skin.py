@@ -6,13 +6,6 @@ its energy, relaxation frees an inverted triangle, two ranks reproduce one.
 """
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
-
 import numpy as np
 import pytest
 from petsc4py import PETSc
@@ -21,41 +14,19 @@ from fem_skin.fem import compat
 from fem_skin.trimesh import raywalk
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
-from tests.support.paths import ROOT, SUPPORT
+from tests.support.mpi import mpirun
+from tests.support.paths import SUPPORT
+from tests.support.scenes import NO_FILES, snh
 
 
-BASE = """
-[[materials]]
-model = "{model}"
-youngs_modulus = {E}
-poisson_ratio = 0.3
-density = 1.0
-
-[solver]
-rtol = 1e-12
-atol = 1e-11
-
-[time]
-mode = "{mode}"
-frames = {frames}
-substeps = {substeps}
-dt = 0.04
-
-[output]
-xdmf = false
-png_frames = []
-
-[effects.elasticity]
-"""
-
-
-def scene(tmp_path, body: str, name="skin_test", model="snh", E=1e3, mode="static", frames=4,
-          substeps=1, overrides=None):
-    text = f'name = "{name}"\n' + textwrap.dedent(body) + BASE.format(
-        model=model, E=E, mode=mode, frames=frames, substeps=substeps)
-    p = tmp_path / f"{name}.toml"
-    p.write_text(text)
-    return load_scene(p, overrides)
+def scene(scene_file, mesh: dict, skin: dict, frames: int, **effects):
+    """A skin (``mesh``) of SNH, E = 1e3, sliding by ``skin`` ([effects.skin]) over ``frames`` static
+    frames, tight Newton tolerances, no files written."""
+    return load_scene(scene_file({
+        "name": "skin_test", "mesh": mesh, "materials": [snh(1e3, density=1.0)],
+        "solver": {"rtol": 1e-12, "atol": 1e-11},
+        "time": {"mode": "static", "frames": frames, "substeps": 1, "dt": 0.04}, "output": NO_FILES,
+        "effects": {"skin": skin, **effects}}, "skin_test"))
 
 
 def rest_points(skin, faces, bary):
@@ -65,19 +36,14 @@ def rest_points(skin, faces, bary):
 # -- no-slide drift oracle (reference §11) ---------------------------------------------------------
 
 @pytest.mark.parametrize("method", ["raywalk", "projection"])
-def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
+def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(scene_file, method):
     """A skin at rest on a rigidly rotating + translating surface: every anchor stays at its rest
     location (vertex anchors in rest space, face anchors in barycentrics) to 1e-8, through springs,
     Newton and the anchor update, over frames that rotate the surface by 0.4 rad each."""
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "rigid_sheet"
-        params = { n = [6, 6], nframes = 6, angle_per_frame = 0.4, velocity = [0.3, 0.1, 0.2], axis = [0.3, 1.0, 0.2] }
-        [effects.skin]
-        anchor_update = "%s"
-        normal_stiffness = 1e5
-        tangent_stiffness = 10.0
-        """ % method, frames=6)
+    sheet = {"generator": "rigid_sheet", "params": {"n": [6, 6], "nframes": 6, "angle_per_frame": 0.4,
+                                                    "velocity": [0.3, 0.1, 0.2], "axis": [0.3, 1.0, 0.2]}}
+    sc = scene(scene_file, sheet, {"anchor_update": method, "normal_stiffness": 1e5, "tangent_stiffness": 10.0},
+               frames=6)
     sim = Simulation(sc)
     skin = sim.effects["skin"].skin
     v0 = rest_points(skin, skin.va.face, skin.va.bary)
@@ -97,28 +63,17 @@ def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
 
 # -- fast motion (reference §10.2 construction 7) --------------------------------------------------
 
-FAST = """
-    [mesh]
-    generator = "grid_sheet"
-    params = { n = [4, 4], size = [0.5, 0.5], origin = [0.2, 0.25] }
-    [effects.skin]
-    surface = { generator = "rigid_sheet", params = { n = [60, 10], size = [6.0, 1.0], nframes = 3, angle_per_frame = 0.0 } }
-    anchor_update = "%s"
-    normal_stiffness = 1e6
-    tangent_stiffness = 1.0
-    [[effects.attachments]]
-    where = "x[0] > -1.0"
-    components = [0, 1]
-    displacement = ["3.6 * t", "0.0"]
-"""
-
-
 @pytest.mark.parametrize("method", ["raywalk", "projection"])
-def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(tmp_path, method):
+def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(scene_file, method):
     """The skin is dragged 1.2 (10.5 mean edge lengths) per solve across a flat kinematic sheet:
     after each update every anchor is the exact foot (x, y, 0) of its skin point, and the walk's
     length equals the tangential drive 1.2 / h̄ exactly."""
-    sc = scene(tmp_path, FAST % method, frames=3)
+    flat = {"generator": "rigid_sheet",
+            "params": {"n": [60, 10], "size": [6.0, 1.0], "nframes": 3, "angle_per_frame": 0.0}}
+    patch = {"generator": "grid_sheet", "params": {"n": [4, 4], "size": [0.5, 0.5], "origin": [0.2, 0.25]}}
+    drag = {"where": "x[0] > -1.0", "components": [0, 1], "displacement": ["3.6 * t", "0.0"]}
+    sc = scene(scene_file, patch, {"surface": flat, "anchor_update": method, "normal_stiffness": 1e6,
+                                   "tangent_stiffness": 1.0}, frames=3, attachments=[drag])
     sim = Simulation(sc)
     skin = sim.effects["skin"].skin
     assert 1.2 / skin.h > 10
@@ -143,18 +98,12 @@ def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(tmp_path, m
 
 # -- spring term: gradient and Hessian are the derivatives of its energy ------------------------------
 
-def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_path):
+def test_projection_spring_gradient_and_hessian_match_finite_differences(scene_file):
     """On a 120-degree fold (anchor normals differ by leaf) with face anchors and partly relaxed
     normal springs, the assembled residual and Jacobian of the spring term match central
     differences of its energy (vertex anchors: one block; face anchors: the 3-vertex stencil)."""
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "folded_sheet"
-        params = { n = 3, angles = [120.0] }
-        [effects.skin]
-        normal_stiffness = "expr:1e3 * (1.0 + x[0] ** 2)"
-        tangent_stiffness = "expr:10.0 + x[1]"
-        """, frames=1)
+    sc = scene(scene_file, {"generator": "folded_sheet", "params": {"n": 3, "angles": [120.0]}},
+               {"normal_stiffness": "expr:1e3 * (1.0 + x[0] ** 2)", "tangent_stiffness": "expr:10.0 + x[1]"}, frames=1)
     sim = Simulation(sc)
     skin, p = sim.effects["skin"].skin, sim.problem
     term = skin.springs
@@ -192,30 +141,15 @@ def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_pat
     assert np.abs(H[3 * c[0]:3 * c[0] + 3, 3 * c[1]:3 * c[1] + 3]).max() > 0
 
 
-def test_skin_scene_errors_name_the_key(tmp_path):
+def test_skin_scene_errors_name_the_key(scene_file):
     with pytest.raises(SceneError, match=r"effects\.skin\.normal_stiffness"):
-        scene(tmp_path, """
-            [mesh]
-            generator = "rigid_sheet"
-            [effects.skin]
-            normal_stiffness = "paint:foo"
-            """, frames=1)
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "rigid_sheet"
-        params = { nframes = 2 }
-        [effects.skin]
-        normal_stiffness = "expr:-1.0 + 0 * x[0]"
-        """, frames=1)
+        scene(scene_file, {"generator": "rigid_sheet"}, {"normal_stiffness": "paint:foo"}, frames=1)
+    two_frames = {"generator": "rigid_sheet", "params": {"nframes": 2}}
+    sc = scene(scene_file, two_frames, {"normal_stiffness": "expr:-1.0 + 0 * x[0]"}, frames=1)
     with pytest.raises(SceneError, match=r"effects\.skin\.normal_stiffness.*vertex 0"):
         Simulation(sc)
     with pytest.raises(SceneError, match=r"time\.frames.*only 2"):
-        Simulation(scene(tmp_path, """
-            [mesh]
-            generator = "rigid_sheet"
-            params = { nframes = 2 }
-            [effects.skin]
-            """, frames=3))
+        Simulation(scene(scene_file, two_frames, {}, frames=3))
 
 
 # -- MPI ---------------------------------------------------------------------------------------------
@@ -224,15 +158,11 @@ def test_skin_scene_errors_name_the_key(tmp_path):
 def test_skin_two_ranks_equal_serial(tmp_path):
     """A skin sliding on a rotating, folding sheet (walk + springs + inertia): the displacement
     and the anchors after 3 frames on 2 ranks equal the serial run."""
-    script = SUPPORT / "skin_mpi_case.py"
     outs = []
     for n in (1, 2):
         out = tmp_path / f"r{n}.npz"
-        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(n), sys.executable, "-m",
-               "mpi4py", str(script), str(out)]
-        # a clean environment: this process's own MPI singleton must not leak into mpirun
-        env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-        subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300, env=env)
+        r = mpirun(n, str(SUPPORT / "skin_mpi_case.py"), str(out))
+        assert r.returncode == 0, r.stderr[-2000:]
         outs.append(np.load(out))
     a, b = outs
     assert np.abs(a["u"] - b["u"]).max() < 1e-9 * max(np.abs(a["u"]).max(), 1e-300)
@@ -241,17 +171,12 @@ def test_skin_two_ranks_equal_serial(tmp_path):
     assert np.abs(a["u"]).max() > 1e-3          # the skin really moved
 
 
-def test_wrong_segment_counts_anchors_moved_deep_into_the_other_segment(tmp_path):
+def test_wrong_segment_counts_anchors_moved_deep_into_the_other_segment(scene_file):
     """Raccoon-class limb (torso and leg segments): at rest no anchor is on the wrong segment;
     vertex anchors moved onto the leg face farthest from the seam count one each, anchors moved
     onto a leg face touching the seam (inside the seam band) do not."""
     from scipy.spatial import cKDTree
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "raccoon_limb"
-        params = { n_triangles = 800, nframes = 3 }
-        [effects.skin]
-        """, frames=1)
+    sc = scene(scene_file, {"generator": "raccoon_limb", "params": {"n_triangles": 800, "nframes": 3}}, {}, frames=1)
     skin = Simulation(sc).effects["skin"].skin
     assert skin.wrong_segment() == 0
     lab, faces, nb = skin.labels, skin.faces, skin.neighbors

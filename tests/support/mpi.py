@@ -1,4 +1,6 @@
-"""mpirun for the tests: N ranks of this interpreter running a script of tests/support."""
+"""Child runs for the tests: N MPI ranks, or one serial process, of this interpreter running a
+script of tests/support, in the same environment, so that the serial and the parallel run of a
+case run the same code."""
 import os
 import shutil
 import subprocess
@@ -7,11 +9,23 @@ import sys
 from tests.support.paths import ROOT
 
 
-def mpirun(n, *args):
+def child_env() -> dict:
+    """This process's environment less its own MPI singleton (it must not leak into mpirun), with
+    PYTHONPATH naming this checkout: the children import it, and its ``tests.support`` (a script's
+    own folder comes first on sys.path, and an editable install elsewhere would otherwise win)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
+    env["OMPI_MCA_rmaps_base_oversubscribe"] = "1"
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    return env
+
+
+def mpirun(n, *args, timeout=300):
     exe = shutil.which("mpirun")
     cmd = [exe, "--allow-run-as-root", "--oversubscribe", "-n", str(n), sys.executable, "-m", "mpi4py", *args]
-    # PYTHONPATH: the ranks import this checkout (a script's own folder comes first on sys.path,
-    # and an editable install elsewhere would otherwise win)
-    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1",
-               PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=child_env(), cwd=ROOT)
+
+
+def serial(*args, timeout=300):
+    """One process, no mpirun: ``python SCRIPT ARGS``."""
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout,
+                          env=child_env(), cwd=ROOT)
