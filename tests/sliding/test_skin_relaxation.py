@@ -22,13 +22,12 @@ triangle's wide end stands on the floor, its tip c was pushed onto the wall. The
 """
 from __future__ import annotations
 
-import textwrap
-
 import numpy as np
 import pytest
 
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.scenes import NO_FILES, make_scene, snh
 
 C = np.sqrt(0.5)
 # folded_sheet(angles=[90]): the right leaf ("floor") runs along E_S from the crease, the left leaf
@@ -50,37 +49,15 @@ def standing_triangle(tmp_path, relaxation: bool, method: str):
     if np.cross(pts[1] - pts[0], pts[2] - pts[0]) @ N_F < 0:      # rest normal = kinematic normal
         tri = tri[:, [0, 2, 1]]
     meshio.write(tmp_path / "tri.vtu", meshio.Mesh(pts, [("triangle", tri)]))
-    angles = ", ".join(["90.0"] * FRAMES)
-    (tmp_path / "standing.toml").write_text(textwrap.dedent(f"""
-        name = "standing"
-        [mesh]
-        file = "tri.vtu"
-        [[materials]]
-        model = "snh"
-        youngs_modulus = 1000.0
-        poisson_ratio = 0.3
-        [solver]
-        rtol = 1e-12
-        atol = 1e-11
-        projected_newton = false
-        [time]
-        mode = "static"
-        frames = {FRAMES}
-        [output]
-        xdmf = false
-        png_frames = []
-        [effects.elasticity]
-        [[effects.attachments]]
-        where = "abs(x[1] - 0.5) > 0.1"
-        [effects.skin]
-        surface = {{ generator = "folded_sheet", params = {{ n = 4, angles = [{angles}] }} }}
-        anchor_update = "{method}"
-        normal_stiffness = 1e6
-        tangent_stiffness = 10.0
-        face_anchors = false
-        relaxation = {str(relaxation).lower()}
-        """))
-    sim = Simulation(load_scene(tmp_path / "standing.toml"))
+    crease = {"generator": "folded_sheet", "params": {"n": 4, "angles": [90.0] * FRAMES}}
+    sim = Simulation(load_scene(make_scene(tmp_path, {
+        "name": "standing", "mesh": {"file": "tri.vtu"}, "materials": [snh(1000.0)],
+        "solver": {"rtol": 1e-12, "atol": 1e-11, "projected_newton": False},
+        "time": {"mode": "static", "frames": FRAMES}, "output": NO_FILES,
+        "effects": {"attachments": [{"where": "abs(x[1] - 0.5) > 0.1"}],
+                    "skin": {"surface": crease, "anchor_update": method, "normal_stiffness": 1e6,
+                             "tangent_stiffness": 10.0, "face_anchors": False, "relaxation": relaxation}}},
+        "standing")))
     skin = sim.effects["skin"].skin
     k = int(np.flatnonzero(np.abs(skin.mesh.X - pts[2]).sum(1) < 1e-12)[0])
     # push the tip onto the wall (s = 0) at its own height, and anchor the skin where it now is
