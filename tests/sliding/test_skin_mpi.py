@@ -5,22 +5,19 @@ Two scenes: the raccoon demo scene at a reduced size (a moving, folding, self-in
 surface), and a sheet that starts flat and still and then folds, where every frame-0 skin offset
 is normal to the surface and fold-line vertices touch faces at an angle."""
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from tests.support.mpi import mpirun
-from tests.support.paths import ROOT, SUPPORT
+from tests.support.mpi import mpirun, serial_run
+from tests.support.paths import SUPPORT
 
 CASE = SUPPORT / "skin_scene_mpi_case.py"
 
 
 def run_both(tmp_path, kind, size, frames):
     serial, parallel = tmp_path / "serial.npz", tmp_path / "parallel.npz"
-    r1 = subprocess.run([sys.executable, str(CASE), str(serial), kind, str(size), str(frames)],
-                        capture_output=True, text=True, timeout=600, cwd=ROOT)
+    r1 = serial_run(str(CASE), str(serial), kind, str(size), str(frames), timeout=600)
     assert r1.returncode == 0, r1.stderr[-3000:]
     r2 = mpirun(2, str(CASE), str(parallel), kind, str(size), str(frames))
     assert r2.returncode == 0, r2.stderr[-3000:]

@@ -25,7 +25,7 @@ def mpirun(n, *args, timeout=300):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=child_env(), cwd=ROOT)
 
 
-def serial(*args, timeout=300):
+def serial_run(*args, timeout=300):
     """One process, no mpirun: ``python SCRIPT ARGS``."""
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout,
                           env=child_env(), cwd=ROOT)

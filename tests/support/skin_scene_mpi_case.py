@@ -1,6 +1,7 @@
 """Run a skin scene and save, per frame, the energy, the walk counts and every anchor in input
 order (rank 0): vertex anchors by input vertex, face anchors by input cell. Used by
-tests/sliding/test_skin_mpi.py under ``mpirun -n 1`` and ``-n 2``.
+tests/sliding/test_skin_mpi.py serially and under ``mpirun -n 2`` (tests.support.mpi: both find
+``tests.support`` on PYTHONPATH).
 
     python skin_scene_mpi_case.py OUT.npz raccoon N_TRIANGLES FRAMES
     python skin_scene_mpi_case.py OUT.npz folded N FRAMES
@@ -15,40 +16,23 @@ from mpi4py import MPI
 from fem_skin.io.output import gather_input_order
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.paths import SCENES
+from tests.support.scenes import NO_FILES, make_scene, snh
 
-RACCOON = Path(__file__).resolve().parents[2] / "scenes" / "raccoon.toml"
-# A sheet that starts flat and still, sagging under gravity, then folds: at frame 0 every skin
-# point's offset is normal to the surface (its tangential part is round-off), and the fold line
-# is a grid line whose vertices touch faces of both leaves. Tight tolerances: the solves agree
-# to round-off, so any difference left is the anchor update's.
-FOLDED = """
-name = "folded"
-[mesh]
-generator = "folded_sheet"
-params = {{ n = {size}, nframes = 61 }}
-[[materials]]
-model = "snh"
-youngs_modulus = 100.0
-poisson_ratio = 0.3
-density = 0.1
-[solver]
-projected_newton = false
-rtol = 1e-12
-atol = 1e-13
-max_iterations = 40
-[time]
-mode = "dynamic"
-frames = {frames}
-dt = 0.041666666666666664
-[effects.elasticity]
-[effects.inertia]
-mass = "lumped"
-[effects.gravity]
-g = [0.0, 0.0, -9.81]
-[effects.skin]
-normal_stiffness = 1e7
-tangent_stiffness = 1000.0
-"""
+RACCOON = SCENES / "raccoon.toml"
+
+
+def folded(size, frames) -> dict:
+    """A sheet that starts flat and still, sagging under gravity, then folds: at frame 0 every skin
+    point's offset is normal to the surface (its tangential part is round-off), and the fold line
+    is a grid line whose vertices touch faces of both leaves. Tight tolerances: the solves agree
+    to round-off, so any difference left is the anchor update's."""
+    return {"name": "folded", "mesh": {"generator": "folded_sheet", "params": {"n": size, "nframes": 61}},
+            "materials": [snh(100.0, density=0.1)],
+            "solver": {"projected_newton": False, "rtol": 1e-12, "atol": 1e-13, "max_iterations": 40},
+            "time": {"mode": "dynamic", "frames": frames, "dt": 1 / 24},
+            "effects": {"inertia": {"mass": "lumped"}, "gravity": {"g": [0.0, 0.0, -9.81]},
+                        "skin": {"normal_stiffness": 1e7, "tangent_stiffness": 1000.0}}}
 
 
 def gather_cells(mesh, values):
@@ -64,18 +48,17 @@ def gather_cells(mesh, values):
 
 
 def load(kind, size, frames, comm):
-    output = {"xdmf": False, "png_frames": []}
     if kind == "raccoon":
         # A direct linear solve: the default GMRES + block-Jacobi ILU follows the partition, so
         # the runs then agree only to the Newton tolerance (bary 3e-7 at rtol 1e-7, measured);
         # with MUMPS only the anchor update could tell them apart.
         return load_scene(RACCOON, {"mesh": {"params": {"n_triangles": size}}, "time": {"frames": frames},
-                                    "solver": {"linear_solver": "mumps"}, "output": output})
+                                    "solver": {"linear_solver": "mumps"}, "output": NO_FILES})
     d = comm.bcast(Path(tempfile.mkdtemp()) if comm.rank == 0 else None, root=0)
     if comm.rank == 0:
-        (d / "folded.toml").write_text(FOLDED.format(size=size, frames=frames))
+        make_scene(d, folded(size, frames), "folded")
     comm.barrier()
-    return load_scene(d / "folded.toml", {"output": output})
+    return load_scene(d / "folded.toml", {"output": NO_FILES})
 
 
 def main(out, kind, size, frames):
