@@ -5,7 +5,6 @@ why; ``--resume`` continues from the last completed frame and repeats the uninte
 The runs go through the command line in subprocesses, the way a user (or a batch system's kill)
 meets them."""
 import json
-import os
 import random
 import shutil
 import signal
@@ -18,6 +17,7 @@ import h5py
 import meshio
 import numpy as np
 import pytest
+from tests.support.mpi import child_env
 from tests.support.paths import ROOT
 from tests.support.scenes import grid_mesh, make_scene, snh, stretch
 
@@ -39,11 +39,6 @@ FAILS_AT_3 = {"name": "fail", "mesh": grid_mesh([3, 2, 2]), "materials": [snh(10
               "effects": {"attachments": stretch("0.05 * t + 1.5 * (t > 0.7)")}}
 
 
-def _env():
-    # a clean environment: this process's own MPI singleton must not leak into the children
-    return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-
-
 def _cmd(scene, out, *extra, ranks=None):
     cmd = [sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out), "--quiet", *extra]
     if ranks:
@@ -53,7 +48,7 @@ def _cmd(scene, out, *extra, ranks=None):
 
 def _run(scene, out, *extra, ranks=None):
     return subprocess.run(_cmd(scene, out, *extra, ranks=ranks), capture_output=True, text=True,
-                          timeout=600, env=_env(), cwd=Path(out).parent)
+                          timeout=600, env=child_env(), cwd=Path(out).parent)
 
 
 def _stats(out):
@@ -65,7 +60,7 @@ def _start_and_signal(scene, out, extra, after_frames, sig, ranks=None):
     # A shell without job control starts background jobs with SIGINT ignored, and Python keeps
     # an ignored SIGINT ignored: restore the default so the test sends what a terminal sends.
     proc = subprocess.Popen(_cmd(scene, out, *extra, ranks=ranks), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env(), cwd=Path(out).parent,
+                            text=True, env=child_env(), cwd=Path(out).parent,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     stats = Path(out) / "stats.json"
     deadline = time.monotonic() + 300
