@@ -14,7 +14,7 @@ from dolfinx import fem
 from fem_skin.fem.mesh import grid_box
 from fem_skin.run.scene import SceneError
 from fem_skin.run.simulation import Simulation
-from tests.support.scenes import ROLLERS, contraction, edited, grid_mesh, pulled_face, snh
+from tests.support.scenes import contraction, edited, grid_mesh, roller_stretch, snh
 
 RHO, G, E, L = 1000.0, 9.81, 1.0e7, 1.0
 
@@ -94,7 +94,7 @@ def test_two_region_bar_from_a_mesh_file_gets_each_region_stiffness(tmp_path, sc
     E1, E2, pull = 1.0e4, 4.0e4, 2.0e-4
     sim = Simulation(scene_file({"mesh": {"file": "bar.msh"},
                                  "materials": [{"region": "soft", **snh(E1, 0.0)}, {"region": "stiff", **snh(E2, 0.0)}],
-                                 "effects": {"attachments": [*ROLLERS, pulled_face(pull, 2.0)]}}, "flesh"))
+                                 "effects": {"attachments": roller_stretch(pull, 2.0)}}, "flesh"))
     sim.step(0)
     X, U = sim.mesh.X, sim.problem.u_blocks
     mid = np.abs(X[:, 0] - 1.0) < 1e-9

@@ -4,10 +4,7 @@ import pytest
 
 from fem_skin.run.simulation import Simulation
 from tests.support.elastic import lame, uniaxial_closed_form
-
-ROLLERS = [{"where": "x[0] < 1e-9", "components": [0]}, {"where": "x[1] < 1e-9", "components": [1]},
-           {"where": "x[2] < 1e-9", "components": [2]},
-           {"where": "x[0] > 1 - 1e-9", "components": [0], "displacement": ["0.3 * t"]}]
+from tests.support.scenes import roller_stretch
 
 
 def test_uniaxial_snh_fields_are_J_energy_and_cauchy_von_mises(scene_file):
@@ -15,7 +12,7 @@ def test_uniaxial_snh_fields_are_J_energy_and_cauchy_von_mises(scene_file):
     J = s t², Ψ(F), and von Mises = |σ₁₁| = P₁₁ s / J with P₁₁ = μ(s − J/s²) (SNH, λ' = λ + μ)."""
     s, E, nu = 1.3, 1.0, 0.3
     sim = Simulation(scene_file({"materials": [{"model": "snh", "youngs_modulus": E, "poisson_ratio": nu}],
-                                 "effects": {"attachments": ROLLERS}}))
+                                 "effects": {"attachments": roller_stretch("0.3 * t")}}))
     for res in sim.frames():
         assert res.ok, res.failure
     X, U = sim.mesh.X, sim.problem.u_blocks

@@ -12,10 +12,7 @@ from fem_skin.io.png import FIELD_AMBIENT, render_png
 from fem_skin.io.png import FIELDS
 from fem_skin.run.scene import PNG_FIELDS, SceneError, load_scene
 from fem_skin.run.simulation import Simulation
-
-ROLLERS = [{"where": "x[0] < 1e-9", "components": [0]}, {"where": "x[1] < 1e-9", "components": [1]},
-           {"where": "x[2] < 1e-9", "components": [2]},
-           {"where": "x[0] > 1 - 1e-9", "components": [0], "displacement": ["0.3 * t"]}]
+from tests.support.scenes import roller_stretch
 
 
 def _range(png):
@@ -26,7 +23,7 @@ def _range(png):
 
 
 def _stretch(scene_file, output, frames=3):
-    return scene_file({"effects": {"attachments": ROLLERS}, "time": {"frames": frames},
+    return scene_file({"effects": {"attachments": roller_stretch("0.3 * t")}, "time": {"frames": frames},
                        "output": output})
 
 

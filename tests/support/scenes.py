@@ -53,6 +53,12 @@ def stretch(displacement, length=1) -> list[dict]:
     return [{"where": "x[0] < 1e-9"}, pulled_face(displacement, length)]
 
 
+def roller_stretch(displacement, length=1) -> list[dict]:
+    """[[effects.attachments]] of a uniaxial stretch along x: ROLLERS, and the face x[0] = ``length``
+    pulled by ``displacement``."""
+    return [*ROLLERS, pulled_face(displacement, length)]
+
+
 DEFAULTS = {
     "mesh": grid_mesh([2, 2, 2]),
     "materials": [snh(1.0)],
