@@ -19,11 +19,11 @@ GOOD = {"name": "t", "mesh": grid_mesh([1, 1, 1]), "materials": [snh(10.0)], "ti
 UNIT_TET = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 
 
-def run_cli(capsys, *argv):
-    """(exit code, stderr) of ``fem-skin ...``."""
+def assert_refused(capsys, argv, *names):
+    """``fem-skin ARGV`` exits 2 with one clean line naming each of ``names``."""
     code = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    return code, err
+    assert code == 2
+    assert_clean(capsys.readouterr().err, *names)
 
 
 def assert_clean(err, *names):
@@ -49,15 +49,11 @@ def write_tets(path, points, tets):
 def test_scene_not_utf8(tmp_path, capsys):
     p = tmp_path / "scene.toml"
     p.write_bytes(b'# the name is Latin-1, not UTF-8\nname = "\xff\xfe"\n')
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, "UTF-8", "line 2")
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "UTF-8", "line 2")
 
 
 def test_scene_path_is_folder(tmp_path, capsys):
-    code, err = run_cli(capsys, "run", tmp_path, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, tmp_path, "folder")
+    assert_refused(capsys, ["run", tmp_path, "--out", tmp_path / "o"], tmp_path, "folder")
 
 
 # -- mesh files ---------------------------------------------------------------------------------
@@ -70,19 +66,16 @@ def test_scene_path_is_folder(tmp_path, capsys):
 ])
 def test_unreadable_mesh_file(tmp_path, scene_file, capsys, name, content):
     (tmp_path / name).write_bytes(content)
-    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, name), "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, "mesh.file", tmp_path / name)
+    scene = with_mesh_file(scene_file, name)
+    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / name)
 
 
 def test_mesh_path_is_folder_or_toml(tmp_path, scene_file, capsys):
     (tmp_path / "meshdir").mkdir()
-    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, "meshdir"), "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, "mesh.file", tmp_path / "meshdir", "folder")
-    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, "scene.toml"), "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, "mesh.file", tmp_path / "scene.toml")
+    scene = with_mesh_file(scene_file, "meshdir")
+    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / "meshdir", "folder")
+    scene = with_mesh_file(scene_file, "scene.toml")
+    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / "scene.toml")
 
 
 @pytest.mark.parametrize("points,tets,message", [
@@ -93,9 +86,8 @@ def test_mesh_path_is_folder_or_toml(tmp_path, scene_file, capsys):
 ])
 def test_bad_tets_named(tmp_path, scene_file, capsys, points, tets, message):
     write_tets(tmp_path / "m.msh", points, tets)
-    code, err = run_cli(capsys, "run", with_mesh_file(scene_file, "m.msh"), "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, "mesh.file", tmp_path / "m.msh", message)
+    scene = with_mesh_file(scene_file, "m.msh")
+    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / "m.msh", message)
 
 
 def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
@@ -130,9 +122,7 @@ def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
 ])
 def test_grid_counts_and_sizes(tmp_path, scene_file, capsys, params, message):
     p = scene_file(edited(GOOD, {"mesh.params": params}))
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, "mesh.params", message)
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "mesh.params", message)
 
 
 @pytest.mark.parametrize("params,message", [
@@ -146,9 +136,7 @@ def test_gmsh_parameters_checked_before_gmsh(tmp_path, scene_file, capsys, monke
     from meshes import gmsh_shapes
     monkeypatch.setattr(gmsh_shapes, "_write_mesh", lambda *a: pytest.fail("gmsh was called"))
     p = scene_file({**GOOD, "mesh": {"generator": "box", "params": params}})
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, "mesh.params", message)
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "mesh.params", message)
 
 
 # -- expressions, regions -----------------------------------------------------------------------
@@ -157,9 +145,7 @@ def test_where_of_wrong_shape(tmp_path, scene_file, capsys, monkeypatch):
     """A bare vector is refused by the compiler; a value of another shape (a guard: the grammar
     gives one value per point) is refused by fields.at_points, naming the key."""
     p = scene_file(edited(GOOD, {"effects.attachments[0].where": "x"}))
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, "effects.attachments[0].where", "'x' is a point")
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "effects.attachments[0].where", "'x' is a point")
     from fem_skin.config import expressions
     from fem_skin.config import fields
     monkeypatch.setattr(expressions, "evaluate", lambda expr, where, names, x, **kw: x)
@@ -170,9 +156,7 @@ def test_where_of_wrong_shape(tmp_path, scene_file, capsys, monkeypatch):
 @pytest.mark.parametrize("region,message", [("belly", "has no region 'belly'"), (7, "region 7 has no cells")])
 def test_region_without_cells(tmp_path, scene_file, capsys, region, message):
     p = scene_file(edited(GOOD, {"materials[0].region": region}))
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, "materials[0].region", message)
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "materials[0].region", message)
 
 
 # -- --set, solver and time keys ----------------------------------------------------------------
@@ -187,9 +171,7 @@ def test_region_without_cells(tmp_path, scene_file, capsys, region, message):
 ])
 def test_set_through_arrays(tmp_path, scene_file, capsys, setting, names):
     p = scene_file(GOOD)
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--set", setting)
-    assert code == 2
-    assert_clean(err, *names)
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o", "--set", setting], *names)
 
 
 def test_set_indexes_one_array_element(scene_file):
@@ -215,16 +197,12 @@ def test_cli_set_parses_indices():
 ])
 def test_solver_and_time_bounds(tmp_path, scene_file, capsys, changes, names):
     p = scene_file(edited(GOOD, changes))
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, *names)
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, *names)
 
 
 def test_unknown_petsc_option_value(tmp_path, scene_file, capsys):
     p = scene_file(edited(GOOD, {"solver.petsc_options": {"ksp_type": "nosuchksp"}}))
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
-    assert code == 2
-    assert_clean(err, p, "nosuchksp")
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "nosuchksp")
 
 
 # -- the output folder --------------------------------------------------------------------------
@@ -234,9 +212,7 @@ def test_out_is_a_file_or_under_a_file(tmp_path, scene_file, capsys):
     f = tmp_path / "taken"
     f.write_text("x")
     for out, names in ((f, [f, "is a file"]), (f / "sub" / "dir", [f, "is a file"])):
-        code, err = run_cli(capsys, "run", p, "--out", out)
-        assert code == 2
-        assert_clean(err, "--out", *names)
+        assert_refused(capsys, ["run", p, "--out", out], "--out", *names)
     assert f.read_text() == "x"
 
 
@@ -246,9 +222,7 @@ def test_out_on_read_only_file_system(tmp_path, scene_file, capsys, monkeypatch)
     def read_only(self, data):
         raise OSError(errno.EROFS, "Read-only file system", str(self))
     monkeypatch.setattr(pathlib.Path, "write_bytes", read_only)
-    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "ro")
-    assert code == 2
-    assert_clean(err, "--out", tmp_path / "ro", "Read-only file system")
+    assert_refused(capsys, ["run", p, "--out", tmp_path / "ro"], "--out", tmp_path / "ro", "Read-only file system")
 
 
 # -- help ---------------------------------------------------------------------------------------
