@@ -28,7 +28,7 @@ def snh(youngs_modulus, poisson_ratio=0.3, **keys) -> dict:
 # and let every homogeneous diagonal stretch happen without a reaction.
 ROLLERS = [{"where": f"x[{i}] < 1e-9", "components": [i]} for i in range(3)]
 
-# Muscle fibers along x, and an activation along them that ramps from 0 to ``peak`` over the run.
+# Muscle fibers along x.
 X_FIBERS = {"source": "axis", "axis": [1.0, 0.0, 0.0]}
 
 
