@@ -20,11 +20,12 @@ from mpi4py import MPI
 VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 LEGACY = VERSION < (0, 6)
 
+# The keyword names of form-compiler and JIT options (renamed after 0.5).
 if LEGACY:
-    _FORM_KEYS = ("form_compiler_params", "jit_params")
+    FORM_KEYS = ("form_compiler_params", "jit_params")
     _la_add = dolfinx.la.ScatterMode.add
 else:
-    _FORM_KEYS = ("form_compiler_options", "jit_options")
+    FORM_KEYS = ("form_compiler_options", "jit_options")
     import basix.ufl
     _la_add = dolfinx.la.InsertMode.add          # 0.9 renamed ScatterMode to InsertMode
 
@@ -110,7 +111,7 @@ def share_subdomain_data(ufl_form):
 def form(ufl_form, **compile_options):
     """Compile a UFL form once (cached on disk by signature)."""
     ufl_form = share_subdomain_data(ufl_form)
-    compiled = fem.form(ufl_form, **({_FORM_KEYS[0]: compile_options} if compile_options else {}))
+    compiled = fem.form(ufl_form, **({FORM_KEYS[0]: compile_options} if compile_options else {}))
     # ffcx calls logging.basicConfig(); the first cffi build leaves the root logger at INFO.
     logging.getLogger().setLevel(logging.WARNING)
     return compiled

@@ -51,7 +51,7 @@ def solve_snh_stretch(mesh: SimMesh, E: float, nu: float, length: float, stretch
            roller(0, np.flatnonzero(X[:, 0] > length - tol), end),
            roller(1, np.flatnonzero(X[:, 1] < tol), zero),
            roller(2, np.flatnonzero(X[:, 2] < tol), zero)]
-    problem = NonlinearProblem(residual, u, bcs, **{compat._FORM_KEYS[0]: {}})
+    problem = NonlinearProblem(residual, u, bcs, **{compat.FORM_KEYS[0]: {}})
     solver = NewtonSolver(mesh.comm, problem)
     ksp = solver.krylov_solver
     ksp.setType("preonly")
