@@ -227,9 +227,10 @@ def _expressions_in(value, key=None):
             yield value.partition(":")[2]
 
 
-# `key = "..."` or `key = [...]` anywhere in a test file (in the Python strings holding scenes).
-TEST_SCENE_KEY = re.compile(r"\b(where|displacement|weights|angle|\w*_stiffness)\s*=\s*"
-                            r"(\[(?:[^\]\"\n]|\"[^\"\n]*\")*\]|\"[^\"\n]*\")")
+# `key = "..."` or `key = [...]` anywhere in a test file (in the Python strings holding scenes), or
+# `"key": "..."` / `"key": [...]` (the scene dicts tests/support/scenes.py writes).
+TEST_SCENE_KEY = re.compile(r"\b(where|displacement|weights|angle|\w*_stiffness)\"?\s*[=:]\s*"
+                            r"(\[(?:[^\]\"]|\"[^\"\n]*\")*\]|\"[^\"\n]*\")")     # a list may span lines
 
 
 # Test files whose scene expressions are wrong on purpose (they test the refusals).
@@ -260,6 +261,7 @@ def _project_expressions():
     # Built by test_flesh from corner coordinates (not a literal line).
     found.add("(abs(x[0] - 0) < 1e-9) & (abs(x[1] - 0.4) < 1e-9) & (abs(x[2] - 0) < 1e-9)")
     found.discard("x[0] <")        # test_scene's deliberately unparsable edit (not a TOML line)
+    found.discard(" & ")           # test_flesh's joiner of the corner selector above (Python, not a scene)
     return sorted(found)
 
 
