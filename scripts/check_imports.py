@@ -24,7 +24,8 @@ PACKAGES = ("fem_skin", "forms", "meshes", "oracles", "studies")
 
 LAYERS = (
     ("forms", "oracles", "fem_skin.discover"),                        # pure UFL, closed forms, registries
-    ("fem_skin.trimesh", "fem_skin.fem", "fem_skin.config"),          # surface geometry, FEM, input rules
+    ("fem_skin.trimesh", "fem_skin.fem", "fem_skin.config",           # surface geometry, FEM, input rules,
+     "fem_skin.usd"),                                                 #   USD stages (pxr) read and written
     ("meshes",),                                                      # shape generators
     ("fem_skin.solver", "fem_skin.sliding", "fem_skin.muscle", "fem_skin.contact"),   # subsystems
     ("fem_skin.io",),                                                 # files in and out

@@ -59,4 +59,18 @@ if ! ipctk_runs; then
     .venv/bin/pip install -q -c constraints.txt "ipctk==$IPCTK_FALLBACK"
     ipctk_runs || { echo "[install] ipctk $IPCTK_FALLBACK does not run either" >&2; exit 1; }
 fi
+# USD in and out (fem_skin.usd, fem_skin.io.usd_export): Pixar's usd-core wheel (cp311 on Debian 12,
+# cp313 on 13), kept beside Debian's numpy like ipctk. Only scenes and commands that use USD import it.
+USD_CORE_VERSION=26.11
+usd_runs() {
+    "$VENV_PY" -c "import numpy as np
+from pxr import Usd, UsdGeom, UsdValidation, Vt
+s = Usd.Stage.CreateInMemory()
+UsdGeom.TetMesh.Define(s, '/t').CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.eye(3, dtype=np.float32)))"
+} 2>/dev/null
+if ! usd_runs; then
+    echo "[install] installing usd-core $USD_CORE_VERSION (USD input and export)"
+    .venv/bin/pip install -q -c constraints.txt "usd-core==$USD_CORE_VERSION"
+    usd_runs || { echo "[install] usd-core $USD_CORE_VERSION does not import" >&2; exit 1; }
+fi
 .venv/bin/python -c "import dolfinx, fem_skin; print('[install] ok: dolfinx', dolfinx.__version__)"

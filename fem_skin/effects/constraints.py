@@ -83,7 +83,7 @@ class SoftConstraint:
             sel[:] = fields.at_points(cfg["where"], where + ".where", data.points, dtype=bool)
         if measure == "area":
             facets = None
-            if "group" in cfg and len(data.facets):
+            if "group" in cfg and len(data.facets) and cfg["group"] in data.names:   # not a vertex group
                 facets = data.facets[data.facet_tags == data.names[cfg["group"]]]
                 facets = facets if len(facets) else None
             per = lumped_boundary_areas(data, sel, facets)

@@ -1,8 +1,9 @@
 """What effects share while they are built: the typed context.
 
 Every field is declared here; effects do not hang attributes on it. Products that one effect makes
-for another are the two fields at the end: rest-state maps (retargeting, activation) that the
-elasticity effect composes, and the membrane reference normal the skin provides.
+for another are the fields at the end: rest-state maps (retargeting, activation) that the
+elasticity effect composes, the membrane reference normal the skin provides, and the USD stage
+record (units, time codes) of a USD mesh or a skin's USD surface.
 
 Two fields are typed by name only, to keep every import pointing down the layers: ``scene`` is
 the ``fem_skin.run.scene.Scene`` being built (run/ sits above effects/), and ``effects`` holds
@@ -31,6 +32,8 @@ class BuildContext:
     effects: dict[str, Any] = field(default_factory=dict)   # name → Effect, those built so far
     rest_maps: list = field(default_factory=list)     # 3×3 UFL rest maps, in build order
     reference_normal: Any = None             # membranes: UFL normal that signs J
+    usd_input: dict | None = None            # the USD stage a run's time codes and units come
+                                             # from (the mesh's, or the skin surface's), for export
 
     def where(self, key: str) -> str:
         """'scene.toml: key <key>' for error messages."""

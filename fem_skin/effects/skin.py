@@ -7,8 +7,9 @@ metrics, the output fields, the kinematic surface's XDMF and the checkpoint.
 
 Scene keys (``[effects.skin]``)::
 
-    surface = { generator = "raccoon_limb", params = {...} }  # or { folder = "..." }, { xdmf = "..." };
-                                     # omitted: the generator of [mesh] (skin rest = kinematic rest)
+    surface = { generator = "raccoon_limb", params = {...} }  # or { folder = "..." }, { xdmf = "..." },
+                                     # { usd = "anim.usd", prim = "/Character/body", frames = [1001, 1036] };
+                                     # omitted: the generator or USD mesh of [mesh] (skin rest = kinematic rest)
     anchor_update = "raywalk"        # a name of fem_skin.sliding.anchor_updates.UPDATERS
     normal_stiffness = 1e5           # per unit rest area; number, "expr:<expression of x>",
     tangent_stiffness = 10.0         #   "point_data:NAME" or "file:map.npy" (one value per input vertex)
@@ -61,6 +62,9 @@ class SkinEffect(Effect):
             raise SceneError(f"{scene.path}: [effects.skin] needs a triangle (membrane) [mesh]")
         self.scene = scene
         s = self.skin = Skin(ctx.problem, mesh, scene, cfg)
+        if s.usd is not None:
+            _check_time_step(scene, s.usd)
+            ctx.usd_input = s.usd             # its time codes are the run's
         ctx.problem.add_python_term(s.springs)
         ctx.reference_normal = s.ref_normal
         # Output fields: P1 per skin vertex, DG0 per skin cell.
@@ -143,6 +147,18 @@ class SkinEffect(Effect):
         s.relax_v[:], s.relax_f[:] = state["vertex/relax_v"], state["cell/relax_f"]
         s.phi[:] = state["cell/phi"]
         s.resume(int(state["solves"]), int(state["frame"]), state.get("vertex/pv_start"))
+
+
+def _check_time_step(scene, usd: dict) -> None:
+    """A dynamic skin on a USD animation steps one time code per frame: dt = 1 / timeCodesPerSecond
+    (else its inertia would play the animation at another speed)."""
+    t = scene.time
+    rate = usd["time_codes_per_second"]
+    if t["mode"] == "dynamic" and abs(t["dt"] * rate - 1.0) > 1e-9:
+        given = "" if "dt" in scene.raw.get("time", {}) else " (the default)"
+        raise SceneError(f"{scene.path}: key 'time.dt' = {t['dt']:.9g}{given}, but {usd['file']} plays "
+                         f"at {rate:g} time codes per second: set time.dt = {1.0 / rate!r} "
+                         f"(one time code per frame)")
 
 
 EFFECT = SkinEffect

@@ -42,15 +42,23 @@ class MeshData:
     point_data: dict = field(default_factory=dict)  # name -> (npoints,) or (npoints, k)
     source: str = "<arrays>"
     reoriented: int = 0                             # inverted tets of the source, flipped on reading
+    cell_data: dict = field(default_factory=dict)   # name → (ncells,) or (ncells, k), input order
+    vertex_groups: dict = field(default_factory=dict)   # name → input vertex ids (USD point subsets)
+    polygons: object = None                         # fem_skin.trimesh.polygons.PolygonFaces of a
+                                                    #   triangulated polygon mesh, for export
+    usd: dict | None = None                         # the USD stage record of a USD source
 
     @property
     def kind(self) -> str:
         return "tet" if self.cells.shape[1] == 4 else "membrane"
 
     def group_vertices(self, name: str) -> np.ndarray:
-        """Input vertex ids of a named facet group (or of the cells of a named region)."""
+        """Input vertex ids of a named vertex group, facet group or region (its cells' vertices)."""
+        if name in self.vertex_groups:
+            return np.asarray(self.vertex_groups[name], np.int64)
         if name not in self.names:
-            raise KeyError(f"{self.source}: no group named {name!r}; groups: {sorted(self.names)}")
+            raise KeyError(f"{self.source}: no group named {name!r}; groups: "
+                           f"{sorted({*self.names, *self.vertex_groups})}")
         tag = self.names[name]
         sel = [self.facets[self.facet_tags == tag], self.cells[self.cell_tags == tag]]
         return np.unique(np.concatenate([s.ravel() for s in sel]).astype(np.int64))

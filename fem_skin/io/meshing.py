@@ -1,5 +1,6 @@
 """Scene mesh sources: structured grids, the gmsh generators of ``meshes/``, the rest frame of a
-kinematic surface generator (skin meshes), or a file. Every mesh is checked (``check_mesh``)
+kinematic surface generator (skin meshes), a file, or a USD Mesh or TetMesh (``fem_skin.usd``,
+imported only for such a scene). Every mesh is checked (``check_mesh``)
 before it is distributed, and every failure is a SceneError naming the scene key."""
 from __future__ import annotations
 
@@ -81,6 +82,9 @@ def mesh_from_scene(scene, comm=None) -> MeshData:
         if "file" in m:
             where = f"{scene.path}: key 'mesh.file'"
             data = read_meshio(scene.resolve(m["file"]))
+        elif "usd" in m:
+            where = f"{scene.path}: key 'mesh.usd'"
+            data = _usd_mesh(scene.resolve(m["usd"]), m["prim"], m.get("rest"), where)
         else:
             where = f"{scene.path}: key 'mesh.params'"
             data = generate(m["generator"], m.get("params", {}), where, comm)
@@ -88,3 +92,13 @@ def mesh_from_scene(scene, comm=None) -> MeshData:
     except MeshError as e:
         raise SceneError(f"{where}: {e}") from None
     return data
+
+
+def _usd_mesh(path, prim: str, rest, where: str) -> MeshData:
+    from fem_skin.trimesh.topology import SurfaceError
+    from fem_skin.usd.scene_mesh import read_scene_mesh
+    from fem_skin.usd.stage import UsdInputError
+    try:
+        return read_scene_mesh(path, prim, rest)
+    except (UsdInputError, SurfaceError) as e:
+        raise SceneError(f"{where}: {e}") from None

@@ -69,7 +69,10 @@ TIME = Table(required={}, optional={
     "dt": number(0, lo_open=True), "substeps": number(1, MAX_SUBSTEPS, integer=True)})
 
 MESH = Table(required={}, optional={
-    "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
+    "generator": of_type(str), "params": of_type(dict), "file": of_type(str),
+    # a USD Mesh (skin rest) or TetMesh: fem_skin.usd.keys
+    "usd": of_type(str), "prim": of_type(str), "rest": of_type(int, float, str)})
+MESH_SOURCES = ("generator", "file", "usd")
 
 # Fields a render can be coloured by: the keys of fem_skin.io.png.FIELDS (which says where each
 # comes from).
@@ -84,7 +87,7 @@ def value_range(v):
 
 
 OUTPUT = Table(required={}, optional={
-    "xdmf": of_type(bool), "png_frames": list_of(number(integer=True)),
+    "xdmf": of_type(bool), "usd": of_type(bool), "png_frames": list_of(number(integer=True)),
     "png_view": vector(2), "png_field": choice(*PNG_FIELDS), "png_range": value_range})
 
 
@@ -132,7 +135,7 @@ class Scene:
 
     @property
     def output(self) -> dict:
-        return {"xdmf": True, "png_frames": [0, -1], **self.raw.get("output", {})}
+        return {"xdmf": True, "usd": False, "png_frames": [0, -1], **self.raw.get("output", {})}
 
     def resolve(self, relative: str) -> Path:
         """Paths in a scene are relative to the scene file."""
@@ -207,8 +210,15 @@ def apply_overrides(raw: dict, overrides: dict, file: str, where: str = "") -> N
 
 def _check_consistency(scene: Scene, file: str):
     mesh = scene.mesh
-    if ("generator" in mesh) == ("file" in mesh):
-        raise SceneError(f"{file}: [mesh] needs exactly one of 'mesh.generator' or 'mesh.file'")
+    if sum(k in mesh for k in MESH_SOURCES) != 1:
+        raise SceneError(f"{file}: [mesh] needs exactly one of 'mesh.generator', 'mesh.file' or 'mesh.usd'")
+    if "usd" in mesh:
+        from fem_skin.usd.keys import check_usd_keys
+        check_usd_keys(mesh, "mesh", file, scene.resolve, frames_allowed=False)
+    else:
+        extra = sorted(k for k in ("prim", "rest") if k in mesh)
+        if extra:
+            raise SceneError(f"{file}: key 'mesh.{extra[0]}' goes with 'mesh.usd'")
     if "file" in mesh and not scene.resolve(mesh["file"]).exists():
         raise SceneError(f"{file}: key 'mesh.file': file {scene.resolve(mesh['file'])} does not exist")
     if "generator" in mesh:

@@ -59,7 +59,8 @@ class Simulation:
         self.ctx = BuildContext(sc, self.mesh, self.problem, self.materials,
                                 dt=fem.Constant(self.mesh.msh, PETSc.ScalarType(t["dt"] / t["substeps"])),
                                 time=fem.Constant(self.mesh.msh, PETSc.ScalarType(0.0)),
-                                density=self._density_field())
+                                density=self._density_field(),
+                                usd_input=getattr(self.mesh.data, "usd", None))
         self.effects: dict[str, Effect] = self.ctx.effects
         built = []
         for name in build_order(sc.effects):
@@ -85,6 +86,7 @@ class Simulation:
                                # inverted tets of the mesh file, flipped on reading (and logged)
                                "reoriented": self.comm.bcast(
                                    getattr(self.mesh.data, "reoriented", 0) if self.comm.rank == 0 else None)},
+                      "usd_input": self.ctx.usd_input,
                       "total_s": time.perf_counter() - t_start}
         self.stats: list[dict] = []
 

@@ -66,7 +66,7 @@ class Skin:
     ``relax_v``/``relax_f`` (normal-spring factors), ``kn_map``/``kt_map`` (stiffness per unit
     rest area at vertices), ``normal_offset``/``tangent_offset`` (per vertex, after the last
     update), ``solves``, ``frame`` (kinematic frame of the last solve), ``method`` (anchor
-    update name), ``updater``.
+    update name), ``updater``, ``usd`` (a USD surface's stage record, else None).
 
     ``problem``: the skin sets its membrane reference normals and reads the displacement."""
 
@@ -75,9 +75,10 @@ class Skin:
         self.comm = mesh.comm
         loaded = load_surface(surface_config(scene, cfg), scene, "effects.skin.surface")
         self.surface, self.labels = loaded.surface, loaded.labels
+        self.usd = loaded.usd                 # the stage record of a USD surface, else None
         S = self.surface
         self.faces, self.neighbors = S.faces, S.neighbors
-        self.K0 = self.Kt = S.positions(0)
+        self.K0 = self.Kt = S.rest
         self.h = S.rest_mean_edge
         t = scene.time
         self.substeps = t["substeps"]

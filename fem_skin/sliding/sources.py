@@ -1,5 +1,6 @@
 """Where a kinematic surface comes from: a procedural generator (``meshes/procedural.py``), a
-folder of numbered meshes, or an XDMF time series; and the skin rest mesh a generator gives."""
+folder of numbered meshes, an XDMF time series or an animated USD mesh (``fem_skin.usd``, imported
+only when a scene names one); and the skin rest mesh a generator gives."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -52,31 +53,42 @@ def rest_mesh(name: str, params: dict) -> MeshData:
 @dataclass
 class LoadedSurface:
     surface: KinematicSurface
-    labels: np.ndarray | None      # body segment per face (generators that label them)
+    labels: np.ndarray | None      # body segment per face (generators and USD face subsets)
     source: str
+    usd: dict | None = None        # a USD source's stage record (fem_skin.usd.stage.StageInfo)
+
+
+SOURCES = ("generator", "folder", "xdmf", "usd")
+KEYS = {"generator": ("generator", "params"), "folder": ("folder",), "xdmf": ("xdmf",),
+        "usd": ("usd", "prim", "frames", "rest")}
 
 
 def surface_config(scene, cfg: dict) -> dict:
-    """[effects.skin] surface, or the [mesh] generator (skin rest = kinematic rest)."""
+    """[effects.skin] surface, or the [mesh] generator or USD mesh (skin rest = kinematic rest)."""
     if "surface" in cfg:
         return cfg["surface"]
+    if "usd" in scene.mesh:
+        return {k: scene.mesh[k] for k in ("usd", "prim", "rest") if k in scene.mesh}
     return {"generator": scene.mesh["generator"], "params": scene.mesh.get("params", {})}
 
 
 def check_surface_config(scene, cfg: dict, file: str, where: str) -> None:
     if "surface" not in cfg:
-        if scene.mesh.get("generator") not in SURFACE_GENERATORS:
+        if scene.mesh.get("generator") not in SURFACE_GENERATORS and "usd" not in scene.mesh:
             raise SceneError(f"{file}: key '{where}' is required unless [mesh] uses a surface "
-                             f"generator ({', '.join(SURFACE_GENERATORS)})")
+                             f"generator ({', '.join(SURFACE_GENERATORS)}) or a USD mesh")
         return
     s = cfg["surface"]
-    keys = [k for k in ("generator", "folder", "xdmf") if k in s]
+    keys = [k for k in SOURCES if k in s]
     if len(keys) != 1:
-        raise SceneError(f"{file}: key '{where}' needs exactly one of 'generator', 'folder', 'xdmf'")
-    unknown = set(s) - {"generator", "params", "folder", "xdmf"}
+        raise SceneError(f"{file}: key '{where}' needs exactly one of 'generator', 'folder', 'xdmf', 'usd'")
+    unknown = set(s) - set(KEYS[keys[0]])
     if unknown:
-        raise SceneError(f"{file}: unknown key '{where}.{sorted(unknown)[0]}' "
-                         f"(known keys: folder, generator, params, xdmf)")
+        raise SceneError(f"{file}: unknown key '{where}.{sorted(unknown)[0]}' for a {keys[0]} surface "
+                         f"(known keys: {', '.join(KEYS[keys[0]])})")
+    if "usd" in s:
+        from fem_skin.usd.keys import check_usd_keys
+        check_usd_keys(s, where, file, scene.resolve, frames_allowed=True)
     if "generator" in s and s["generator"] not in SURFACE_GENERATORS:
         raise SceneError(f"{file}: key '{where}.generator': unknown surface generator "
                          f"{s['generator']!r} (known: {', '.join(SURFACE_GENERATORS)})")
@@ -97,9 +109,27 @@ def load_surface(cfg: dict, scene, where: str) -> LoadedSurface:
         if "folder" in cfg:
             p = scene.resolve(cfg["folder"])
             return LoadedSurface(KinematicSurface.from_folder(p), None, str(p))
+        if "usd" in cfg:
+            return _usd_surface(cfg, scene)
         p = scene.resolve(cfg["xdmf"])
         return LoadedSurface(KinematicSurface.from_xdmf(p), None, str(p))
     except SurfaceError as e:
         raise SceneError(f"{scene.path}: key '{where}': {e}") from None
     except TypeError as e:
         raise SceneError(f"{scene.path}: key '{where}.params': {e}") from None
+
+
+def _usd_surface(cfg: dict, scene) -> LoadedSurface:
+    """An animated UsdGeom.Mesh (fem_skin.usd.mesh_read says what is read and refused)."""
+    from fem_skin.usd.mesh_read import read_mesh
+    from fem_skin.usd.stage import UsdInputError
+    try:
+        u = read_mesh(scene.resolve(cfg["usd"]), cfg["prim"], cfg.get("frames"), cfg.get("rest"))
+    except UsdInputError as e:
+        raise SurfaceError(str(e)) from None
+    rest = u.rest if "rest" in cfg else None
+    surface = KinematicSurface.from_arrays(u.triangles, u.frames, u.source, rest=rest,
+                                           frame_labels=u.frame_labels)
+    # body segments for wrong-segment counts: only when the face subsets cover every face
+    labels = u.region_tags - 1 if u.region_names and np.all(u.region_tags > 0) else None
+    return LoadedSurface(surface, labels, u.source, u.info.record())

@@ -58,27 +58,34 @@ class _FrameSource:
 class KinematicSurface:
     """Triangle mesh with fixed topology and per-frame vertex positions (validated at construction)."""
 
-    def __init__(self, faces, frames: _FrameSource, source: str):
+    def __init__(self, faces, frames: _FrameSource, source: str, rest=None):
         self.source = source
         self.faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int64))
         self._frames = frames
         self._validated: set[int] = set()
+        # The rest pose anchors are placed on and rest-space figures measured on: frame 0
+        # unless given (a USD rest time code or primvar that is not the first frame).
+        self._rest = None if rest is None else np.ascontiguousarray(rest, dtype=np.float64)
         self.validate()
 
     # constructors ------------------------------------------------------------------------------------------
     @classmethod
-    def from_arrays(cls, faces, frames, source: str = "<arrays>", frame_count: int | None = None):
-        """``frames``: array (nframes, nv, 3) or (nv, 3), or a callable ``k -> (nv, 3)`` with ``frame_count``."""
+    def from_arrays(cls, faces, frames, source: str = "<arrays>", frame_count: int | None = None,
+                    rest=None, frame_labels: list[str] | None = None):
+        """``frames``: array (nframes, nv, 3) or (nv, 3), or a callable ``k -> (nv, 3)`` with
+        ``frame_count``; ``rest``: the rest pose when it is not frame 0; ``frame_labels``: what
+        errors call each frame (a file, a USD prim at a time code)."""
         if callable(frames):
             if frame_count is None or frame_count < 1:
                 raise SurfaceError(f"{source}: a callable frame source needs frame_count >= 1")
-            return cls(faces, _FrameSource(None, frames, int(frame_count)), source)
+            return cls(faces, _FrameSource(None, frames, int(frame_count), frame_labels), source, rest)
         arr = np.asarray(frames, dtype=np.float64)
         if arr.ndim == 2:
             arr = arr[None]
         if arr.ndim != 3 or arr.shape[2] != 3:
             raise SurfaceError(f"{source}: frames must have shape (nframes, nv, 3), got {arr.shape}")
-        return cls(faces, _FrameSource(np.ascontiguousarray(arr), None, arr.shape[0]), source)
+        return cls(faces, _FrameSource(np.ascontiguousarray(arr), None, arr.shape[0], frame_labels),
+                   source, rest)
 
     @classmethod
     def from_folder(cls, path):
@@ -172,12 +179,21 @@ class KinematicSurface:
                 self._check_frame(k, self._frames.array[k])
         else:
             self._check_frame(0, X0)
-        areas = triangle_areas(X0, f)
-        h = mean_edge_length(X0, f)
+        rest, where = X0, f"{self._label(0)} (frame 0)"
+        if self._rest is not None:
+            rest, where = self._rest, f"{self.source} (rest pose)"
+            if rest.shape != (nv, 3):
+                raise SurfaceError(f"{where}: positions have shape {rest.shape}, expected ({nv}, 3)")
+            bad = np.flatnonzero(~np.isfinite(rest).all(axis=1))
+            if len(bad):
+                raise SurfaceError(f"{where}: non-finite coordinate at vertex {bad[0]} "
+                                   f"{rest[bad[0]].tolist()}")
+        areas = triangle_areas(rest, f)
+        h = mean_edge_length(rest, f)
         small = np.flatnonzero(areas <= ZERO_AREA_REL * h * h)
         if len(small):
             k = int(small[0])
-            raise SurfaceError(f"{self._label(0)} (frame 0): zero-area face {k} {f[k].tolist()} at rest "
+            raise SurfaceError(f"{where}: zero-area face {k} {f[k].tolist()} at rest "
                                f"(area {areas[k]:.3e})")
         self.rest_mean_edge = h
 
@@ -207,6 +223,11 @@ class KinematicSurface:
     @property
     def frame_count(self) -> int:
         return self._frames.count
+
+    @property
+    def rest(self) -> np.ndarray:
+        """The rest pose (nv, 3): frame 0 unless the source gave its own."""
+        return self.positions(0) if self._rest is None else self._rest
 
     def positions(self, frame: int) -> np.ndarray:
         """Vertex positions (nv, 3) of ``frame`` (validated before it is returned)."""
