@@ -1,6 +1,7 @@
 """fem-skin command line: run scenes, the default demo, studies and benchmarks.
 
     fem-skin run SCENE --out DIR [--resume] [--anchor-update raywalk|projection] [--set key=value ...]
+    fem-skin export DIR --usd OUT.usd
     fem-skin demo --out DIR
     fem-skin study NAME --out DIR
     fem-skin bench --out DIR [--large] [--no-skin]
@@ -88,6 +89,12 @@ def cmd_run(args):
             print(f"  {f}")
 
 
+def cmd_export(args):
+    from fem_skin.io.usd_export import export_usd
+    out = export_usd(args.run_dir, args.usd)
+    print(f"{out}: the kept frames of {args.run_dir}")
+
+
 def _terminate(signum, frame):
     from fem_skin.run.durable import Interrupted
     raise Interrupted(signal.Signals(signum).name)
@@ -148,6 +155,12 @@ def main(argv=None):
                    help="override a scene key, e.g. --set solver.linear_solver=\"cg-gamg\"")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+    e = sub.add_parser("export", help="a run folder's kept frames as one USD file (skin, flesh, bones, "
+                                      "primvars, solver figures)")
+    e.add_argument("run_dir", metavar="DIR", help="a run folder (fem-skin run ... --out DIR)")
+    e.add_argument("--usd", required=True, metavar="OUT.usd",
+                   help="the USD file to write (.usd or .usdc binary, .usda text)")
+    e.set_defaults(func=cmd_export)
     d = sub.add_parser("demo", help="the default scene (raccoon skin, ray-walk vs projection) and its report")
     d.add_argument("--out", default="out/demo")
     d.set_defaults(func=cmd_demo)

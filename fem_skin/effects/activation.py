@@ -40,7 +40,7 @@ def _sample(v):
 
 FIBERS = Table({"source": choice("laplace", "axis", "painted")},
                {"origin": _names, "insertion": _names, "axis": vector(3),
-                "point_data": of_type(str), "samples": list_of(_sample),
+                "point_data": of_type(str), "cell_data": of_type(str), "samples": list_of(_sample),
                 "smoothing": number(0, integer=True), "radius": number(0, lo_open=True)})
 
 
@@ -48,9 +48,9 @@ def check_fibers(f, where):
     src = f["source"]
     if src == "axis" and "axis" not in f:
         raise SceneError(f"{where}: fibers.source = 'axis' needs 'fibers.axis'")
-    if src == "painted" and ("point_data" in f) == ("samples" in f):
-        raise SceneError(f"{where}: painted fibers need exactly one of 'fibers.point_data' or "
-                         f"'fibers.samples'")
+    if src == "painted" and sum(k in f for k in ("point_data", "cell_data", "samples")) != 1:
+        raise SceneError(f"{where}: painted fibers need exactly one of 'fibers.point_data', "
+                         f"'fibers.cell_data' or 'fibers.samples'")
     if src == "axis" and np.linalg.norm(f["axis"]) == 0:
         raise SceneError(f"{where}: key 'fibers.axis' must be non-zero")
 
@@ -65,7 +65,7 @@ def fibers_from_config(mesh, f: dict, where: str) -> np.ndarray:
             return fibers.axis_fibers(mesh, f["axis"])
         samples = np.asarray(f.get("samples", np.zeros((0, 6))), float).reshape(-1, 6)
         return fibers.painted_fibers(mesh, samples[:, :3], samples[:, 3:], f.get("point_data"),
-                                     f.get("smoothing", 0), f.get("radius"))
+                                     f.get("smoothing", 0), f.get("radius"), f.get("cell_data"))
     except (KeyError, ValueError) as e:
         raise SceneError(f"{where}.fibers: {e.args[0]}") from None
 

@@ -1,7 +1,9 @@
 """A run's output folder, durable frame by frame (what ``Simulation.run`` writes)::
 
     DIR/NAME.xdmf              ParaView index: one grid per completed frame (rewritten atomically)
-    DIR/NAME.h5                the mesh in input order (``/geometry``, ``/topology``)
+    DIR/NAME.h5                the mesh in input order (``/geometry``, ``/topology``, ``/cell_tags``;
+                               a polygon mesh's ``/face_vertex_counts``, ``/face_vertex_indices``,
+                               ``/triangle_face``)
     DIR/frames/NNNN.h5         frame NNNN: ``displacement`` and every effect's output field,
                                in input vertex (Node) or input cell (Cell) order
     DIR/checkpoint/NNNN.rRofN.npz   rank R's state after frame NNNN (the last completed frame only)
@@ -133,15 +135,28 @@ class RunFolder:
     def frame_file(self, frame: int) -> Path:
         return self.frames_dir / f"{frame:04d}.h5"
 
-    def write_mesh(self, points: np.ndarray, cells: np.ndarray):
-        """Rank 0: the mesh in input order (the index's geometry and topology)."""
-        _write_h5(self.mesh_file, {"geometry": np.asarray(points, float),
-                                   "topology": np.asarray(cells, np.int64)}, {})
+    def write_mesh(self, data):
+        """Rank 0: the mesh (a MeshData) in input order: the index's geometry and topology, and
+        what an export writes besides: region tags and names, and a polygon mesh's original
+        faces with the face of each triangle."""
+        arrays = {"geometry": np.asarray(data.points, float), "topology": np.asarray(data.cells, np.int64),
+                  "cell_tags": np.asarray(data.cell_tags, np.int64)}
+        attrs = {"names": json.dumps({str(k): int(v) for k, v in data.names.items()})}
+        p = data.polygons
+        if p is not None:
+            arrays.update(face_vertex_counts=p.counts, face_vertex_indices=p.indices,
+                          triangle_face=p.triangle_face)
+            attrs["left_handed"] = bool(p.left_handed)
+        _write_h5(self.mesh_file, arrays, attrs)
 
-    def write_frame(self, frame: int, t: float, arrays: dict):
-        """Rank 0: one frame's fields (input order)."""
+    def write_frame(self, frame: int, t: float, arrays: dict, centers: dict | None = None):
+        """Rank 0: one frame's fields (input order); ``centers`` {name: "Node" | "Cell"} is kept
+        with them (a reader need not guess it from the lengths, which may agree)."""
         self.frames_dir.mkdir(exist_ok=True)
-        _write_h5(self.frame_file(frame), arrays, {"frame": frame, "time": t})
+        attrs = {"frame": frame, "time": t}
+        if centers:
+            attrs["centers"] = json.dumps(centers)
+        _write_h5(self.frame_file(frame), arrays, attrs)
 
     def write_index(self, cells_shape, n_points: int, fields: list[FieldLayout], frames):
         """Rank 0: the XDMF index over ``frames`` [(frame, time)]."""

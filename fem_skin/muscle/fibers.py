@@ -8,7 +8,8 @@ Three sources, all ending in the same per-cell array:
   bipennate layouts come from where the groups are: an internal tendon ``sheet`` named as the
   insertion gives a chevron (muscle-and-flesh.md §1.4).
 * **Axis**: a constant direction.
-* **Painted**: sparse samples (position, direction) interpolated sign-agnostically.
+* **Painted**: sparse samples (position, direction) interpolated sign-agnostically, or a direction
+  per cell given with the mesh (a USD TetMesh's per-tet primvar).
 
 Fibers are headless (d ≡ −d), so every average here is of the structure tensor d⊗d and the fiber
 is its principal eigenvector (ArtiSynth flips signs against a running sum instead; the tensor
@@ -207,11 +208,35 @@ def interpolate_painted(data: MeshData, positions: np.ndarray, directions: np.nd
     return out
 
 
+def cell_fibers(data: MeshData, name: str, smoothing: int = 0) -> np.ndarray:
+    """A per-cell direction field of the mesh (a USD TetMesh's uniform primvar): each cell's own
+    direction, normalised; cells with a zero vector are filled from their neighbours, and
+    ``smoothing`` sweeps of :func:`smooth_structure` follow."""
+    if name not in data.cell_data:
+        raise KeyError(f"{data.source}: no cell data named {name!r} (has {sorted(data.cell_data)})")
+    d = np.asarray(data.cell_data[name], float)
+    if d.shape != (len(data.cells), 3):
+        raise ValueError(f"{data.source}: cell data {name!r} has shape {d.shape}, fibers need one "
+                         f"3-vector per cell ({len(data.cells)}, 3)")
+    norm = np.linalg.norm(d, axis=1)
+    valid = np.isfinite(norm) & (norm > 0)
+    if not valid.any():
+        raise ValueError(f"{data.source}: cell data {name!r} has no non-zero direction")
+    d = np.where(valid[:, None], d / np.where(valid, norm, 1.0)[:, None], 0.0)
+    if smoothing or not valid.all():
+        return smooth_structure(data.cells, d, smoothing, valid=valid)
+    return d
+
+
 def painted_fibers(mesh: SimMesh, positions=None, directions=None, point_data: str | None = None,
-                   smoothing: int = 0, radius: float | None = None) -> np.ndarray:
-    """Painted samples (explicit, or a per-vertex vector field of the mesh file) → local cells."""
+                   smoothing: int = 0, radius: float | None = None,
+                   cell_data: str | None = None) -> np.ndarray:
+    """Painted samples (explicit, or a per-vertex vector field of the mesh file), or a per-cell
+    direction field of the mesh (``cell_data``) → local cells."""
     d_in = None
-    if mesh.comm.rank == 0:
+    if mesh.comm.rank == 0 and cell_data is not None:
+        d_in = cell_fibers(mesh.data, cell_data, smoothing)
+    elif mesh.comm.rank == 0:
         data = mesh.data
         if point_data is not None:
             if point_data not in data.point_data:

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fem_skin.config.schema import SceneError
 from fem_skin.io.output import write_json
+from fem_skin.io.provenance import code_commit
 from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
 from fem_skin.run.renders import FrameRenders
 from fem_skin.solver.options import SolverError
@@ -108,9 +110,10 @@ class DurableRun:
             return folder.listing()
         start = self._resume(prev, key) if prev is not None else 0
         self.run_info = {"scene_hash": key, "resumed_from": start if resume else None}
-        layouts = self._output_layouts() if sc.output["xdmf"] else []
+        # The frame files are what the XDMF index and a USD export both read.
+        layouts = self._output_layouts() if sc.output["xdmf"] or sc.output["usd"] else []
         if layouts and comm.rank == 0:
-            folder.write_mesh(sim.mesh.data.points, sim.mesh.data.cells)
+            folder.write_mesh(sim.mesh.data)
         if comm.rank == 0 and progress:
             print(_build_summary(sim.build), file=sys.stderr)
         if start == 0:
@@ -146,6 +149,8 @@ class DurableRun:
                    comm)
         if complete:
             folder.drop_checkpoints()
+        if sc.output["usd"] and sim.stats:
+            self._export_usd()
         files = folder.listing()
         if failure is not None:
             raise SolverError(failure["message"], failure["reason"], failure["frame"], [])
@@ -183,10 +188,28 @@ class DurableRun:
 
     def _stats_record(self, status: str, failure) -> dict:
         sim = self.sim
-        return {"scene": str(sim.scene.path), **self.run_info, "ranks": sim.comm.size,
-                "build": sim.build, "frames_requested": sim.scene.time["frames"],
+        # name, time and scene_config (the validated scene with its overrides) let an export
+        # rebuild what the run had (bones at each frame's time, time codes) from the folder alone.
+        return {"scene": str(sim.scene.path), "name": sim.scene.name, **self.run_info,
+                "commit": code_commit(), "ranks": sim.comm.size,
+                "build": sim.build, "time": sim.scene.time, "scene_config": sim.scene.raw,
+                "frames_requested": sim.scene.time["frames"],
                 "frames_completed": len(sim.stats), "status": status, "failure": failure,
                 "frames": sim.stats}
+
+    def _export_usd(self) -> None:
+        """``[output] usd = true``: DIR/NAME.usd from the folder's kept frames, as
+        ``fem-skin export DIR --usd DIR/NAME.usd`` writes it (rank 0; an error on every rank)."""
+        comm, err = self.sim.comm, None
+        if comm.rank == 0:
+            from fem_skin.io.usd_export import export_usd
+            try:
+                export_usd(self.folder.dir, self.folder.dir / f"{self.sim.scene.name}.usd")
+            except SceneError as e:
+                err = str(e)
+        err = comm.bcast(err, root=0)
+        if err:
+            raise SceneError(err)
 
     def _output_layouts(self) -> list:
         """(Function, FieldLayout) of the displacement and every effect's output field."""
@@ -212,7 +235,7 @@ class DurableRun:
             counts = {"Node": len(data.points), "Cell": len(data.cells)}
             arrays = {fl.name: gather_field(fl, f, sim.comm, counts[fl.center]) for f, fl in layouts}
             if sim.comm.rank == 0:
-                self.folder.write_frame(frame, t, arrays)
+                self.folder.write_frame(frame, t, arrays, {fl.name: fl.center for _, fl in layouts})
 
 
 def _build_summary(build: dict) -> str:
