@@ -214,7 +214,7 @@ def _check_consistency(scene: Scene, file: str):
         raise SceneError(f"{file}: [mesh] needs exactly one of 'mesh.generator', 'mesh.file' or 'mesh.usd'")
     if "usd" in mesh:
         from fem_skin.usd.keys import check_usd_keys
-        check_usd_keys(mesh, "mesh", file, scene.resolve, frames_allowed=False)
+        check_usd_keys(mesh, "mesh", file, scene.resolve)
     else:
         extra = sorted(k for k in ("prim", "rest") if k in mesh)
         if extra:

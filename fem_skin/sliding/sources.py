@@ -88,7 +88,7 @@ def check_surface_config(scene, cfg: dict, file: str, where: str) -> None:
                          f"(known keys: {', '.join(KEYS[keys[0]])})")
     if "usd" in s:
         from fem_skin.usd.keys import check_usd_keys
-        check_usd_keys(s, where, file, scene.resolve, frames_allowed=True)
+        check_usd_keys(s, where, file, scene.resolve)
     if "generator" in s and s["generator"] not in SURFACE_GENERATORS:
         raise SceneError(f"{file}: key '{where}.generator': unknown surface generator "
                          f"{s['generator']!r} (known: {', '.join(SURFACE_GENERATORS)})")

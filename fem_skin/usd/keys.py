@@ -18,7 +18,7 @@ USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 MAX_TIME_CODES = 100_000
 
 
-def check_usd_keys(table: dict, where: str, file: str, resolve, frames_allowed: bool) -> None:
+def check_usd_keys(table: dict, where: str, file: str, resolve) -> None:
     """``table`` holds ``usd``: the file exists and has a USD extension, ``prim`` is given, and
     ``frames`` / ``rest`` are well formed. Errors name the scene file and the dotted key."""
     path = resolve(table["usd"]) if isinstance(table.get("usd"), str) else None
@@ -36,9 +36,6 @@ def check_usd_keys(table: dict, where: str, file: str, resolve, frames_allowed: 
         raise SceneError(f"{file}: key '{where}.prim': {table['prim']!r} is not an absolute prim path "
                          f"(it starts with '/')")
     if "frames" in table:
-        if not frames_allowed:
-            raise SceneError(f"{file}: key '{where}.frames': a [mesh] is one pose (its rest); "
-                             f"frames belong to [effects.skin] surface")
         first_last(table["frames"], f"{where}.frames", file)
     rest = table.get("rest")
     if rest is not None and (isinstance(rest, bool) or not isinstance(rest, (int, float, str))

@@ -58,7 +58,7 @@ def read_mesh(path, prim_path: str, frames=None, rest=None, read_frames: bool = 
     mesh = UsdGeom.Mesh(prim)
     src = label(path, prim_path)
     points_attr = mesh.GetPointsAttr()
-    codes = _frame_codes(stage, points_attr, frames, path, prim_path)
+    codes = _frame_codes(stage, points_attr, frames, path, prim_path, read_frames)
     times = [Usd.TimeCode(t) for t in codes] if codes else [Usd.TimeCode.Default()]
     rest_time = times[0]
     if isinstance(rest, (int, float)):
@@ -97,9 +97,10 @@ def read_mesh(path, prim_path: str, frames=None, rest=None, read_frames: bool = 
                       tags[polys.triangle_face], names, info, src)
 
 
-def _frame_codes(stage, points_attr, frames, path, prim_path) -> list[float]:
+def _frame_codes(stage, points_attr, frames, path, prim_path, check: bool = True) -> list[float]:
     """Every integer time code of ``frames`` (or of the stage's range, or of the samples), each
-    with a time sample of points; [] for a mesh that is not animated and names no frames."""
+    with a time sample of points (``check``; a rest mesh needs only the first); [] for a mesh
+    that is not animated and names no frames."""
     samples = time_samples(points_attr)
     if frames is not None:
         first, last = float(frames[0]), float(frames[-1])
@@ -111,7 +112,7 @@ def _frame_codes(stage, points_attr, frames, path, prim_path) -> list[float]:
         return []
     codes = keys.time_codes(first, last)
     have = set(samples)
-    missing = [t for t in codes if t not in have]
+    missing = [t for t in (codes if check else codes[:1]) if t not in have]
     if missing:
         near = (f"samples from {samples[0]:g} to {samples[-1]:g}, {len(samples)} in all"
                 if samples else "points have no time samples")

@@ -8,7 +8,10 @@ says so), so points are multiplied by it on reading and divided by it on export.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -48,16 +51,32 @@ def open_stage(path) -> Usd.Stage:
     if not path.is_file():
         raise UsdInputError(f"{path}: no such USD file")
     try:
-        stage = Usd.Stage.Open(str(path))
+        with _quiet_stderr():
+            stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
         raise UsdInputError(f"{path}: not a USD file USD can read ({_first_line(e)})") from None
     if stage is None:
         raise UsdInputError(f"{path}: not a USD file USD can read")
     errors = stage.GetCompositionErrors()
     if errors:
-        raise UsdInputError(f"{path}: composition error: {errors[0].GetMessage()}"
+        raise UsdInputError(f"{path}: composition error: {str(errors[0]).strip()}"
                             + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
     return stage
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """USD prints its warnings (a missing sublayer …) straight to file descriptor 2; the errors
+    are reported here as one line instead, so they are held back while a file opens."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def _first_line(e: Exception) -> str:
