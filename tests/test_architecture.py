@@ -107,6 +107,26 @@ def test_a_box_scene_imports_no_skin_module_numba_or_contact():
     assert "['attachments', 'elasticity']" in python_ok(code)
 
 
+@pytest.mark.parametrize("scene", ["scenes/stretch_box.toml", "skin"])
+def test_scenes_without_usd_import_no_pxr(scene, tmp_path):
+    """USD lives in fem_skin.usd and fem_skin.io.usd_export, imported only by scenes and commands
+    that use it: a box scene and a generator-driven skin scene run without loading pxr."""
+    if scene == "skin":
+        scene = tmp_path / "skin.toml"
+        scene.write_text('[mesh]\ngenerator = "rigid_sheet"\nparams = { n = [3, 3], nframes = 2 }\n'
+                         '[[materials]]\nmodel = "arap"\nyoungs_modulus = 1.0\npoisson_ratio = 0.3\n'
+                         '[time]\nframes = 2\n[effects.elasticity]\n[effects.skin]\n'
+                         '[output]\npng_frames = []\n')
+    code = ("import sys\n"
+            "from fem_skin.run.simulation import Simulation\n"
+            f"sim = Simulation({str(scene)!r})\n"
+            f"sim.run({str(tmp_path / 'out')!r}, progress=False)\n"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'pxr' or m.startswith('fem_skin.usd')"
+            " or m == 'fem_skin.io.usd_export')\n"
+            "print(sorted(sim.effects), bad)\nassert not bad, bad\n")
+    python_ok(code)
+
+
 # -- each kind of extension takes the files the README's Layout section says, and is picked up ----
 
 DUMMY_EFFECT = '''

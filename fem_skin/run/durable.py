@@ -168,7 +168,7 @@ class DurableRun:
         folder.save_checkpoint(res.frame, checkpoint(sim), sim.mesh)
         res.record["time"]["io"] = time.perf_counter() - ti
         folder.commit(self._stats_record("running", None),
-                      self._index_args(layouts) if layouts else None)
+                      self._index_args(layouts) if layouts and sim.scene.output["xdmf"] else None)
 
     def _resume(self, prev: dict, key: str) -> int:
         """Check that ``prev`` (the folder's stats.json) is this scene's run and restore the

@@ -1,0 +1,329 @@
+"""USD out (fem_skin/io/usd_export.py): what a run folder kept, as time samples that line up with the
+input animation; points are the frames' float32 rounding, primvars their float64 values; bones
+follow their motion; the stage validates; a failed run exports the frames it kept and a resumed
+run the same file as a straight one."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+pxr = pytest.importorskip("pxr")
+
+from pxr import Sdf, Usd, UsdGeom                                 # noqa: E402
+
+from fem_skin.cli import main                                     # noqa: E402
+from fem_skin.io.usd_export import export_usd                     # noqa: E402
+from fem_skin.run.scene import load_scene                         # noqa: E402
+from fem_skin.run.simulation import Simulation                    # noqa: E402
+from fem_skin.usd.validate import problems                        # noqa: E402
+from tests.support.scenes import make_scene                       # noqa: E402
+from tests.support.usd_compare import assert_same_stage           # noqa: E402
+from tests.support.usd_files import grid_quads, write_mesh        # noqa: E402
+
+CODES = [1001.0 + k for k in range(5)]
+
+
+def _anim(tmp_path, mpu=1.0, bend=True):
+    """A quad sheet (in stage units) that bends, under a parent Xform that slides (``bend``), or
+    that a parent Xform only lifts along its normal."""
+    P, c, i = grid_quads(6, 4, (1.0 / mpu, 0.6 / mpu))
+    lift = (lambda k: 0.05 * k * np.sin(3 * mpu * P[:, 0])) if bend else (lambda k: 0.05 * k + 0 * P[:, 0])
+    frames = {t: P + np.column_stack([0 * P[:, 0], 0 * P[:, 0], lift(k) / mpu]) for k, t in enumerate(CODES)}
+    write_mesh(tmp_path / "anim.usda", frames, c, i, meters_per_unit=mpu,
+               translate={CODES[0]: (0, 0, 0), CODES[-1]: ((0.2 / mpu, 0, 0) if bend else (0, 0, 0.4))},
+               subsets={"front": range(12), "back": range(12, 24)})
+    return P, c, i
+
+
+def _skin_scene(tmp_path, name="skin", **extra):
+    scene = {"mesh": {"usd": "anim.usda", "prim": "/Character/body"},
+             "materials": [{"model": "snh", "youngs_modulus": 10.0, "poisson_ratio": 0.3, "density": 0.1}],
+             "time": {"frames": 5, "mode": "dynamic", "dt": 1.0 / 24.0},
+             "effects": {"skin": {"normal_stiffness": 1e5, "tangent_stiffness": 100.0}, "inertia": {}},
+             "output": {"usd": True, "png_frames": []}}
+    scene.update(extra)
+    return make_scene(tmp_path, scene, name)
+
+
+def _frames_h5(out, name):
+    with h5py.File(out / f"{name}.h5") as h:
+        X, cells = h["geometry"][()], h["topology"][()]
+    stats = json.loads((out / "stats.json").read_text())
+    frames = []
+    for r in stats["frames"][: stats["frames_completed"]]:
+        with h5py.File(out / "frames" / f"{r['frame']:04d}.h5") as h:
+            frames.append({k: h[k][()] for k in h})
+    return X, cells, frames
+
+
+@pytest.mark.parametrize("mpu", [1.0, 0.01])
+def test_skin_points_and_primvars_are_the_kept_frames_in_the_input_stage(tmp_path, mpu):
+    P, counts, idx = _anim(tmp_path, mpu)
+    out = tmp_path / "out"
+    Simulation(_skin_scene(tmp_path)).run(out, progress=False)
+    X, cells, frames = _frames_h5(out, "skin")
+    stage = Usd.Stage.Open(str(out / "skin.usd"))
+    assert problems(out / "skin.usd") == []
+    # the input's units, rates and time codes: the two stages line up
+    assert UsdGeom.GetStageMetersPerUnit(stage) == mpu and UsdGeom.GetStageUpAxis(stage) == "Z"
+    assert stage.GetTimeCodesPerSecond() == 24.0
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (CODES[0], CODES[-1])
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/skin/skin"))
+    # the face map writes the source's quads back
+    assert np.array_equal(mesh.GetFaceVertexCountsAttr().Get(), counts)
+    assert np.array_equal(mesh.GetFaceVertexIndicesAttr().Get(), idx)
+    subsets = {s.GetPrim().GetName(): list(s.GetIndicesAttr().Get())
+               for s in UsdGeom.Subset.GetAllGeomSubsets(mesh)}
+    assert subsets == {"front": list(range(12)), "back": list(range(12, 24))}
+    pv = UsdGeom.PrimvarsAPI(mesh)
+    tri = np.asarray(cells)
+    p = X[tri]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    for k, (t, f) in enumerate(zip(CODES, frames)):
+        pts = np.asarray(mesh.GetPointsAttr().Get(t))
+        assert pts.dtype == np.float32
+        assert np.array_equal(pts, ((X + f["displacement"]) / mpu).astype(np.float32)), k
+        for name in ("normal_offset", "tangent_offset", "relaxation", "velocity", "displacement"):
+            assert np.array_equal(np.asarray(pv.GetPrimvar(name).Get(t)), f[name]), name
+            assert pv.GetPrimvar(name).GetInterpolation() == "vertex"
+        # phi per quad: the rest-area-weighted mean of its two triangles (independent sum here)
+        phi_tri = f["phi"]
+        quad_phi = [(phi_tri[2 * q] * area[2 * q] + phi_tri[2 * q + 1] * area[2 * q + 1])
+                    / (area[2 * q] + area[2 * q + 1]) for q in range(len(counts))]
+        assert np.allclose(pv.GetPrimvar("phi").Get(t), quad_phi, rtol=1e-14, atol=0)
+        assert pv.GetPrimvar("phi").GetInterpolation() == "uniform"
+        assert np.allclose(np.asarray(mesh.GetVelocitiesAttr().Get(t)), f["velocity"] / mpu, rtol=1e-6)
+    meta = stage.GetRootLayer().customLayerData["fem_skin"]
+    stats = json.loads((out / "stats.json").read_text())
+    assert meta["scene_hash"] == stats["scene_hash"] and meta["status"] == "complete"
+    assert list(meta["frames"]["energy"]) == [r["energy"] for r in stats["frames"]]
+    assert list(meta["frames"]["newton_iterations"]) == [r["newton_iterations"] for r in stats["frames"]]
+    assert list(meta["frames"]["time_code"]) == CODES
+    assert meta["commit"] == stats["commit"] and meta["commit"]
+
+
+def test_the_skin_lines_up_with_the_animation_it_came_from_in_one_stage(tmp_path):
+    """The export sublayered under the animation: at every time code the (quasi-static) skin
+    sits on the animated surface in world space (offset ≪ the motion of one frame), not a frame
+    off. The sheet moves along its normal only (its own points and its parent's translate), so
+    the skin has no tangential drive to slide by."""
+    _anim(tmp_path, bend=False)
+    out = tmp_path / "out"
+    Simulation(_skin_scene(tmp_path, time={"frames": 5}, effects={"skin": {"normal_stiffness": 1e5}})
+               ).run(out, progress=False)
+    shot = Usd.Stage.CreateNew(str(tmp_path / "shot.usda"))
+    shot.GetRootLayer().subLayerPaths = [str(out / "skin.usd"), str(tmp_path / "anim.usda")]
+    anim = UsdGeom.Mesh(shot.GetPrimAtPath("/Character/body"))
+    skin = UsdGeom.Mesh(shot.GetPrimAtPath("/skin/skin"))
+
+    def world(m, t):
+        M = np.array(m.ComputeLocalToWorldTransform(t))
+        return np.asarray(m.GetPointsAttr().Get(t), float) @ M[:3, :3] + M[3, :3]
+    for a, b in zip(CODES[1:-1], CODES[2:]):
+        here = np.abs(world(skin, a) - world(anim, a)).max()
+        step = np.abs(world(anim, b) - world(anim, a)).max()
+        assert here < 0.01 * step, (a, here, step)
+
+
+BONES = """
+name = "bones"
+[mesh]
+generator = "grid_box"
+params = { n = [2, 2, 2], size = [0.2, 0.2, 0.2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 100.0
+poisson_ratio = 0.3
+[time]
+frames = 3
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[2] < 1e-9"
+[effects.contact]
+dhat = 0.01
+[[effects.contact.bones]]
+name = "humerus"
+capsule = { length = 0.5, radius = 0.05, h = 0.05, center = [1.0, 0.0, 0.5], axis = [0.0, 1.0, 1.0] }
+motion = { axis = [0.0, 0.0, 1.0], center = [1.0, 0.5, 0.0], angle = "0.6 * t", translation = ["0.1 * t", "0", "0"] }
+[[effects.contact.bones]]
+box = { size = [1.0, 2.0, 0.1], center = [0.0, 0.0, -2.0] }
+motion = { keyframes = [ { t = 0.0, translation = [0.0, 0.0, 0.0] }, { t = 1.0, angle = 0.2, translation = [0.0, 0.0, -0.3] } ] }
+[output]
+usd = true
+png_frames = []
+"""
+
+
+def _rot_z(th):
+    c, s = np.cos(th), np.sin(th)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def test_tets_and_bones(tmp_path):
+    """A tet box beside two moving bones: the TetMesh and its boundary Mesh carry the frames; the
+    bones' world transforms put a capsule's end centres and a box's corners where the scene's
+    motion (written out here by hand) puts them at each frame's time."""
+    pytest.importorskip("ipctk")
+    scene = tmp_path / "bones.toml"
+    scene.write_text(BONES)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    X, cells, frames = _frames_h5(out, "bones")
+    stage = Usd.Stage.Open(str(out / "bones.usd"))
+    assert problems(out / "bones.usd") == []
+    tm = UsdGeom.TetMesh(stage.GetPrimAtPath("/bones/flesh"))
+    surf = UsdGeom.Mesh(stage.GetPrimAtPath("/bones/flesh_surface"))
+    assert np.array_equal(np.asarray(tm.GetTetVertexIndicesAttr().Get()), cells)
+    stats = json.loads((out / "stats.json").read_text())
+    times = [r["sim_time"] for r in stats["frames"]]
+    codes = [1.0, 2.0, 3.0]
+    for t, code, f in zip(times, codes, frames):
+        x = X + f["displacement"]
+        assert np.array_equal(np.asarray(tm.GetPointsAttr().Get(code)), x.astype(np.float32))
+        for name in ("J", "energy_density", "von_mises"):
+            v = UsdGeom.PrimvarsAPI(tm).GetPrimvar(name)
+            assert v.GetInterpolation() == "uniform" and np.array_equal(v.Get(code), f[name])
+        sp = np.asarray(surf.GetPointsAttr().Get(code), float)
+        assert np.isin(sp, x.astype(np.float32)).all()             # boundary points of the same frame
+        # capsule: local ±z ends → the rest centres ± a L/2, moved by R_z(0.6 t) about (1, 0.5, 0) + (0.1 t, 0, 0)
+        cap = UsdGeom.Capsule(stage.GetPrimAtPath("/bones/bones/humerus/shape"))
+        assert cap.GetHeightAttr().Get() == 0.5 and cap.GetRadiusAttr().Get() == 0.05
+        M = np.array(cap.ComputeLocalToWorldTransform(code))
+        a = np.array([0.0, 1.0, 1.0]) / np.sqrt(2)
+        for s in (-1, 1):
+            rest = np.array([1.0, 0.0, 0.5]) + s * 0.25 * a
+            want = _rot_z(0.6 * t) @ (rest - [1.0, 0.5, 0.0]) + [1.0, 0.5, 0.0] + [0.1 * t, 0, 0]
+            got = np.array([0, 0, s * 0.25, 1.0]) @ M
+            assert np.allclose(got[:3], want, atol=1e-12), (t, s)
+        cube = UsdGeom.Cube(stage.GetPrimAtPath("/bones/bones/bones_1_/shape"))
+        M = np.array(cube.ComputeLocalToWorldTransform(code))
+        corner = np.array([0.5, 0.5, 0.5, 1.0]) @ M
+        want = _rot_z(0.2 * t) @ np.array([0.5, 1.0, -1.95]) + [0, 0, -0.3 * t]
+        assert np.allclose(corner[:3], want, atol=1e-12)
+
+
+FAILS_AT_3 = """
+name = "fail"
+[mesh]
+generator = "grid_box"
+params = { n = [3, 2, 2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 10.0
+poisson_ratio = 0.3
+[solver]
+max_iterations = 4
+[time]
+frames = 5
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+[[effects.attachments]]
+where = "x[0] > 1 - 1e-9"
+components = [0]
+displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
+[output]
+xdmf = false
+usd = true
+png_frames = []
+"""
+
+
+def test_a_failed_run_exports_the_frames_it_kept(tmp_path, capsys):
+    scene = tmp_path / "fail.toml"
+    scene.write_text(FAILS_AT_3)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
+    assert not (out / "fail.xdmf").exists()               # usd alone keeps the frame files
+    stage = Usd.Stage.Open(str(out / "fail.usd"))
+    tm = UsdGeom.TetMesh(stage.GetPrimAtPath("/fail/flesh"))
+    assert tm.GetPointsAttr().GetTimeSamples() == [1.0, 2.0, 3.0]
+    meta = stage.GetRootLayer().customLayerData["fem_skin"]
+    assert meta["status"] == "failed" and meta["frames_exported"] == 3
+    assert meta["failure"]["reason"] == "DIVERGED_MAX_IT" and meta["failure"]["frame"] == "3"
+    # the command exports the same folder to the same bytes
+    assert main(["export", str(out), "--usd", str(tmp_path / "again.usd")]) == 0
+    assert (tmp_path / "again.usd").read_bytes() == (out / "fail.usd").read_bytes()
+
+
+RESUMED_BOX = """
+name = "box"
+[mesh]
+generator = "grid_box"
+params = { n = [4, 2, 2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 200.0
+poisson_ratio = 0.3
+density = 2.0
+[time]
+mode = "dynamic"
+frames = 5
+dt = 0.05
+[effects.elasticity]
+[effects.inertia]
+[effects.gravity]
+g = [0.0, 0.0, -9.81]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
+[output]
+usd = true
+png_frames = []
+"""
+
+
+def _straight_and_resumed(tmp_path, scene, stop_after=2):
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    Simulation(scene).run(straight, progress=False)
+
+    def interrupt(res):
+        if res.frame == stop_after:
+            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        Simulation(scene).run(resumed, progress=False, on_frame=interrupt)
+    assert json.loads((resumed / "stats.json").read_text())["frames_completed"] == stop_after + 1
+    Simulation(load_scene(scene)).run(resumed, progress=False, resume=True)
+    assert json.loads((resumed / "stats.json").read_text())["resumed_from"] == stop_after + 1
+    return straight, resumed
+
+
+def test_a_resumed_run_exports_the_same_file_as_a_straight_one(tmp_path):
+    """A dynamic box resumes bit for bit, so its file is the same to the byte. A skin resumes to
+    round-off only (here its displacement differs by 1.4e-12 of its size after the resume, its
+    velocity, Δu/dt, by 3e-12), so its file has the same prims, samples and metadata with every
+    number equal to 1e-10 of its array's size."""
+    (tmp_path / "box.toml").write_text(RESUMED_BOX)
+    straight, resumed = _straight_and_resumed(tmp_path / "box", tmp_path / "box.toml")
+    assert (straight / "box.usd").read_bytes() == (resumed / "box.usd").read_bytes()
+    _anim(tmp_path)
+    straight, resumed = _straight_and_resumed(tmp_path / "skin", _skin_scene(tmp_path))
+    assert_same_stage(straight / "skin.usd", resumed / "skin.usd", rtol=1e-10)
+
+
+def test_export_refuses_what_it_cannot_export(tmp_path, capsys):
+    def refused(*argv, words):
+        code = main(["export", *map(str, argv)])
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith("fem-skin: error: ") and err.count("\n") == 1, err
+        for w in words:
+            assert w in err, (w, err)
+    refused(tmp_path / "nothing", "--usd", tmp_path / "o.usd", words=["no such run folder"])
+    (tmp_path / "empty").mkdir()
+    refused(tmp_path / "empty", "--usd", tmp_path / "o.usd", words=["no stats.json"])
+    scene = tmp_path / "fail.toml"
+    scene.write_text(FAILS_AT_3.replace("usd = true", "usd = false").replace("xdmf = false", "xdmf = true"))
+    out = tmp_path / "out"
+    main(["run", str(scene), "--out", str(out), "--quiet"])
+    capsys.readouterr()
+    refused(out, "--usd", tmp_path / "o.obj", words=["must end in .usd"])
+    (tmp_path / "file").write_text("")
+    refused(out, "--usd", tmp_path / "file" / "o.usd", words=["cannot write there"])
+    (out / "frames" / "0001.h5").unlink()
+    refused(out, "--usd", tmp_path / "o.usd", words=["frames/0001.h5 is missing"])
+    assert not (tmp_path / "o.usd").exists()
+    stats = json.loads((out / "stats.json").read_text())
+    stats["frames_completed"] = 0
+    (out / "stats.json").write_text(json.dumps(stats))
+    refused(out, "--usd", tmp_path / "o.usd", words=["kept no completed frame"])
