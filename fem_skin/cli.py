@@ -105,8 +105,8 @@ def cmd_demo(args):
     from studies import demo as report
     path = report.run_demo(args.out)
     if MPI.COMM_WORLD.rank == 0:
-        print(f"demo outputs in {args.out}/ (ray-walk and projection runs, XDMF for ParaView);"
-              f" side-by-side report: {path}")
+        print(f"demo outputs in {args.out}/ (ray-walk and projection runs, XDMF for ParaView; the "
+              f"ray-walk run as USD: {Path(args.out) / 'raccoon.usd'}); side-by-side report: {path}")
 
 
 def cmd_study(args):

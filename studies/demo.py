@@ -2,7 +2,7 @@
 
 ``run_demo(out_dir)`` (what ``fem-skin demo`` / ``make demo`` calls) runs ``scenes/raccoon.toml``
 twice, once per anchor update, each into its own folder (XDMF of skin and kinematic surface,
-stats.json, frame arrays), then writes ``report.md`` with plots of the per-frame anchor figures
+stats.json, frame arrays), exports the ray-walk run to ``raccoon.usd``, then writes ``report.md`` with plots of the per-frame anchor figures
 (max_jump, wrong-segment anchors, normal offset, Newton iterations) and renders of chosen frames
 of both runs next to each other, coloured on one scale by how far each vertex's anchor has slid
 over the rest surface since frame 0 (anchors that slid more than ``MARK_H`` are circled). A projection run that collapses (``SolverError``) is recorded —
@@ -104,6 +104,10 @@ def run_demo(out_dir="out/demo", scene=DEMO_SCENE, frames: int | None = None, co
         runs[m] = run_scene(scene, m, out / m, comm, frames=frames, keep_frames=set(range(n)))
     report = out / "report.md"
     if comm.rank == 0:
+        # The ray-walk run as one USD file (skin, primvars, solver figures), for usdview,
+        # Houdini or Maya: what `fem-skin export out/demo/raywalk --usd out/demo/raccoon.usd` writes.
+        from fem_skin.io.usd_export import export_usd
+        export_usd(out / "raywalk", out / "raccoon.usd")
         worst = worst_frame(runs["projection"]["frames"])
         write_report(out, runs, sorted(set(render_frames) | ({worst} if worst is not None else set())), sc,
                      worst=worst)
