@@ -19,7 +19,7 @@ SMALL = {"n_triangles": 600, "nframes": 4}
 QUIET = {"xdmf": False, "usd": False, "png_frames": []}
 # float32 keeps 24 bits: each coordinate moves by up to 2^-24 = 6e-8 of its size. The energies of
 # these runs differ by 4e-9 ... 9e-8 relative (measured), about one float32 rounding; 1e-6 (17
-# roundings) bounds that and would catch any other difference (a frame off: 1e-2 and more).
+# roundings) bounds that, and nothing else may differ.
 FLOAT32_RTOL = 1e-6
 
 
