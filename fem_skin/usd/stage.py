@@ -97,8 +97,8 @@ def stage_info(stage: Usd.Stage, file, prim: str, first_time_code: float) -> Sta
     tcps = float(stage.GetTimeCodesPerSecond())
     if not (np.isfinite(tcps) and tcps > 0):
         raise UsdInputError(f"{file}: timeCodesPerSecond = {tcps!r} (must be a positive number)")
-    return StageInfo(str(file), prim, mpu, bool(authored), tcps, str(UsdGeom.GetStageUpAxis(stage)),
-                     float(first_time_code))
+    return StageInfo(str(Path(file).resolve()), prim, mpu, bool(authored), tcps,
+                     str(UsdGeom.GetStageUpAxis(stage)), float(first_time_code))
 
 
 def typed_prim(stage: Usd.Stage, file, path: str, types: dict) -> tuple[Usd.Prim, str]:
