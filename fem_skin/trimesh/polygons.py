@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fem_skin.trimesh.topology import SurfaceError
+from fem_skin.trimesh.topology import SurfaceError, paired_half_edges
 
 
 @dataclass
@@ -172,23 +172,4 @@ def polygon_edge_check(faces: PolygonFaces, source: str) -> None:
     nxt[:-1] = idx[1:]
     nxt[o[1:] - 1] = idx[o[:-1]]                     # each face closes on its first vertex
     face_of = np.repeat(np.arange(len(faces.counts)), faces.counts)
-    directed = np.stack([idx, nxt], 1)
-    und = np.sort(directed, axis=1)
-    _, inv, cnt = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    if np.any(cnt > 2):
-        bad = int(np.flatnonzero(cnt > 2)[0])
-        rows = np.flatnonzero(inv == bad)
-        a, b = und[rows[0]]
-        raise SurfaceError(f"{source}: non-manifold edge ({a}, {b}) is shared by {len(rows)} faces "
-                           f"{sorted(set(face_of[rows].tolist()))} (at most two allowed)")
-    order = np.argsort(inv, kind="stable")
-    s = inv[order]
-    pair = np.flatnonzero(s[:-1] == s[1:])
-    r0, r1 = order[pair], order[pair + 1]
-    same = np.flatnonzero(np.all(directed[r0] == directed[r1], axis=1))
-    if len(same):
-        k = same[0]
-        a, b = directed[r0[k]]
-        raise SurfaceError(f"{source}: inconsistent orientation: faces {face_of[r0[k]]} and "
-                           f"{face_of[r1[k]]} both traverse edge ({a}, {b}) in the same direction")
+    paired_half_edges(np.stack([idx, nxt], 1), face_of, source)

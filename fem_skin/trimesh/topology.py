@@ -29,6 +29,19 @@ def face_neighbors(faces: np.ndarray, source: str = "<faces>") -> tuple[np.ndarr
     faces = np.asarray(faces, dtype=np.int64)
     nf = len(faces)
     directed = edges_opposite_vertices(faces).reshape(-1, 2)  # row 3f+i = edge i of face f
+    r0, r1 = paired_half_edges(directed, np.arange(3 * nf) // 3, source)
+    neighbors = np.full(3 * nf, -1, dtype=np.int64)
+    neighbors[r0] = r1 // 3
+    neighbors[r1] = r0 // 3
+    neighbors = neighbors.reshape(nf, 3)
+    return neighbors, neighbors < 0
+
+
+def paired_half_edges(directed: np.ndarray, face_of: np.ndarray, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (r0, r1) of the half-edges ``directed`` (n, 2) that share an undirected edge. Raises
+    ``SurfaceError`` naming the faces (``face_of`` each row) of an edge shared by more than two
+    faces, and of two faces that traverse their shared edge in the same direction. Triangles and
+    polygons (``fem_skin.trimesh.polygons``) are checked by this one rule."""
     undirected = np.sort(directed, axis=1)
     _, inverse, counts = np.unique(undirected, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
@@ -38,7 +51,7 @@ def face_neighbors(faces: np.ndarray, source: str = "<faces>") -> tuple[np.ndarr
         a, b = undirected[rows[0]]
         raise SurfaceError(
             f"{source}: non-manifold edge ({a}, {b}) is shared by {len(rows)} faces "
-            f"{sorted(set((rows // 3).tolist()))} (at most two allowed)")
+            f"{sorted(set(face_of[rows].tolist()))} (at most two allowed)")
     order = np.argsort(inverse, kind="stable")
     sorted_ids = inverse[order]
     # pairs of half-edges with the same undirected edge are adjacent in `order`
@@ -49,16 +62,9 @@ def face_neighbors(faces: np.ndarray, source: str = "<faces>") -> tuple[np.ndarr
         k = int(np.flatnonzero(same_dir)[0])
         a, b = directed[r0[k]]
         raise SurfaceError(
-            f"{source}: inconsistent orientation: faces {r0[k] // 3} and {r1[k] // 3} both traverse "
-            f"edge ({a}, {b}) in the same direction")
-    neighbors = np.full(3 * nf, -1, dtype=np.int64)
-    neighbors[r0] = r1 // 3
-    neighbors[r1] = r0 // 3
-    neighbors = neighbors.reshape(nf, 3)
-    return neighbors, neighbors < 0
-
-
-
+            f"{source}: inconsistent orientation: faces {face_of[r0[k]]} and {face_of[r1[k]]} both "
+            f"traverse edge ({a}, {b}) in the same direction")
+    return r0, r1
 
 
 def unique_edges(faces: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from fem_skin.io.usd_export import export_usd                     # noqa: E402
 from fem_skin.run.scene import load_scene                         # noqa: E402
 from fem_skin.run.simulation import Simulation                    # noqa: E402
 from fem_skin.usd.validate import problems                        # noqa: E402
-from tests.support.scenes import make_scene                       # noqa: E402
+from tests.support.scenes import FAILS_AT_3, SWINGING_BOX, make_scene  # noqa: E402
 from tests.support.usd_compare import assert_same_stage           # noqa: E402
 from tests.support.usd_files import grid_quads, write_mesh        # noqa: E402
 
@@ -203,26 +203,7 @@ def test_tets_and_bones(tmp_path):
         assert np.allclose(corner[:3], want, atol=1e-12)
 
 
-FAILS_AT_3 = """
-name = "fail"
-[mesh]
-generator = "grid_box"
-params = { n = [3, 2, 2] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[solver]
-max_iterations = 4
-[time]
-frames = 5
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
+FAILS_AT_3_USD = FAILS_AT_3 + """
 [output]
 xdmf = false
 usd = true
@@ -232,7 +213,7 @@ png_frames = []
 
 def test_a_failed_run_exports_the_frames_it_kept(tmp_path, capsys):
     scene = tmp_path / "fail.toml"
-    scene.write_text(FAILS_AT_3)
+    scene.write_text(FAILS_AT_3_USD)
     out = tmp_path / "out"
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
     assert not (out / "fail.xdmf").exists()               # usd alone keeps the frame files
@@ -247,44 +228,22 @@ def test_a_failed_run_exports_the_frames_it_kept(tmp_path, capsys):
     assert (tmp_path / "again.usd").read_bytes() == (out / "fail.usd").read_bytes()
 
 
-RESUMED_BOX = """
-name = "box"
-[mesh]
-generator = "grid_box"
-params = { n = [4, 2, 2] }
-[[materials]]
-model = "snh"
-youngs_modulus = 200.0
-poisson_ratio = 0.3
-density = 2.0
-[time]
-mode = "dynamic"
-frames = 5
-dt = 0.05
-[effects.elasticity]
-[effects.inertia]
-[effects.gravity]
-g = [0.0, 0.0, -9.81]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
-[output]
-usd = true
-png_frames = []
-"""
+# The swinging box of the durable tests, small; usd = true.
+BOX_USD = {"mesh": {"params": {"n": [4, 2, 2]}}, "time": {"frames": 5, "substeps": 1},
+           "output": {"usd": True}}
 
 
-def _straight_and_resumed(tmp_path, scene, stop_after=2):
+def _straight_and_resumed(tmp_path, scene, overrides=None, stop_after=2):
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    Simulation(scene).run(straight, progress=False)
+    Simulation(load_scene(scene, overrides)).run(straight, progress=False)
 
     def interrupt(res):
         if res.frame == stop_after:
             raise KeyboardInterrupt
     with pytest.raises(KeyboardInterrupt):
-        Simulation(scene).run(resumed, progress=False, on_frame=interrupt)
+        Simulation(load_scene(scene, overrides)).run(resumed, progress=False, on_frame=interrupt)
     assert json.loads((resumed / "stats.json").read_text())["frames_completed"] == stop_after + 1
-    Simulation(load_scene(scene)).run(resumed, progress=False, resume=True)
+    Simulation(load_scene(scene, overrides)).run(resumed, progress=False, resume=True)
     assert json.loads((resumed / "stats.json").read_text())["resumed_from"] == stop_after + 1
     return straight, resumed
 
@@ -294,8 +253,8 @@ def test_a_resumed_run_exports_the_same_file_as_a_straight_one(tmp_path):
     round-off only (here its displacement differs by 1.4e-12 of its size after the resume, its
     velocity, Δu/dt, by 3e-12), so its file has the same prims, samples and metadata with every
     number equal to 1e-10 of its array's size."""
-    (tmp_path / "box.toml").write_text(RESUMED_BOX)
-    straight, resumed = _straight_and_resumed(tmp_path / "box", tmp_path / "box.toml")
+    (tmp_path / "box.toml").write_text(SWINGING_BOX)
+    straight, resumed = _straight_and_resumed(tmp_path / "box", tmp_path / "box.toml", BOX_USD)
     assert (straight / "box.usd").read_bytes() == (resumed / "box.usd").read_bytes()
     _anim(tmp_path)
     straight, resumed = _straight_and_resumed(tmp_path / "skin", _skin_scene(tmp_path))
@@ -313,7 +272,7 @@ def test_export_refuses_what_it_cannot_export(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     refused(tmp_path / "empty", "--usd", tmp_path / "o.usd", words=["no stats.json"])
     scene = tmp_path / "fail.toml"
-    scene.write_text(FAILS_AT_3.replace("usd = true", "usd = false").replace("xdmf = false", "xdmf = true"))
+    scene.write_text(FAILS_AT_3 + "[output]\npng_frames = []\n")
     out = tmp_path / "out"
     main(["run", str(scene), "--out", str(out), "--quiet"])
     capsys.readouterr()

@@ -19,62 +19,12 @@ import meshio
 import numpy as np
 import pytest
 from tests.support.paths import ROOT
+from tests.support.scenes import FAILS_AT_3, SWINGING_BOX as BOX
 
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
 SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frames=12",
             "output.png_frames=[]"]
-
-# A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
-BOX = """
-name = "box"
-[mesh]
-generator = "grid_box"
-params = { n = [6, 3, 3] }
-[[materials]]
-model = "snh"
-youngs_modulus = 200.0
-poisson_ratio = 0.3
-density = 2.0
-[time]
-mode = "dynamic"
-frames = 60
-dt = 0.05
-substeps = 2
-[effects.elasticity]
-[effects.inertia]
-[effects.gravity]
-g = [0.0, 0.0, -9.81]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
-[output]
-png_frames = []
-"""
-
-# Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
-# iterations, frame 3 needs more than the 4 allowed.
-FAILS_AT_3 = """
-name = "fail"
-[mesh]
-generator = "grid_box"
-params = { n = [3, 2, 2] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[solver]
-max_iterations = 4
-[time]
-frames = 5
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
-"""
 
 
 def _env():

@@ -64,3 +64,56 @@ def make_scene(tmp_path: Path, scene: dict, name: str = "scene", defaults: bool 
     path = Path(tmp_path) / f"{name}.toml"
     path.write_text(to_toml({"name": data.pop("name"), **data}))
     return path
+
+
+# Scene texts more than one test file runs (the durable runs and their USD export).
+# A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
+SWINGING_BOX = """
+name = "box"
+[mesh]
+generator = "grid_box"
+params = { n = [6, 3, 3] }
+[[materials]]
+model = "snh"
+youngs_modulus = 200.0
+poisson_ratio = 0.3
+density = 2.0
+[time]
+mode = "dynamic"
+frames = 60
+dt = 0.05
+substeps = 2
+[effects.elasticity]
+[effects.inertia]
+[effects.gravity]
+g = [0.0, 0.0, -9.81]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
+[output]
+png_frames = []
+"""
+
+# Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
+# iterations, frame 3 needs more than the 4 allowed.
+FAILS_AT_3 = """
+name = "fail"
+[mesh]
+generator = "grid_box"
+params = { n = [3, 2, 2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 10.0
+poisson_ratio = 0.3
+[solver]
+max_iterations = 4
+[time]
+frames = 5
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+[[effects.attachments]]
+where = "x[0] > 1 - 1e-9"
+components = [0]
+displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
+"""
