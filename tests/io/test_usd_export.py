@@ -10,10 +10,9 @@ import pytest
 
 pxr = pytest.importorskip("pxr")
 
-from pxr import Sdf, Usd, UsdGeom                                 # noqa: E402
+from pxr import Usd, UsdGeom                                      # noqa: E402
 
 from fem_skin.cli import main                                     # noqa: E402
-from fem_skin.io.usd_export import export_usd                     # noqa: E402
 from fem_skin.run.scene import load_scene                         # noqa: E402
 from fem_skin.run.simulation import Simulation                    # noqa: E402
 from fem_skin.usd.validate import problems                        # noqa: E402
