@@ -63,6 +63,11 @@ class Effect:
         """Step-length limits applied before the energy line search (continuous collision)."""
         return []
 
+    def prescribed_motions(self) -> list:
+        """State outside u that each solve moves to a target inside Newton (contact's rigid
+        bones; the protocol is in fem_skin.solver.newton, "Prescribed motions")."""
+        return []
+
     # -- resume --------------------------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """numpy arrays and plain values the next frame reads (anchors, velocities, counters)."""

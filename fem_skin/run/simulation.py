@@ -36,7 +36,7 @@ from fem_skin.solver.options import SolverError
 class FrameResult:
     frame: int
     record: dict | None          # the frame's stats (None when it failed)
-    failure: dict | None = None  # {"frame", "reason", "message"} of a failed solve
+    failure: dict | None = None  # {"frame", "reason", "message", …details} of a failed solve
 
     @property
     def ok(self) -> bool:
@@ -73,9 +73,14 @@ class Simulation:
             self.solver = Solver(self.problem, SolverOptions(**solver_cfg))
         except ValueError as e:         # options PETSc refuses, checked before any solve
             raise SceneError(f"{sc.path}: {e}") from None
-        for eff in self.effects.values():     # once: the run keeps this Solver (a resume too)
-            for f in eff.line_search_filters():
-                self.solver.add_line_search_filter(f)
+        try:
+            for eff in self.effects.values():     # once: the run keeps this Solver (a resume too)
+                for f in eff.line_search_filters():
+                    self.solver.add_line_search_filter(f)
+                for m in eff.prescribed_motions():
+                    self.solver.add_prescribed_motion(m)
+        except ValueError as e:         # a solver method that cannot take them
+            raise SceneError(f"{sc.path}: {e}") from None
         self.build = {"effects": built,
                       "forms": {"energies": list(self.problem.energies),
                                 "python_terms": [term.name for term in self.problem.python_terms],
@@ -176,7 +181,8 @@ class Simulation:
             try:
                 rec = self.step(frame)
             except SolverError as e:
-                yield FrameResult(frame, None, {"frame": frame, "reason": e.reason, "message": str(e)})
+                yield FrameResult(frame, None, {"frame": frame, "reason": e.reason, "message": str(e),
+                                                **e.details})
                 return
             yield FrameResult(frame, rec)
 

@@ -167,16 +167,17 @@ class LinearSolver:
         names = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
         return f"{self.name}: {names.get(code, code)}"
 
-    def switch_to_direct(self) -> bool:
-        """"auto" picked CG and an exact tangent was indefinite (CG breaks down): from now on
-        this solver factorises (LDLᵀ handles indefinite tangents; projecting every such
-        iteration would converge only linearly where elements stay indefinite, e.g. active
-        muscle). False where the rule does not apply."""
+    def switch_to_direct(self, what: str = "an exact tangent") -> bool:
+        """"auto" picked CG and an exact tangent was indefinite (CG breaks down), or a projected
+        one whose contact blocks defeat the preconditioner while bones push into the flesh
+        (``what``): from now on this solver factorises (LDLᵀ handles indefinite tangents;
+        projecting every such iteration would converge only linearly where elements stay
+        indefinite, e.g. active muscle). False where the rule does not apply."""
         if self.requested != "auto" or not self.name.startswith("cg-"):
             return False
         reason = self.failure()
         self.name = DIRECT_FALLBACK
-        self.reason += f"; switched to {DIRECT_FALLBACK}: {reason} on an exact tangent"
+        self.reason += f"; switched to {DIRECT_FALLBACK}: {reason} on {what}"
         self.ksp.setType("preonly")
         pc = self.ksp.getPC()
         pc.setType("cholesky")

@@ -43,6 +43,21 @@ both read-only and ghost-updated. It returns the largest admissible fraction in 
 fractions are combined with min, then MIN across ranks, before the first energy evaluation. A
 fraction ≤ 0 stops the solve (DIVERGED_FILTER).
 
+**Prescribed motions** (``add_prescribed_motion(m)``; contact's rigid bones, fem_skin.contact.motion):
+state outside u that a solve moves from where it is to a target, inside Newton (IPC's scripted
+motion, ipc-sim/IPC Optimizer::solveSub_IP). Once the boundary values are on g, each iteration
+while a motion is off target: ``m.advance_free()`` may move it on by itself (nothing in its way);
+the direction solves J d = −(R + Σ lifting) (``m.add_lifting``: J_uX ΔX for its remaining step
+ΔX) with the projected tangent; the filters see the combined step (``m.begin_iteration``); the
+line search moves it with u (``m.move(α)``) and judges the merit Φ = Π + ρ/2 Σ‖X − X*‖² with
+slope ∇Π·d + ``m.energy_slope()`` − ρ ``m.distance2()``, ρ = max(ρ so far, ``m.penalty_floor()``,
+2 |∇Π·d + energy slope| / distance²); ``m.accept(α)`` takes the fraction (α = 1 lands exactly on
+the target). ``m.after_iteration()`` may change the energy between iterations (contact's κ); Π
+and R are then re-evaluated. The state is feasible only with every motion on target. A motion
+that gets less than 1e-3 of its remaining way in 8 iterations fails the solve
+(DIVERGED_MOTION_BLOCKED); any failure with a motion off target carries ``m.failure_report()``
+in the message and ``SolverError.details``; ``m.restore()`` puts it back.
+
 **Convergence** needs a feasible state and one of (``SolveStats.stop``):
 
 - ``"residual"``: ‖R_free‖ ≤ max(rtol·R_ref, atol·f_scale), R_free the residual on unconstrained
@@ -59,13 +74,20 @@ fraction ≤ 0 stops the solve (DIVERGED_FILTER).
   load step (bench box: 4 + 3 + 3 solves as dolfinx's NewtonSolver, instead of 4 + 4 + 4).
   Measured on the raccoon (36 frames, rtol 1e-7): a residual bound of √rtol instead drifted u by
   2e-2 against the residual criterion alone; with update_rtol it is 3e-6 (117 iterations, 128);
-- ``"step"``: a relative step below stol.
+- ``"newton_step"`` (with prescribed motions only): IPC's test on the Newton direction, a full
+  step with ‖d‖∞ ≤ update_rtol × the mesh's bounding-box diagonal (IPC: 1e-2·bbox·dt). Barrier
+  forces make ‖R‖ stall at round-off of stiff pairs while the state no longer moves; on the
+  no-contact bicep (bbox 1.37) the last steps of its six solves were 1e-9 to 2.3e-7 and the ones
+  before 2.2e-6 to 3.9e-5, so at 1.4e-8 it never ends a solve before the residual test;
+- ``"step"``: the Newton direction below stol·‖x‖ (a step a filter or the line search cut to
+  nothing is a stall, not convergence).
 
 **Across frames** one Solver serves a whole run (``new_frame`` before each frame); what a
 checkpoint must carry for a resumed run to compute the same is ``state()`` /
 ``restore_state()``.
 
-A failed solve raises ``SolverError`` (reason, step, residual history) and restores the state.
+A failed solve raises ``SolverError`` (reason, step, residual history, details) and restores
+the state.
 """
 from __future__ import annotations
 
@@ -92,6 +114,9 @@ NEAR_INCOMPRESSIBLE = 0.499
 # iterate the "update" criterion stops at (bench box error 1.551e-9; 1.543e-9 at 1e-8, LU 1.544e-9).
 EW_FIRST, EW_GAMMA, EW_MAX = 1e-10, 1e-4, 1e-8
 KSP_RTOL_FLOOR = 1e-12
+# A prescribed motion that gets less than STALL_PROGRESS of its remaining way in STALL_WINDOW
+# iterations in a row is blocked (a bone pushed into flesh held on its far side): the solve fails.
+STALL_WINDOW, STALL_PROGRESS = 8, 1e-3
 
 LineSearchFilter = Callable[[np.ndarray, np.ndarray], float]   # (u, du) -> admissible fraction
 
@@ -123,6 +148,7 @@ class Solver:
         self.options = opts = options or SolverOptions()
         problem.set_hessian_projection(opts.hessian_projection)
         self.filters: list[LineSearchFilter] = []
+        self.motions: list = []
         Solver._count += 1
         entries = OptionEntries(f"fem_skin_{Solver._count}_")
         self.linear = LinearSolver(problem, opts.linear_solver, opts.petsc_options, entries)
@@ -177,6 +203,14 @@ class Solver:
                              "region takes no step fractions)")
         self.filters.append(f)
 
+    def add_prescribed_motion(self, m) -> None:
+        """Register a prescribed motion (see "Prescribed motions" in the module docstring)."""
+        if self._snes is not None:
+            raise ValueError("prescribed motions (contact's moving bones) need the own Newton: "
+                             "solver.method = 'newtonls' with line_search = 'backtracking' or "
+                             "'basic'")
+        self.motions.append(m)
+
     # -- solve ---------------------------------------------------------------------------------
     def solve(self, step=None) -> SolveStats:
         p = self.problem
@@ -195,12 +229,17 @@ class Solver:
                 f"(cells {_fmt_cells(cells)}); a model undefined for inverted elements "
                 f"(J <= 0, e.g. 'neohookean') cannot start from this state",
                 "NONFINITE_START", step, [])
+        self._failure_text, self._failure_details = "", {}
         try:
             if self._snes is not None:
                 it, ok, reason, residuals = self._snes.solve()
                 self._t_linear, self._n_projected = self._snes.t_linear, self._snes.n_projected
             else:
                 it, ok, reason, residuals = self._newton(e0)
+        except BaseException:
+            for m in self.motions:
+                m.restore()
+            raise
         finally:
             self.linear.entries.release()
         energy = p.energy() if ok else float("nan")
@@ -209,14 +248,16 @@ class Solver:
                            time.perf_counter() - t0, self.linear.name, self.linear.reason,
                            self._n_projected, self._n_cuts, STOPS.get(reason, ""))
         if not ok:
+            for m in self.motions:
+                m.restore()
             backup.copy(u_vec)
             p.u.x.scatter_forward()
             p.refresh_fields()
             hist = ", ".join(f"{r:.3e}" for r in residuals)
             raise SolverError(f"step {step}: Newton did not converge ({reason}) after "
-                              f"{it} iterations; residual history [{hist}]; the state before "
-                              f"the step was restored{self._hint()}", reason, step,
-                              list(residuals))
+                              f"{it} iterations{self._failure_text}; residual history [{hist}]; "
+                              f"the state before the step was restored{self._hint()}", reason,
+                              step, list(residuals), self._failure_details)
         backup.destroy()
         return stats
 
@@ -242,8 +283,18 @@ class Solver:
         e = e0
         newton_step = None          # (‖δ‖, ‖R_free‖ before it) of a full exact feasible step
         update_rtol = opts.update_rtol if opts.update_rtol is not None else 10.0 * opts.rtol
+        motions = self.motions
+        step_tol = update_rtol * self._length_scale() if motions else 0.0
+        rho = 0.0                   # the merit's penalty weight while a motion moves
+        moved = []                  # the fraction of its remaining way each motion step took
         for it in range(opts.max_iterations + 1):
-            feasible = self._bc_gap(x) <= self._bc_tol
+            bc_ok = self._bc_gap(x) <= self._bc_tol
+            if bc_ok and any([m.advance_free() for m in motions if not m.on_target()]):
+                # a motion moved on by itself (nothing in its way): Π and R changed here
+                e = p.energy()
+                self._assemble_residual(x)
+            on_target = all(m.on_target() for m in motions)
+            feasible = bc_ok and on_target
             r_free = self._free_norm(r)
             residuals.append(self._free_norm(r, slice(None)))
             if r_ref is None:
@@ -263,16 +314,26 @@ class Solver:
                     return it, True, "CONVERGED_UPDATE", residuals
             newton_step = None
             if it == opts.max_iterations:
+                self._motion_failure()
                 return it, False, "DIVERGED_MAX_IT", residuals
-            projected = project_next
             eta = self._forcing(residuals, r_ref)
-            ok, slope = self._direction(d, r, projected, eta)
+            # Motions move once the boundary values are on g (their step and the boundary
+            # increment would otherwise share one line search with two meanings). While they
+            # move, the merit judges the step, not its own descent, so the tangent is the
+            # projected one (IPC projects every Hessian): the flesh's part of the step is the
+            # response of a convex model, never a jump along a negative curvature.
+            lift = bc_ok and not on_target
+            for m in motions:
+                m.begin_iteration(lift)
+            projected = project_next or lift
+            ok, slope = self._direction(d, r, projected, eta, lift)
             descent = ok and (not feasible or slope < 0)
             if not descent and not projected:
                 projected = True
-                ok, slope = self._direction(d, r, projected, eta)
+                ok, slope = self._direction(d, r, projected, eta, lift)
                 descent = ok and (not feasible or slope < 0)
             if not ok:
+                self._motion_failure()
                 return it, False, f"DIVERGED_LINEAR_SOLVE ({self.linear.failure()})", residuals
             # Constrained rows of the step exactly g − x_b: a Krylov solve leaves them off by its
             # tolerance, which would move a feasible state off g (and out of the energy tests).
@@ -289,30 +350,86 @@ class Solver:
                 slope = -scale * r.dot(r)
             alpha_max = self._filter_fraction(x, d)
             if not alpha_max > 0.0:
+                self._motion_failure()
                 return it, False, "DIVERGED_FILTER (a line-search filter admits no step)", residuals
-            alpha, e_new, have_r = self._line_search(x, d, trial, e, slope, feasible, alpha_max,
-                                                     r_free)
+            merit = None
+            if lift:
+                # Φ = Π + ρ/2 Σ‖X − X*‖² along (d, ΔX): ρ at least the motions' floor (a stiff
+                # pull, IPC's ρ) and large enough that the combined step descends.
+                slope = slope + sum(m.energy_slope() for m in motions)
+                w = sum(m.distance2() for m in motions)
+                rho = max(rho, 2.0 * abs(slope) / max(w, 1e-300),
+                          max(m.penalty_floor() for m in motions))
+                merit = (rho, w)
+                slope = slope - rho * w
+            alpha, e_new, have_r = self._line_search(x, d, trial, e, slope, bc_ok, alpha_max,
+                                                     r_free, merit)
             if alpha == 0.0:
+                self._motion_failure()
                 return it, False, ("DIVERGED_LINE_SEARCH (no step of 2^-40 of the Newton step "
-                                   "lowers the energy)" if feasible else
+                                   "lowers the energy)" if bc_ok else
                                    "DIVERGED_NONFINITE (every step fraction from the boundary "
                                    "increment gives a non-finite energy)"), residuals
             trial.copy(x)                             # the problem's state is x already
             if alpha < 1.0:
                 newton_step = None                    # a shortened step: no Newton model
-            if not feasible and alpha == 1.0:
+            if not bc_ok and alpha == 1.0:
                 compat.fpetsc.set_bc(x, p.bcs)        # exactly on g (round-off of x + (g − x))
                 p.set_state(x)
                 have_r = False
             e = e_new
+            changed = False
+            if merit is not None:
+                for m in motions:
+                    changed |= bool(m.accept(alpha))
+            for m in motions:
+                # the energy may change between iterations, never within (contact's κ)
+                changed |= bool(m.after_iteration())
+            if changed:
+                e = p.energy()
+                have_r = False
             if mode == "adaptive":
                 project_next = alpha < alpha_max
             if not have_r:
                 self._assemble_residual(x)
-            if feasible and alpha * d.norm() <= opts.stol * x.norm():
+            if merit is not None:
+                moved.append(alpha)
+                if (len(moved) >= STALL_WINDOW and not all(m.on_target() for m in motions)
+                        and sum(moved[-STALL_WINDOW:]) < STALL_PROGRESS):
+                    self._motion_failure()
+                    residuals.append(self._free_norm(r, slice(None)))
+                    return it + 1, False, (f"DIVERGED_MOTION_BLOCKED (a prescribed motion moved "
+                                           f"{sum(moved[-STALL_WINDOW:]):.1e} of its remaining "
+                                           f"way in {STALL_WINDOW} iterations)"), residuals
+            if (motions and feasible and alpha == 1.0 and not changed
+                    and d.norm(PETSc.NormType.INFINITY) <= step_tol):
+                # IPC's Newton-step test: the full step's ∞-norm below update_rtol × the scene's
+                # bounding-box diagonal (where IPC uses 1e-2·bbox·dt). On the no-contact
+                # bicep the residual test always ends a solve first.
+                residuals.append(self._free_norm(r, slice(None)))
+                return it + 1, True, "CONVERGED_NEWTON_STEP", residuals
+            # The Newton direction itself below round-off; a step that a filter or the line
+            # search cut to nothing is a stall, not convergence (the residual says so).
+            if feasible and d.norm() <= opts.stol * x.norm():
                 residuals.append(self._free_norm(r, slice(None)))
                 return it + 1, True, "CONVERGED_SNORM_RELATIVE", residuals
         return opts.max_iterations, False, "DIVERGED_MAX_IT", residuals
+
+    def _motion_failure(self) -> None:
+        """What stopped the prescribed motions still off target (message part, record fields)."""
+        for m in self.motions:
+            if not m.on_target():
+                text, details = m.failure_report()
+                self._failure_text += f"; {text}"
+                self._failure_details.update(details)
+
+    def _length_scale(self) -> float:
+        """The diagonal of the mesh's bounding box over all ranks (IPC's bbox)."""
+        X = self.problem.mesh.X[: self.problem.mesh.num_dofs_owned]
+        comm = self.problem.comm
+        lo = comm.allreduce(X.min(axis=0) if len(X) else np.full(3, np.inf), op=MPI.MIN)
+        hi = comm.allreduce(X.max(axis=0) if len(X) else np.full(3, -np.inf), op=MPI.MAX)
+        return float(np.linalg.norm(hi - lo))
 
     def _converged(self, r_free: float, r_ref: float) -> bool:
         opts = self.options
@@ -333,39 +450,62 @@ class Solver:
             EW_GAMMA * (residuals[-1] / max(residuals[-2], 1e-300)) ** 2
         return float(np.clip(eta, max(KSP_RTOL_FLOOR, 0.1 * target), EW_MAX))
 
-    def _direction(self, d, r, projected: bool, eta: float = 0.0):
-        """Solve J d = −R with the exact or projected tangent; (solved, ∇Π·d)."""
+    def _direction(self, d, r, projected: bool, eta: float = 0.0, lift: bool = False):
+        """Solve J d = −R with the exact or projected tangent; (solved, ∇Π·d). ``lift``: the
+        prescribed motions still have their step ΔX to take, so J d = −(R + J_uX ΔX), the
+        response of u to that step (their lifting, as the boundary increment's)."""
         p = self.problem
         p.assemble_jacobian(p.A, projected=projected)
         if self._force_scale is None:
             self._force_scale = self._diag_force_scale()
         self.linear.set_forcing(eta)
+        rhs = r
+        if lift:
+            rhs = r.copy()
+            with rhs.localForm() as bl:
+                arr = bl.array_w.reshape(-1, 3)
+                for m in self.motions:
+                    m.add_lifting(arr)
         t0 = time.perf_counter()
-        ok = self.linear.solve(r, d)
+        ok = self.linear.solve(rhs, d)
         self._t_linear += time.perf_counter() - t0
+        if rhs is not r:
+            rhs.destroy()
         ok = ok and math.isfinite(d.norm())
-        if not ok and not projected and self.linear.switch_to_direct():
-            return self._direction(d, r, projected)
+        if not ok and (not projected or lift) and self.linear.switch_to_direct(
+                "a projected tangent with bones pushing" if projected else "an exact tangent"):
+            return self._direction(d, r, projected, eta, lift)
         return ok, (r.dot(d) if ok else math.nan)
 
-    def _line_search(self, x, d, trial, e0, slope, feasible, alpha, r_free):
-        """(accepted fraction or 0, energy there, whether p.b already holds the residual there)."""
+    def _line_search(self, x, d, trial, e0, slope, feasible, alpha, r_free, merit=None):
+        """(accepted fraction or 0, energy there, whether p.b already holds the residual there).
+        ``merit = (ρ, w)``: the prescribed motions move with the step, and Armijo judges
+        Φ(α) = Π(α) + ρ/2 (1 − α)² w (w = Σ‖X − X*‖²) instead of Π; the energy returned is Π."""
         p, opts = self.problem, self.options
         armijo = feasible and opts.line_search == "backtracking"
+        moving = merit is not None
+        phi0 = e0 + (0.5 * merit[0] * merit[1] if moving else 0.0)
         for _ in range(MAX_HALVINGS):
             trial.waxpy(alpha, d, x)
+            if moving:
+                for m in self.motions:
+                    m.move(alpha)
             p.set_state(trial)
             e = p.energy()
             if math.isfinite(e):
-                if not armijo or e <= e0 + ARMIJO * alpha * slope:
+                phi = e + (0.5 * merit[0] * (1.0 - alpha) ** 2 * merit[1] if moving else 0.0)
+                if not armijo or phi <= phi0 + ARMIJO * alpha * slope:
                     return alpha, e, False
-                if abs(e - e0) <= ROUNDOFF * max(abs(e0), abs(e), p.energy_scale):
+                if not moving and abs(e - e0) <= ROUNDOFF * max(abs(e0), abs(e), p.energy_scale):
                     # Π cannot resolve this step: accept it if it lowers the residual.
                     self._assemble_residual(trial)
                     if self._free_norm(p.b) < r_free:
                         return alpha, e, True
             alpha *= 0.5
             self._n_cuts += 1
+        if moving:
+            for m in self.motions:
+                m.move(0.0)
         p.set_state(x)
         self._assemble_residual(x)
         return 0.0, e0, True

@@ -22,16 +22,21 @@ HESSIAN_PROJECTIONS = ("abs", "clamp")
 # The rule that ended a solve (``SolveStats.stop``), by the reason our Newton or PETSc's SNES
 # gives; see newton.py for the rules.
 STOPS = {"CONVERGED": "residual", "CONVERGED_UPDATE": "update", "CONVERGED_SNORM_RELATIVE": "step",
+         "CONVERGED_NEWTON_STEP": "newton_step",
          "CONVERGED_FNORM_RELATIVE": "residual", "CONVERGED_FNORM_ABS": "residual"}   # own, SNES
 
 
 class SolverError(RuntimeError):
     """A failed solve: the reason (a PETSc-style name such as DIVERGED_LINE_SEARCH), the step
-    the caller named, and the residual history. The state before the solve is restored."""
+    the caller named, the residual history and ``details`` (plain values for the run's failure
+    record: which prescribed motion stopped short, how far, how close it came). The state
+    before the solve is restored."""
 
-    def __init__(self, message: str, reason: str, step, residuals: list[float]):
+    def __init__(self, message: str, reason: str, step, residuals: list[float],
+                 details: dict | None = None):
         super().__init__(message)
         self.reason, self.step, self.residuals = reason, step, residuals
+        self.details = dict(details or {})
 
 
 @dataclass
