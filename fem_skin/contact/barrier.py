@@ -74,6 +74,7 @@ class ContactTerm:
         self.projection = PROJECTIONS[projection]
         self.bbox = ipctk.world_bbox_diagonal_length(rest)
         self.fixed_stiffness = stiffness
+        self.stiffness_scale = float(stiffness_scale)
         if stiffness is None:
             zero = np.zeros(rest.size)
             self.kappa, self.kappa_max = ipctk.initial_barrier_stiffness(
@@ -87,6 +88,7 @@ class ContactTerm:
         self.d2_prev = np.inf
         self.time = 0.0                      # seconds spent in this term (energy, derivatives)
         self._cache_key, self._cache = None, None
+        self._hessian_key, self._hessian = None, None
 
     # -- geometry --------------------------------------------------------------------------------
     def set_exclusions(self, patches: np.ndarray | None):
@@ -121,19 +123,45 @@ class ContactTerm:
         return self._cache
 
     # -- the lagged state of one step ------------------------------------------------------------
-    def begin_step(self, u: np.ndarray):
-        """Before a solve: adapt κ to the closest approach, freeze the friction lag state."""
+    def begin_step(self, u: np.ndarray, grad_other: np.ndarray | None = None):
+        """Before a solve (bones at their last pose): set κ by ipctk's gradient balance
+        (IPC's initKappa: κ = −g_B·g_E/‖g_B‖² clamped to [κ_min, κ_max], g_E the gradient of the
+        other energies on the collision vertices, ``grad_other``; κ_min without contact pairs),
+        note the closest approach for the per-iteration update, freeze the friction lag state."""
         X = self.positions(u)
-        d2 = self.collisions(X).compute_minimum_distance(self.cm, X)
-        if self.fixed_stiffness is None and np.isfinite(d2) and np.isfinite(self.d2_prev):
-            self.kappa = ipctk.update_barrier_stiffness(self.d2_prev, d2, self.kappa_max, self.kappa,
-                                                        self.bbox)
+        C = self.collisions(X)
+        d2 = C.compute_minimum_distance(self.cm, X)
+        if self.fixed_stiffness is None and grad_other is not None:
+            gB = np.zeros(X.shape)
+            if len(C):
+                gB = np.asarray(self.barrier.gradient(C, self.cm, X)).reshape(-1, 3)
+            gE = np.zeros(X.shape)
+            gE[: self.n_flesh] = grad_other
+            self.kappa, self.kappa_max = ipctk.initial_barrier_stiffness(
+                self.bbox, self.barrier.barrier, self.dhat, self.stiffness_scale,
+                gE.ravel(), gB.ravel())
         self.d2_prev = d2
+        self._hessian_key = None
         if self.friction is not None:
             self.x_lag = X
             self.tangential = ipctk.TangentialCollisions()
             self.tangential.build(self.cm, X, self.collisions(X),
                                   ipctk.BarrierPotential(self.dhat, self.kappa), self.mu)
+
+    def after_iteration(self, u: np.ndarray) -> bool:
+        """Between Newton iterations only (a line search compares values of one energy): κ
+        doubles (ipctk's update_barrier_stiffness, up to κ_max) while the closest approach keeps
+        shrinking below 1e-9·bbox. True when κ changed."""
+        X = self.positions(u)
+        d2 = self.collisions(X).compute_minimum_distance(self.cm, X)
+        changed = False
+        if self.fixed_stiffness is None and np.isfinite(d2) and np.isfinite(self.d2_prev):
+            kappa = ipctk.update_barrier_stiffness(self.d2_prev, d2, self.kappa_max, self.kappa,
+                                                   self.bbox)
+            changed = kappa != self.kappa
+            self.kappa = kappa
+        self.d2_prev = d2
+        return changed
 
     def end_step(self, u: np.ndarray):
         X = self.positions(u)
@@ -153,13 +181,21 @@ class ContactTerm:
         X = self.positions(u)
         return float(self.kappa * self.barrier(self.collisions(X), self.cm, X))
 
-    def gradient(self, u: np.ndarray) -> np.ndarray:
-        """∂E/∂x of the flesh collision vertices, (n_flesh, 3)."""
+    def full_gradient(self, u: np.ndarray) -> np.ndarray:
+        """∂E/∂x of every collision vertex, flesh then bones, (n_all, 3)."""
         X = self.positions(u)
         g = self.kappa * self.barrier.gradient(self.collisions(X), self.cm, X)
         if self.tangential is not None:
             g = g + self.friction.gradient(self.tangential, self.cm, X - self.x_lag)
-        return g.reshape(-1, 3)[: self.n_flesh]
+        return g.reshape(-1, 3)
+
+    def gradient(self, u: np.ndarray) -> np.ndarray:
+        """∂E/∂x of the flesh collision vertices, (n_flesh, 3)."""
+        return self.full_gradient(u)[: self.n_flesh]
+
+    def bone_gradient(self, u: np.ndarray) -> np.ndarray:
+        """∂E/∂X_b of the bone vertices, (n_bone_vertices, 3): what resists moving the bones."""
+        return self.full_gradient(u)[self.n_flesh:]
 
     def current_projection(self):
         """The PSD projection of this assembly: fixed, or ("adaptive") CLAMP exactly when the
@@ -171,16 +207,31 @@ class ContactTerm:
         return (ipctk.PSDProjectionMethod.CLAMP if self.problem.tangent_projected
                 else ipctk.PSDProjectionMethod.NONE)
 
-    def hessian(self, u: np.ndarray) -> sp.csr_matrix:
-        """∂²E/∂x² of the flesh collision vertices (3 n_flesh square), PSD-projected per pair as
-        ``current_projection`` says."""
+    def full_hessian(self, u: np.ndarray) -> sp.csr_matrix:
+        """∂²E/∂x² of all collision vertices (flesh then bones), PSD-projected per pair as
+        ``current_projection`` says; kept for the state and projection it was computed at (the
+        solver's lifting of a bone step reads it right after the tangent's assembly)."""
         X = self.positions(u)
         proj = self.current_projection()
-        H = self.kappa * self.barrier.hessian(self.collisions(X), self.cm, X, proj)
-        if self.tangential is not None:
-            H = H + self.friction.hessian(self.tangential, self.cm, X - self.x_lag, proj)
+        key = (X.tobytes(), int(proj), self.kappa)
+        if self._hessian_key != key:
+            H = self.kappa * self.barrier.hessian(self.collisions(X), self.cm, X, proj)
+            if self.tangential is not None:
+                H = H + self.friction.hessian(self.tangential, self.cm, X - self.x_lag, proj)
+            self._hessian_key, self._hessian = key, sp.csr_matrix(H)
+        return self._hessian
+
+    def hessian(self, u: np.ndarray) -> sp.csr_matrix:
+        """∂²E/∂x² of the flesh collision vertices (3 n_flesh square)."""
         m = 3 * self.n_flesh
-        return sp.csr_matrix(H)[:m, :m]
+        return self.full_hessian(u)[:m, :m]
+
+    def lifting(self, u: np.ndarray, dX: np.ndarray) -> np.ndarray:
+        """H_fb ΔX_b (n_flesh, 3): the linearised change of the flesh gradient when the bones
+        move by dX (n_bone_vertices, 3) with the flesh held."""
+        m = 3 * self.n_flesh
+        H = self.full_hessian(u)
+        return (H[:m, m:] @ np.asarray(dX, float).ravel()).reshape(-1, 3)
 
     def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
         t0 = time.perf_counter()

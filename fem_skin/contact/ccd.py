@@ -1,5 +1,5 @@
-"""Continuous collision detection: the Newton line-search filter, the kinematic bone step, and the
-start-state intersection check (contact.md §4, §7, §10).
+"""Continuous collision detection: the Newton line-search filter (flesh and moving bones together)
+and the start-state intersection check (contact.md §4, §7, §10).
 
 CCD assumes an intersection-free start (it can hang or return 0 from a crossing state), so a run
 checks ``has_intersections`` once at set-up and either refuses or excludes the crossing pairs.
@@ -11,21 +11,25 @@ import time
 
 import ipctk
 import numpy as np
-from scipy.spatial import cKDTree
 
 from fem_skin.contact.bones import winding_number
 from fem_skin.contact.barrier import ContactTerm
 
 
 class CCDFilter:
-    """``(u, du) -> α``: the largest collision-free fraction of the Newton step du (bones fixed
-    during the solve). TightInclusion with an absolute tolerance well below d̂ (contact.md §4)."""
+    """``(u, du) -> α``: the largest collision-free fraction of the Newton step du, along which
+    the bones move by their remaining step ΔX when the solve is moving them (``motion``, a
+    BoneMotion: the combined straight-line trajectory from the last intersection-free iterate).
+    TightInclusion with an absolute tolerance well below d̂ (contact.md §4). A CCD that fails
+    (ipctk raises) admits no step: the solve then ends with DIVERGED_FILTER, never a traceback."""
 
-    def __init__(self, term: ContactTerm, tolerance: float, max_iterations: int = 10 ** 6):
-        self.term = term
+    def __init__(self, term: ContactTerm, tolerance: float, motion=None, max_iterations: int = 10 ** 6):
+        self.term, self.motion = term, motion
         self.narrow = ipctk.TightInclusionCCD(tolerance, max_iterations)
         self.min_step = 1.0
         self.time = 0.0
+        self.calls = 0
+        self.error = None
 
     def __call__(self, u_flat: np.ndarray, du_flat: np.ndarray) -> float:
         t0 = time.perf_counter()
@@ -34,9 +38,19 @@ class CCDFilter:
         du = np.zeros((n, 3))
         k = len(u_flat) // 3
         u[:k], du[:k] = np.reshape(u_flat, (-1, 3)), np.reshape(du_flat, (-1, 3))
-        X0, X1 = self.term.positions(u), self.term.positions(u + du)
-        alpha = float(ipctk.compute_collision_free_stepsize(self.term.cm, X0, X1, 0.0,
-                                                            narrow_phase_ccd=self.narrow))
+        m = self.motion
+        b = self.term.blocks
+        bones0 = m.X if m is not None else self.term.x_bones
+        bones1 = bones0 + m.dX if m is not None and m.stepping else bones0
+        X0 = np.vstack([self.term.mesh.X[b] + u[b], bones0])
+        X1 = np.vstack([self.term.mesh.X[b] + u[b] + du[b], bones1])
+        try:
+            alpha = float(ipctk.compute_collision_free_stepsize(self.term.cm, X0, X1, 0.0,
+                                                                narrow_phase_ccd=self.narrow))
+        except (RuntimeError, MemoryError, ValueError) as e:      # ipctk's own failures
+            self.error = f"{type(e).__name__}: {e}"
+            alpha = 0.0
+        self.calls += 1
         self.min_step = min(self.min_step, alpha)
         self.time += time.perf_counter() - t0
         return alpha
@@ -119,30 +133,11 @@ def exclusion_patches(term: ContactTerm, X: np.ndarray, pairs, bone_faces: list)
     return labels
 
 
-def carry_with_bones(points: np.ndarray, old_bones: list, new_bones: list, margin: float,
-                     ramp: float = 4.0) -> np.ndarray:
-    """Displacements that carry flesh points along with moving bones before a solve, so the
-    kinematic jump of a bone does not start Newton from a crossing state (contact.md §10).
-
-    A point at distance d from a bone whose nearest surface point moves by δ moves rigidly with
-    the bone when d ≤ δ + margin; the weight falls smoothly to 0 at ``ramp``·(δ + margin). Points
-    that stay put are farther from the bone than it moves toward them."""
-    total = np.zeros_like(points)
-    for (X0, carry), X1 in zip(old_bones, new_bones):
-        step = np.linalg.norm(X1 - X0, axis=1)
-        if step.max() == 0.0:
-            continue
-        d, near = cKDTree(X0).query(points)
-        reach = step[near] + margin
-        s = np.clip((d / reach - 1.0) / (ramp - 1.0), 0.0, 1.0)
-        w = 1.0 - s * s * (3.0 - 2.0 * s)
-        moving = w > 0
-        total[moving] += w[moving, None] * (carry(points[moving]) - points[moving])
-    return total
-
-
 def step_is_free(term: ContactTerm, X0: np.ndarray, X1: np.ndarray, tolerance: float) -> bool:
     """True when the straight-line motion X0 → X1 of the whole collision mesh is collision free."""
     narrow = ipctk.TightInclusionCCD(tolerance, 10 ** 6)
-    return math.isclose(ipctk.compute_collision_free_stepsize(term.cm, X0, X1, 0.0,
-                                                              narrow_phase_ccd=narrow), 1.0)
+    try:
+        alpha = ipctk.compute_collision_free_stepsize(term.cm, X0, X1, 0.0, narrow_phase_ccd=narrow)
+    except (RuntimeError, MemoryError, ValueError):
+        return False
+    return math.isclose(alpha, 1.0)

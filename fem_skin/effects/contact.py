@@ -5,9 +5,13 @@ Collision vertices are the mesh boundary (tets: outer surface and cavity walls; 
 whole sheet), plus every interior vertex with ``surface = "all"`` (a bone overlapping the flesh
 rather than sitting in a cavity: then each vertex, not only the boundary, is kept out of it).
 
-Each solve: the bones move to their pose at t and carry nearby flesh with them (so Newton starts
-intersection free), κ adapts, the friction lag state is frozen; during Newton every step is
-shortened by CCD to its collision-free fraction. One rank only for now.
+Each solve moves the bones from their last pose to their pose at t inside Newton
+(fem_skin.contact.motion: the flesh step is the linear response to the bones' step, CCD checks
+both together, the solve ends only with the bones on target); κ is set by ipctk's gradient
+balance at the start of a solve and adapted between iterations; the friction lag state is frozen
+per solve. A bone whose motion the flesh cannot make way for (held on its far side) ends the
+solve with DIVERGED_MOTION_BLOCKED naming the bone and its closest approach. One rank only for
+now.
 """
 from __future__ import annotations
 
@@ -42,13 +46,17 @@ CONTACT = Table({"dhat": number(0, lo_open=True)}, {
     "friction_eps": number(0, lo_open=True),
     "start_intersections": choice("refuse", "exclude"),
     "ccd_tolerance": number(0, lo_open=True),
-    "threads": number(1, integer=True)})
+    "threads": number(1, integer=True),
+    "stage_angle": number(0, lo_open=True),
+    "prevent_inversion": of_type(bool)})
 
 
 class Contact(Effect):
-    """Handles: ``term`` (the ContactTerm), ``ccd`` (the line-search filter), ``bones`` (Bone
-    list), ``force`` (P1 vector Function: per-vertex contact force −∂E/∂x, written each frame),
-    ``excluded_pairs`` (start-state crossings switched off), ``history`` (per-solve records)."""
+    """Handles: ``term`` (the ContactTerm), ``ccd`` (the line-search filter), ``motion`` (the
+    BoneMotion the solver moves), ``inversion`` (the tet inversion filter or None), ``bones``
+    (Bone list), ``force`` (P1 vector Function: per-vertex contact force −∂E/∂x, written each
+    frame), ``excluded_pairs`` (start-state crossings switched off), ``history`` (per-solve
+    records)."""
     NAME = "contact"
     SCHEMA = CONTACT
     ORDER = 150
@@ -90,6 +98,8 @@ class Contact(Effect):
         from fem_skin.trimesh.topology import boundary_faces
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
+        from fem_skin.contact.inversion import InversionFilter
+        from fem_skin.contact.motion import BoneMotion
         self.problem, self.mesh, self.file = p, mesh, file
         # One thread by default: ipctk's collision sets are then the same run to run (with TBB
         # threads their order varies, and with it Newton's path near contact).
@@ -134,7 +144,11 @@ class Contact(Effect):
         if np.isfinite(d2) and d2 <= 0:
             raise SceneError(f"{file}: [effects.contact]: the start state (frame 0) has touching "
                              f"elements (distance 0); move them apart")
-        self.ccd = CCDFilter(self.term, self.tolerance)
+        self.motion = BoneMotion(self.term, self.bones, [b.name for b in self.bones],
+                                 cfg.get("stage_angle", 0.25), self.tolerance)
+        self.ccd = CCDFilter(self.term, self.tolerance, self.motion)
+        self.inversion = (InversionFilter(mesh) if mesh.dim == 3 and cfg.get("prevent_inversion", False)
+                          else None)
         p.add_python_term(self.term)
         self.force = fem.Function(p.V, name="contact_force")
         self.history: list[dict] = []
@@ -146,60 +160,43 @@ class Contact(Effect):
         t0 = time.perf_counter()
         self._frame.start(t0)
         p, term = self.problem, self.term
-        u = p.u_blocks.copy()
+        u = p.u_blocks
         # Effects before this one may have moved the state (inertia's predictor x_n + h v): that
         # jump is no Newton step, so no CCD saw it. Start from the last solved (collision-free)
         # state instead when the predicted one cannot be reached without a collision.
-        safe = self.u_solved if self.u_solved is not None else u
-        X0 = term.positions(safe)                       # bones still at their last pose
-        bases = [u] if safe is u or np.array_equal(safe, u) else [u, safe]
-        for base in bases:
-            u_new = self._carry(base, t, X0)
-            if u_new is not None:
-                break
-        else:
-            raise RuntimeError(f"{self.file}: contact: the bones' motion to t = {t:g} cannot be "
-                               f"made collision free by carrying the flesh along; use more "
-                               f"time.substeps")
-        if self.bones:
-            self.t = t
-        if u_new is not u:
-            p.u.x.array[:] = u_new.ravel()
-            p.u.x.scatter_forward()
-        term.begin_step(p.u_blocks)
+        if self.u_solved is not None and not np.array_equal(self.u_solved, u):
+            from fem_skin.contact.ccd import step_is_free
+            if not step_is_free(term, term.positions(self.u_solved), term.positions(u), self.tolerance):
+                p.u.x.array[:] = self.u_solved.ravel()
+                p.u.x.scatter_forward()
+        self.motion.begin(self.t, t if self.bones else self.t)
+        term.begin_step(p.u_blocks, self._other_gradient())
         self.ccd.min_step = 1.0
         self._frame.add(time.perf_counter() - t0)
 
-    def _carry(self, u, t, X0):
-        """u with the flesh near each bone carried along the bones' motion to t (bones set to
-        their pose at t), the carried region widened until the jump from X0 (the last solved
-        state, bones at their last pose) is collision free; None if nothing makes it free."""
-        from fem_skin.contact.ccd import carry_with_bones, step_is_free
-        term, p = self.term, self.problem
-        if not self.bones or t == self.t:
-            X1 = term.positions(u)
-            return u if np.array_equal(X1, X0) or step_is_free(term, X0, X1, self.tolerance) else None
-        old = [(b.vertices(self.t), lambda x, b=b, t0=self.t: b.carry(x, t0, t)) for b in self.bones]
-        new = [b.vertices(t) for b in self.bones]
-        largest = max(np.linalg.norm(n - o, axis=1).max() for (o, _), n in zip(old, new))
-        free = ~p.bc_mask
-        term.set_bones(np.vstack(new))
-        for extra in (0.0, 1.0, 3.0):
-            du = carry_with_bones(self.mesh.X + u, old, new, self.dhat + self.h + extra * largest)
-            u_new = u + du * free
-            if step_is_free(term, X0, term.positions(u_new), self.tolerance):
-                return u_new
-        term.set_bones(X0[term.n_flesh:])
-        return None
+    def _other_gradient(self) -> np.ndarray:
+        """The gradient of every other energy on the flesh collision vertices (free components),
+        for κ's gradient balance."""
+        p = self.problem
+        b = p.b
+        from fem_skin.fem import compat
+        p.assemble_residual(compat.petsc_vec(p.u), b)
+        g = b.getArray(readonly=True).reshape(-1, 3)[: len(p.u_blocks)][self.term.blocks].copy()
+        g -= self.term.gradient(p.u_blocks)
+        g[p.bc_mask[self.term.blocks]] = 0.0
+        return g
 
     def after_solve(self, t):
         t0 = time.perf_counter()
+        if self.bones:
+            self.t = t
         u = self.problem.u_blocks
         self.u_solved = u.copy()
         self.term.end_step(u)
         rep = self.term.state_report(u)
         rep["ccd_step_min"] = self.ccd.min_step
-        rep["intersecting"] = self.term.has_intersections(u)
+        rep["intersecting"] = self.term.has_intersections(u)     # pairs that may collide
+        rep["bone_iterations"] = self.motion.iterations
         self.history.append({"t": t, **rep})
         F = np.zeros_like(u)
         F[self.term.blocks] = -self.term.gradient(u)
@@ -207,7 +204,10 @@ class Contact(Effect):
         self._frame.add(time.perf_counter() - t0)
 
     def line_search_filters(self):
-        return [self.ccd]
+        return [self.ccd] + ([self.inversion] if self.inversion is not None else [])
+
+    def prescribed_motions(self):
+        return [self.motion] if self.bones else []
 
     # -- resume ----------------------------------------------------------------------------------
     def checkpoint(self):
@@ -222,7 +222,7 @@ class Contact(Effect):
     def restore(self, state):
         self.t = float(state["t"])
         if self.bones:
-            self.term.set_bones(np.vstack([b.vertices(self.t) for b in self.bones]))
+            self.motion.set_pose(np.vstack([b.vertices(self.t) for b in self.bones]))
         self.term.kappa, self.term.d2_prev = float(state["kappa"]), float(state["d2_prev"])
         self.u_solved = (np.asarray(state["vertex/u_solved"]).reshape(-1, 3).copy()
                          if "vertex/u_solved" in state else None)
@@ -232,18 +232,42 @@ class Contact(Effect):
         return [self.force]
 
     def frame_stats(self):
+        from fem_skin.contact.report import closest_approach, intersecting_pairs, inverted_tets
         solves = self.history[self._frame.first_solve:]
         self._frame.first_solve = len(self.history)
-        last = solves[-1] if solves else self.term.state_report(self.problem.u_blocks)
-        contact_s = self._frame.hook_s + self.term.time + self.ccd.time
+        u = self.problem.u_blocks
+        last = solves[-1] if solves else self.term.state_report(u)
+        t0 = time.perf_counter()
+        gap, vertex = closest_approach(self.term, u) if self.bones else (None, None)
+        crossing = intersecting_pairs(self.term, u)
+        n_inv, min_j = inverted_tets(self.mesh, u)
+        self._frame.add(time.perf_counter() - t0)
+        inv_s = self.inversion.time if self.inversion is not None else 0.0
+        contact_s = self._frame.hook_s + self.term.time + self.ccd.time + inv_s
         wall = time.perf_counter() - self._frame.t_start
+        share = (lambda s: s / wall if wall > 0 else 0.0)
+        gaps = [g for g in (gap, last["min_distance"]) if g is not None and np.isfinite(g)]
+        rec = {"active_pairs": last["active_pairs"],
+               # the true closest flesh-bone distance (exact, also beyond d̂), or a self-contact
+               # pair within d̂ if closer; None only without bones and without pairs
+               "min_distance": min(gaps) if gaps else None,
+               "min_distance_bones": gap if gap is not None and np.isfinite(gap) else None,
+               "closest_vertex": vertex,
+               "min_distance_active": last["min_distance"],
+               "barrier_energy": last["barrier_energy"], "stiffness": last["stiffness"],
+               "intersecting_pairs": crossing, "intersecting": crossing > 0,
+               "inverted_tets": n_inv, "min_jacobian": min_j,
+               "bone_iterations": sum(s["bone_iterations"] for s in solves),
+               "ccd_step_min": min((s["ccd_step_min"] for s in solves), default=1.0),
+               "ccd_calls": self.ccd.calls, "ccd_s": self.ccd.time, "ccd_share": share(self.ccd.time),
+               "time_s": contact_s, "time_share": share(contact_s)}
+        if self.inversion is not None:
+            rec["inversion_step_min"] = self.inversion.min_step
+            self.inversion.time, self.inversion.min_step = 0.0, 1.0
         self.term.time = self.ccd.time = 0.0
+        self.ccd.calls = 0
         self._frame.reset()
-        return {"contact": {"active_pairs": last["active_pairs"], "min_distance": last["min_distance"],
-                            "barrier_energy": last["barrier_energy"], "stiffness": last["stiffness"],
-                            "ccd_step_min": min((s["ccd_step_min"] for s in solves), default=1.0),
-                            "intersecting": any(s["intersecting"] for s in solves),
-                            "time_s": contact_s, "time_share": contact_s / wall if wall > 0 else 0.0}}
+        return {"contact": rec}
 
 
 class _FrameTimer:
