@@ -79,13 +79,30 @@ def cmd_run(args):
     scene = load_scene(args.scene, overrides)
     if args.anchor_update and "skin" not in scene.effects:
         raise SceneError(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
+    out = Path(args.out).absolute()
+    created = [q for q in [out, *out.parents] if not q.exists()]     # folders made for --out
     _check_out_dir(args.out)
-    sim = Simulation(scene)
+    try:
+        sim = Simulation(scene)
+    except BaseException:
+        # nothing was run: leave no empty --out folder behind (rank 0, every rank failing alike)
+        if _rank() == 0:
+            for q in created:
+                try:
+                    q.rmdir()                 # only while empty
+                except OSError:
+                    break
+        raise
     files = sim.run(args.out, progress=not args.quiet, resume=args.resume)
     if sim.comm.rank == 0:
         print(f"{args.out}: {len(sim.stats)} frames; files:")
         for f in files:
             print(f"  {f}")
+
+
+def _rank() -> int:
+    from mpi4py import MPI
+    return MPI.COMM_WORLD.rank
 
 
 def _terminate(signum, frame):
@@ -177,7 +194,9 @@ def main(argv=None):
     try:
         args.func(args)
     except (SceneError, SolverError, FileNotFoundError) as e:
-        print(f"fem-skin: error: {e}", file=sys.stderr)
+        # A failed solve, and errors every rank raises alike, are said once (rank 0).
+        if not (isinstance(e, SolverError) or getattr(e, "collective", False)) or _rank() == 0:
+            print(f"fem-skin: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:   # output folder gone, disk full … mid-run: one line, no traceback
         print(f"fem-skin: error: {e}", file=sys.stderr)

@@ -28,6 +28,7 @@ import numpy as np
 from fem_skin.contact.bones import Bone
 
 PENALTY = 1.0e3
+BLOCK_STEPS, BLOCK_FRACTION, BLOCK_GAP = 3, 1e-2, 0.05
 
 
 class BoneMotion:
@@ -48,6 +49,7 @@ class BoneMotion:
         self.stepping = False                          # this iteration's step moves the bones
         self.t0 = self.t1 = 0.0
         self.iterations = 0                            # Newton steps that moved bones
+        self.fractions: list[float] = []               # each one's fraction of the way left
         self.free_moves = 0                            # bone-only moves (no flesh in the way)
         self._submeshes = None                         # per bone: flesh + that bone (distances)
 
@@ -57,6 +59,7 @@ class BoneMotion:
         self.t0, self.t1 = float(t0), float(t1)
         self.X_start = self.X.copy()
         self.iterations = self.free_moves = 0
+        self.fractions = []
         self.targets = []
         n = 0
         if self.bones and t1 != t0:
@@ -180,6 +183,7 @@ class BoneMotion:
         """The step of fraction α was taken. True when a bone landed exactly on a stage pose
         (then the energy differs from the trial's by round-off and the merit's target moved)."""
         self.iterations += 1
+        self.fractions.append(alpha)
         landed = False
         for k in self._moving():
             s = self.slices[k]
@@ -192,6 +196,18 @@ class BoneMotion:
         self._delta()
         self.term.set_bones(self.X)
         return landed
+
+    def blocked(self) -> bool:
+        """The flesh cannot make way: the last BLOCK_STEPS steps each took less than
+        BLOCK_FRACTION of the bones' remaining way while the moving bones' closest approach to
+        the flesh fell below BLOCK_GAP·d̂. Waiting longer only squeezes the gap towards 0, where
+        CCD cannot resolve it (TightInclusion's tolerance) and takes minutes and gigabytes per
+        call (measured: a box pushed into a clamped slab, gaps of 1e-8)."""
+        recent = self.fractions[-BLOCK_STEPS:]
+        if len(recent) < BLOCK_STEPS or max(recent) >= BLOCK_FRACTION:
+            return False
+        dhat = self.term.dhat
+        return min(self._distance(k, dhat) for k in self._moving()) < BLOCK_GAP * dhat
 
     def after_iteration(self) -> bool:
         return self.term.after_iteration(self.term.problem.u_blocks)

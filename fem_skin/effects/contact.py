@@ -90,8 +90,10 @@ class Contact(Effect):
         mesh, p = ctx.mesh, ctx.problem
         file = ctx.scene.path
         if mesh.comm.size > 1:
-            raise SceneError(f"{file}: [effects.contact]: contact runs on one rank for now "
+            err = SceneError(f"{file}: [effects.contact]: contact runs on one rank for now "
                              f"(this run has {mesh.comm.size}); run it without mpirun")
+            err.collective = True           # every rank raises it: the CLI says it once
+            raise err
         import ipctk
         from fem_skin.contact.barrier import ContactTerm
         from fem_skin.trimesh.geometry import mean_edge_length

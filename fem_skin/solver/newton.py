@@ -54,8 +54,8 @@ slope ∇Π·d + ``m.energy_slope()`` − ρ ``m.distance2()``, ρ = max(ρ so f
 2 |∇Π·d + energy slope| / distance²); ``m.accept(α)`` takes the fraction (α = 1 lands exactly on
 the target). ``m.after_iteration()`` may change the energy between iterations (contact's κ); Π
 and R are then re-evaluated. The state is feasible only with every motion on target. A motion
-that gets less than 1e-3 of its remaining way in 8 iterations fails the solve
-(DIVERGED_MOTION_BLOCKED); any failure with a motion off target carries ``m.failure_report()``
+that gets less than 1e-3 of its remaining way in 8 iterations, or says it is ``m.blocked()``,
+fails the solve (DIVERGED_MOTION_BLOCKED); any failure with a motion off target carries ``m.failure_report()``
 in the message and ``SolverError.details``; ``m.restore()`` puts it back.
 
 **Convergence** needs a feasible state and one of (``SolveStats.stop``):
@@ -394,13 +394,15 @@ class Solver:
                 self._assemble_residual(x)
             if merit is not None:
                 moved.append(alpha)
-                if (len(moved) >= STALL_WINDOW and not all(m.on_target() for m in motions)
-                        and sum(moved[-STALL_WINDOW:]) < STALL_PROGRESS):
+                off = [m for m in motions if not m.on_target()]
+                stalled = len(moved) >= STALL_WINDOW and sum(moved[-STALL_WINDOW:]) < STALL_PROGRESS
+                if off and (stalled or any(m.blocked() for m in off)):
                     self._motion_failure()
                     residuals.append(self._free_norm(r, slice(None)))
-                    return it + 1, False, (f"DIVERGED_MOTION_BLOCKED (a prescribed motion moved "
-                                           f"{sum(moved[-STALL_WINDOW:]):.1e} of its remaining "
-                                           f"way in {STALL_WINDOW} iterations)"), residuals
+                    return it + 1, False, ("DIVERGED_MOTION_BLOCKED (a prescribed motion stopped "
+                                           "making way: its last steps took "
+                                           + ", ".join(f"{a:.1e}" for a in moved[-4:])
+                                           + " of its remaining way)"), residuals
             if (motions and feasible and alpha == 1.0 and not changed
                     and d.norm(PETSc.NormType.INFINITY) <= step_tol):
                 # IPC's Newton-step test: the full step's ∞-norm below update_rtol × the scene's
