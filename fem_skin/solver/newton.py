@@ -114,6 +114,9 @@ NEAR_INCOMPRESSIBLE = 0.499
 # iterate the "update" criterion stops at (bench box error 1.551e-9; 1.543e-9 at 1e-8, LU 1.544e-9).
 EW_FIRST, EW_GAMMA, EW_MAX = 1e-10, 1e-4, 1e-8
 KSP_RTOL_FLOOR = 1e-12
+# Step expansion (``_expand``): a full projected step whose Π decrease is at least EXPAND_RATIO
+# of the linear prediction ∇Π·d is doubled, up to MAX_EXPAND times.
+EXPAND_RATIO, MAX_EXPAND = 0.9, 4
 # A prescribed motion that gets less than STALL_PROGRESS of its remaining way in STALL_WINDOW
 # iterations in a row is blocked (a bone pushed into flesh held on its far side): the solve fails.
 STALL_WINDOW, STALL_PROGRESS = 8, 1e-3
@@ -149,6 +152,9 @@ class Solver:
         problem.set_hessian_projection(opts.hessian_projection)
         self.filters: list[LineSearchFilter] = []
         self.motions: list = []
+        # With prescribed motions (contact's bones): step expansion (``_expand``) and the
+        # "newton_step" stop; off elsewhere, so scenes without them solve as they always did.
+        self.expand = self.step_stop = False
         Solver._count += 1
         entries = OptionEntries(f"fem_skin_{Solver._count}_")
         self.linear = LinearSolver(problem, opts.linear_solver, opts.petsc_options, entries)
@@ -210,6 +216,7 @@ class Solver:
                              "solver.method = 'newtonls' with line_search = 'backtracking' or "
                              "'basic'")
         self.motions.append(m)
+        self.expand = self.step_stop = True
 
     # -- solve ---------------------------------------------------------------------------------
     def solve(self, step=None) -> SolveStats:
@@ -217,7 +224,7 @@ class Solver:
         p.timers.reset()
         t0 = time.perf_counter()
         self._t_linear = 0.0
-        self._n_projected = self._n_cuts = 0
+        self._n_projected = self._n_cuts = self._n_expanded = 0
         u_vec = compat.petsc_vec(p.u)
         backup = u_vec.copy()
         p.refresh_fields()
@@ -284,7 +291,7 @@ class Solver:
         newton_step = None          # (‖δ‖, ‖R_free‖ before it) of a full exact feasible step
         update_rtol = opts.update_rtol if opts.update_rtol is not None else 10.0 * opts.rtol
         motions = self.motions
-        step_tol = update_rtol * self._length_scale() if motions else 0.0
+        step_tol = update_rtol * self._length_scale() if self.step_stop else 0.0
         rho = 0.0                   # the merit's penalty weight while a motion moves
         moved = []                  # the fraction of its remaining way each motion step took
         for it in range(opts.max_iterations + 1):
@@ -364,6 +371,10 @@ class Solver:
                 slope = slope - rho * w
             alpha, e_new, have_r = self._line_search(x, d, trial, e, slope, bc_ok, alpha_max,
                                                      r_free, merit)
+            if (self.expand and projected and feasible and alpha == 1.0
+                    and opts.line_search == "backtracking"
+                    and e_new - e <= EXPAND_RATIO * slope < 0.0):
+                alpha, e_new, have_r = self._expand(x, d, trial, e, slope, e_new, have_r)
             if alpha == 0.0:
                 self._motion_failure()
                 return it, False, ("DIVERGED_LINE_SEARCH (no step of 2^-40 of the Newton step "
@@ -371,8 +382,8 @@ class Solver:
                                    "DIVERGED_NONFINITE (every step fraction from the boundary "
                                    "increment gives a non-finite energy)"), residuals
             trial.copy(x)                             # the problem's state is x already
-            if alpha < 1.0:
-                newton_step = None                    # a shortened step: no Newton model
+            if alpha != 1.0:
+                newton_step = None                    # shortened or expanded: no Newton model
             if not bc_ok and alpha == 1.0:
                 compat.fpetsc.set_bc(x, p.bcs)        # exactly on g (round-off of x + (g − x))
                 p.set_state(x)
@@ -403,13 +414,14 @@ class Solver:
                                            "making way: its last steps took "
                                            + ", ".join(f"{a:.1e}" for a in moved[-4:])
                                            + " of its remaining way)"), residuals
-            if (motions and feasible and alpha == 1.0 and not changed
+            if (self.step_stop and feasible and alpha == 1.0 and not changed
                     and d.norm(PETSc.NormType.INFINITY) <= step_tol):
                 # IPC's Newton-step test: the full step's ∞-norm below update_rtol × the scene's
                 # bounding-box diagonal (where IPC uses 1e-2·bbox·dt). On the no-contact
                 # bicep the residual test always ends a solve first.
                 residuals.append(self._free_norm(r, slice(None)))
-                return it + 1, True, "CONVERGED_NEWTON_STEP", residuals
+                done = self._converged(self._free_norm(r), r_ref)     # the residual agrees
+                return it + 1, True, "CONVERGED" if done else "CONVERGED_NEWTON_STEP", residuals
             # The Newton direction itself below round-off; a step that a filter or the line
             # search cut to nothing is a stall, not convergence (the residual says so).
             if feasible and d.norm() <= opts.stol * x.norm():
@@ -511,6 +523,36 @@ class Solver:
         p.set_state(x)
         self._assemble_residual(x)
         return 0.0, e0, True
+
+    def _expand(self, x, d, trial, e0, slope, e1, have_r):
+        """The full projected step lowered Π by more than EXPAND_RATIO of its linear prediction
+        (a quadratic model's own step gives 1/2): the tangent is far stiffer than Π along d.
+        That is a projected tangent in a soft, rolling mode (a muscle on a convex bone), which
+        otherwise creeps at steps of 1e-3 for dozens of iterations. Try 2d, 4d, … (each
+        admitted by the filters in full) while Π keeps falling that steeply; the best is taken.
+        Returns (α, Π there, whether p.b holds the residual there)."""
+        p = self.problem
+        best, e_best = 1.0, e1
+        alpha = 1.0
+        for _ in range(MAX_EXPAND):
+            alpha *= 2.0
+            d.scale(alpha)
+            admitted = self._filter_fraction(x, d) >= 1.0
+            d.scale(1.0 / alpha)
+            if not admitted:
+                break
+            trial.waxpy(alpha, d, x)
+            p.set_state(trial)
+            e = p.energy()
+            if not (math.isfinite(e) and e < e_best):
+                break
+            best, e_best = alpha, e
+            if e - e0 > EXPAND_RATIO * alpha * slope:
+                break                                 # the curvature shows: stop growing
+        self._n_expanded += best > 1.0
+        trial.waxpy(best, d, x)
+        p.set_state(trial)
+        return best, e_best, have_r and best == 1.0
 
     def _filter_fraction(self, x, d) -> float:
         if not self.filters:
