@@ -79,14 +79,17 @@ def cmd_run(args):
     scene = load_scene(args.scene, overrides)
     if args.anchor_update and "skin" not in scene.effects:
         raise SceneError(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
+    from mpi4py import MPI
     out = Path(args.out).absolute()
-    created = [q for q in [out, *out.parents] if not q.exists()]     # folders made for --out
+    # the folders made for --out, as rank 0 saw them before any rank made one
+    created = MPI.COMM_WORLD.bcast([q for q in [out, *out.parents] if not q.exists()]
+                                   if MPI.COMM_WORLD.rank == 0 else None)
     _check_out_dir(args.out)
     try:
         sim = Simulation(scene)
     except BaseException:
         # nothing was run: leave no empty --out folder behind (rank 0, every rank failing alike)
-        if _rank() == 0:
+        if MPI.COMM_WORLD.rank == 0:
             for q in created:
                 try:
                     q.rmdir()                 # only while empty
