@@ -51,6 +51,20 @@ def deformed(sim):
     return sim.mesh.X + sim.problem.u_blocks
 
 
+def independent_gap(sim) -> tuple[int, float]:
+    """(mesh vertices inside a bone, their least distance to a bone surface), with no ipctk:
+    winding numbers of the posed bone surfaces and exact point-triangle distances."""
+    from fem_skin.trimesh.closest_point import closest_point
+    c = sim.effects["contact"]
+    x = deformed(sim)
+    inside, gap = 0, np.inf
+    for b in c.bones:
+        xb = b.vertices(c.t)
+        inside += int(np.sum(winding_number(x, xb, b.faces) > 0.5))
+        gap = min(gap, float(closest_point(xb, b.faces, x).distance.min()))
+    return inside, gap
+
+
 def outer_faces(sim):
     return boundary_triangles(sim.mesh.cell_dofs[: sim.mesh.num_cells])
 
@@ -238,18 +252,155 @@ motion = {{ translation = ["0", "0", "{jump} * t"] }}
 
 def test_fast_bone_does_not_tunnel(tmp_path):
     """A bone under a slab (mesh size 0.1, thickness 0.1) jumps 0.5 = 5 mesh sizes up in one
-    step: the slab is pushed ahead of it, never crossed."""
+    frame, moved by the Newton solve itself: it ends exactly on its pose at t = 1 with the slab
+    pushed ahead of it, never crossed (judged without ipctk), and the reported gap is the true
+    one. Skipping the CCD filter lets the bone through the slab; dropping the merit's pull on
+    the bone (ρ = 0) leaves it short of its pose (DIVERGED_MOTION_BLOCKED)."""
     sim = Simulation(write_scene(tmp_path, FAST.format(jump=0.5)))
     c = sim.effects["contact"]
     res = next(sim.frames())
     assert res.ok, res.failure
     x, bone = deformed(sim), c.bones[0]
     xb = bone.vertices(1.0)
-    assert winding_number(x, xb, bone.faces).max() < 0.5
-    assert not c.term.has_intersections(sim.problem.u_blocks)
+    assert np.array_equal(c.term.x_bones, xb)               # on target, exactly
+    inside, gap = independent_gap(sim)
+    assert inside == 0 and gap > 0
+    rec = res.record["contact"]
+    # the record's exact distance includes edge-edge pairs: at most the vertex-triangle one
+    assert 0 < rec["min_distance"] <= gap + 1e-12 and rec["min_distance"] > 0.5 * gap
+    assert rec["inverted_tets"] == 0 and rec["intersecting_pairs"] == 0
     # Above the bone top (z = −0.01 + 0.5) lies the whole slab bottom over the bone.
     over = (np.abs(sim.mesh.X[:, 0] - 1.0) < 0.04) & np.isclose(sim.mesh.X[:, 2], 0.0)
     assert np.all(x[over, 2] > xb[:, 2].max())
+
+
+CLAMPED = """
+name = "clamped"
+[mesh]
+generator = "grid_box"
+params = { n = [4, 4, 2], size = [1.0, 1.0, 0.2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.3
+[time]
+frames = 2
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[2] > 0.2 - 1e-9"
+[effects.contact]
+dhat = 0.005
+[[effects.contact.bones]]
+name = "piston"
+box = { size = [1.4, 1.4, 0.2], center = [0.5, 0.5, -0.11] }
+motion = { translation = ["0", "0", "0.25 * t"] }
+"""
+
+
+def test_impossible_push_fails_cleanly(tmp_path):
+    """A piston wider than the slab above it pushes 0.25 into a 0.2 slab clamped on its top
+    face: frame 0 (0.125, the slab squeezed to 40 %) is solved, frame 1 cannot be. `fem-skin
+    run` exits 2 with one error line and no traceback; stats.json keeps frame 0 and records the
+    failure: frame, reason, the bone, how far it got and its closest approach."""
+    import json
+    scene = write_scene(tmp_path, CLAMPED)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out),
+                        "--quiet"], capture_output=True, text=True, timeout=600, cwd=HERE.parent)
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr and "DIVERGED_MOTION_BLOCKED" in r.stderr
+    assert "bone 'piston' cannot reach its pose at t = 1" in r.stderr
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["status"] == "failed" and stats["frames_completed"] == 1
+    f = stats["failure"]
+    assert f["frame"] == 1 and f["reason"].startswith("DIVERGED_MOTION_BLOCKED")
+    assert f["bone"] == "piston" and f["t"] == 1.0 and 0 < f["bone_progress"] < 1
+    assert 0 < f["closest_approach"] < 0.005 and isinstance(f["closest_vertex"], int)
+    assert stats["frames"][0]["contact"]["min_distance"] > 0
+
+
+GAP = """
+name = "gap"
+[mesh]
+generator = "grid_box"
+params = { n = [4, 4, 1], size = [1.0, 1.0, 0.1] }
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e4
+poisson_ratio = 0.3
+[time]
+frames = 1
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[2] > 0.1 - 1e-9"
+[effects.contact]
+dhat = 0.005
+[[effects.contact.bones]]
+name = "floor"
+box = { size = [0.6, 0.6, 0.1], center = [0.5, 0.5, -0.0937] }
+"""
+
+
+def test_min_distance_is_exact_beyond_dhat(tmp_path):
+    """No pair within d̂, still the true gap: a box floor 0.0437 = 8.7 d̂ below the slab."""
+    sim = Simulation(write_scene(tmp_path, GAP))
+    res = next(sim.frames())
+    assert res.ok, res.failure
+    rec = res.record["contact"]
+    assert rec["active_pairs"] == 0 and rec["min_distance_active"] is None
+    assert rec["min_distance"] == pytest.approx(0.0437, abs=1e-12)
+    assert rec["inverted_tets"] == 0 and rec["intersecting_pairs"] == 0
+
+
+def test_inverted_tets_counted():
+    from fem_skin.contact.report import inverted_tets
+    p, _, _ = small_problem()
+    u = np.zeros((p.mesh.num_dofs, 3))
+    assert inverted_tets(p.mesh, u) == (0, pytest.approx(1.0))
+    # push the top-centre vertex through the bottom: the tets under it turn inside out
+    top = int(np.argmin(np.linalg.norm(p.mesh.X - [0.5, 0.5, 1.0], axis=1)))
+    u[top, 2] = -1.6
+    n, j = inverted_tets(p.mesh, u)
+    assert n > 0 and j < 0
+
+
+CANTILEVER = """
+name = "cantilever"
+[mesh]
+generator = "grid_box"
+params = { n = [10, 2, 2], size = [1.0, 0.1, 0.1] }
+[[materials]]
+model = "snh"
+youngs_modulus = 1.0e5
+poisson_ratio = 0.3
+density = 1000.0
+[time]
+frames = 3
+[effects.elasticity]
+[effects.gravity]
+g = [0.0, 0.0, -30.0]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+"""
+
+
+def test_newton_step_stop_agrees_with_the_residual_without_contact(tmp_path):
+    """IPC's Newton-step stop (‖d‖∞ ≤ update_rtol·bbox), forced on for a scene without contact
+    (a cantilever sagging by a third of its length), ends every solve where the residual test
+    does: the same iterations and the same final state."""
+    scene = write_scene(tmp_path, CANTILEVER)
+    runs = []
+    for forced in (False, True):
+        sim = Simulation(scene)
+        sim.solver.step_stop = forced
+        recs = [res.record for res in sim.frames()]
+        assert all(r is not None for r in recs)
+        runs.append((recs, deformed(sim)))
+    (plain, x0), (forced, x1) = runs
+    assert [r["newton_iterations"] for r in plain] == [r["newton_iterations"] for r in forced]
+    assert [r["solver"]["stop"] for r in forced] == ["residual"] * 3
+    assert np.array_equal(x0, x1)
+    assert x0[:, 2].min() < -0.3
 
 
 BOXES = """
@@ -389,14 +540,18 @@ def test_intersecting_start_excluded_runs_without_nan(tmp_path, capsys):
 @pytest.mark.mpi
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
 def test_contact_refuses_two_ranks(tmp_path):
+    """`mpirun -n 2 fem-skin run` on a contact scene: exit 2, the refusal said once (not once
+    per rank), and no --out folder left behind (it and its new parent are removed)."""
     scene = write_scene(tmp_path, START.format(extra="").replace("0.5, 0.5, 0.5", "0.5, 0.5, 0.7"))
-    code = f"from fem_skin.run.simulation import Simulation; Simulation({str(scene)!r})"
+    out = tmp_path / "new" / "out"
     cmd = [shutil.which("mpirun"), "--allow-run-as-root", "--oversubscribe", "-n", "2",
-           sys.executable, "-c", code]
+           sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out), "--quiet"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=HERE.parent,
                        env=dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1"))
-    assert r.returncode != 0
-    assert "contact runs on one rank for now" in r.stderr
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.count("contact runs on one rank for now") == 1, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "new").exists()
 
 
 def test_scene_without_contact_imports_none_of_it():
@@ -472,3 +627,24 @@ def test_resume_from_a_checkpoint_repeats_the_contact_run(tmp_path):
     assert len(u_resumed) == 2
     for a, b in zip(u_resumed, u_straight[2:]):
         assert np.abs(a - b).max() < 1e-9
+
+
+@pytest.mark.heavy
+def test_bicep_bone_scene_all_frames():
+    """scenes/bicep_bone.toml as shipped (the gmsh mesh of this machine), all 6 frames: every
+    frame solved with the forearm exactly on its pose, no muscle vertex inside a bone and a
+    positive gap by the independent check, no inverted tet, the record's gap the true one."""
+    sim = Simulation(HERE.parent / "scenes" / "bicep_bone.toml")
+    c = sim.effects["contact"]
+    n = 0
+    for res in sim.frames():
+        assert res.ok, res.failure["message"][:2000]
+        n += 1
+        inside, gap = independent_gap(sim)
+        rec = res.record["contact"]
+        assert inside == 0 and gap > 0
+        assert 0 < rec["min_distance"] <= gap + 1e-12
+        assert rec["inverted_tets"] == 0
+        for b, s in zip(c.bones, c.motion.slices):
+            assert np.array_equal(c.term.x_bones[s], b.vertices(c.t))
+    assert n == 6 and c.t == 1.0
