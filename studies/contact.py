@@ -5,7 +5,11 @@ from a muscle vertex inside a bone (winding number > ½) to that bone's surface.
 barrier keeps a gap: its minimum distance, checked independently by the same winding-number
 test (penetration must be 0). Per frame: both, frame time and Newton iterations. Writes
 contact.csv, contact.json, contact.png (curves) and contact_render.png (final frames side by side).
-Contact runs on one rank, so both cases are solved on rank 0.
+``--full`` adds the family of hard cases (FAMILY: time.frames 1-30, five gmsh sizes h, E × 1000 and
+/ 1000, dynamic) as contact_family.csv: frames done, iterations per frame, s per frame, CCD share,
+min gap, penetration, inverted tets, intersecting pairs, failure. A failed case makes the study
+exit non-zero once every row is written. Contact runs on one rank, so the cases are solved on
+rank 0.
 """
 from __future__ import annotations
 
@@ -49,13 +53,52 @@ def run_case(scene, contact: bool, bones):
         c = rec.get("contact", {})
         rows.append({"frame": res.frame, "contact": contact, "penetration": penetration(x, bones, t),
                      "min_distance": c.get("min_distance"), "active_pairs": c.get("active_pairs"),
-                     "contact_time_share": c.get("time_share"), "frame_s": rec["time"]["total"],
-                     "newton_iterations": rec["newton_iterations"]})
+                     "contact_time_share": c.get("time_share"), "ccd_share": c.get("ccd_share"),
+                     "inverted_tets": c.get("inverted_tets"),
+                     "intersecting_pairs": c.get("intersecting_pairs"),
+                     "frame_s": rec["time"]["total"], "newton_iterations": rec["newton_iterations"]})
     x = sim.mesh.X + sim.problem.u_blocks
     return rows, failure, x, sim
 
 
-def run(out_dir, comm=MPI.COMM_WORLD):
+# ``--full``: the hard cases of issue 19 as a family, each a variant of the scene by overrides.
+FAMILY = {
+    **{f"frames={n}": {"time": {"frames": n}} for n in (1, 2, 3, 6, 10, 30)},
+    **{f"h={h}": {"mesh": {"params": {"h": h}}} for h in (0.04, 0.045, 0.05, 0.055, 0.06)},
+    "E*1000": "E*1000", "E/1000": "E/1000",
+    "dynamic": {"time": {"mode": "dynamic", "dt": 1.0 / 6.0}, "effects": {"inertia": {}}},
+}
+
+
+def _case_scene(overrides):
+    from fem_skin.run.scene import load_scene
+    if isinstance(overrides, str):                  # every material's E scaled
+        raw = load_scene(SCENE).raw
+        f = 1000.0 if overrides == "E*1000" else 1e-3
+        overrides = {f"materials[{i}]": {"youngs_modulus": m["youngs_modulus"] * f}
+                     for i, m in enumerate(raw["materials"])}
+    return load_scene(SCENE, overrides)
+
+
+def _family_row(name, rows, failure, frames):
+    its = [r["newton_iterations"] for r in rows]
+    return {"case": name, "frames": f"{len(rows)}/{frames}",
+            "iterations": " ".join(map(str, its)), "s_per_frame":
+                float(np.mean([r["frame_s"] for r in rows])) if rows else None,
+            "ccd_share_max": max((r["ccd_share"] or 0.0 for r in rows), default=None),
+            "min_gap": min((r["min_distance"] for r in rows if r["min_distance"] is not None),
+                           default=None),
+            "penetration_max": max((r["penetration"] for r in rows), default=None),
+            "inverted_tets_max": max((r["inverted_tets"] or 0 for r in rows), default=None),
+            "intersecting_pairs_max": max((r["intersecting_pairs"] or 0 for r in rows), default=None),
+            "failure": failure}
+
+
+def run(out_dir, comm=MPI.COMM_WORLD, full: bool = False):
+    """Off and on (and, ``full``, the family in FAMILY), every case's rows written whatever the
+    others do; a case that fails makes the study fail (SolverError: ``fem-skin study`` exits 2)
+    after its outputs are written."""
+    from fem_skin.solver.options import SolverError
     out = Path(out_dir)
     if comm.rank != 0:
         return
@@ -71,7 +114,7 @@ def run(out_dir, comm=MPI.COMM_WORLD):
         cases["on" if on else "off"] = {"rows": rows, "failure": failure, "x": x, "sim": sim}
     rows = cases["off"]["rows"] + cases["on"]["rows"]
     with open(out / "contact.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["frame"])
         w.writeheader()
         w.writerows(rows)
     summary = {k: {"frames": len(v["rows"]), "failure": v["failure"],
@@ -81,10 +124,28 @@ def run(out_dir, comm=MPI.COMM_WORLD):
                    "mean_frame_s": float(np.mean([r["frame_s"] for r in v["rows"]])) if v["rows"] else None,
                    "newton_iterations": sum(r["newton_iterations"] for r in v["rows"])}
                for k, v in cases.items()}
+    failed = [k for k, v in cases.items() if v["failure"]]
+    if full:
+        family = []
+        for name, overrides in FAMILY.items():
+            sc = _case_scene(overrides)
+            frows, failure, _, _ = run_case(sc, True, bones)
+            family.append(_family_row(name, frows, failure, sc.time["frames"]))
+            if failure:
+                failed.append(name)
+            with open(out / "contact_family.csv", "w", newline="") as f:     # after every case
+                w = csv.DictWriter(f, fieldnames=list(family[0]))
+                w.writeheader()
+                w.writerows(family)
+        summary["family"] = family
     (out / "contact.json").write_text(json.dumps(summary, indent=2))
     _plot(out / "contact.png", cases)
     _render(out / "contact_render.png", cases, bones)
     print(json.dumps(summary, indent=2))
+    if failed:
+        raise SolverError(f"study contact: {len(failed)} case(s) failed: {', '.join(failed)} "
+                          f"(their rows and failures are in {out / 'contact.json'})",
+                          "STUDY_CASE_FAILED", None, [])
 
 
 def _plot(path, cases):

@@ -648,3 +648,27 @@ def test_bicep_bone_scene_all_frames():
         for b, s in zip(c.bones, c.motion.slices):
             assert np.array_equal(c.term.x_bones[s], b.vertices(c.t))
     assert n == 6 and c.t == 1.0
+
+
+def test_study_contact_fails_when_a_case_fails_and_writes_the_others(tmp_path, monkeypatch):
+    """`fem-skin study contact`: a case that fails (here "on", faked) makes the study raise
+    SolverError (the CLI exits 2) after the rows of every case are written."""
+    import json
+    import studies.contact as study
+    from fem_skin.solver.options import SolverError
+
+    def fake_case(scene, contact, bones):
+        rows = [{"frame": 0, "contact": contact, "penetration": 0.0, "min_distance": 0.01,
+                 "active_pairs": 1, "contact_time_share": 0.1, "ccd_share": 0.05,
+                 "inverted_tets": 0, "intersecting_pairs": 0, "frame_s": 1.0,
+                 "newton_iterations": 5}]
+        return (rows, "frame 1: DIVERGED_MAX_IT" if contact else None, None, None)
+
+    monkeypatch.setattr(study, "run_case", fake_case)
+    monkeypatch.setattr(study, "_plot", lambda *a: None)
+    monkeypatch.setattr(study, "_render", lambda *a: None)
+    with pytest.raises(SolverError, match=r"1 case\(s\) failed: on"):
+        study.run(tmp_path)
+    summary = json.loads((tmp_path / "contact.json").read_text())
+    assert summary["off"]["failure"] is None and summary["on"]["failure"].startswith("frame 1")
+    assert (tmp_path / "contact.csv").read_text().count("\n") == 3      # header + 2 rows
