@@ -35,6 +35,10 @@ projects every iteration, ``False`` keeps the exact tangent except for that fall
    the energy scale max(|Π|, Σ E|Ω|)) a step that lowers ‖R‖ is accepted instead;
 3. no step is ever longer than α₀ d, infeasible states included. ``"basic"`` skips Armijo (full
    steps unless the energy is not finite or a filter shortens them).
+4. with prescribed motions only (``Solver.expand``): a full projected step that lowered Π by at
+   least 0.9 of ∇Π·d (a quadratic model's own step: 1/2) comes from a tangent far stiffer than Π
+   along d, so 2d, 4d, … (up to 16d, each admitted by the filters in full) are tried while Π
+   keeps falling that steeply, and the best is taken.
 
 **Line-search filters** (``add_line_search_filter(f)``; contact's continuous collision check):
 ``f(u, du)`` gets two local arrays in the layout of ``problem.u.x.array`` (owned then ghost dofs,
