@@ -49,7 +49,7 @@ class Motion:
 
 class Bone:
     """A rigid surface: rest vertices and triangles, and its motion. ``vertices(t)`` is the posed
-    surface; ``carry(points, t0, t1)`` moves points rigidly attached to the bone from pose t0 to t1."""
+    surface."""
 
     def __init__(self, name: str, rest: np.ndarray, faces: np.ndarray, motion: Motion):
         self.name, self.motion = name, motion
@@ -59,10 +59,6 @@ class Bone:
         R, b = self.motion.transform(t)
         return self.rest @ R.T + b
 
-    def carry(self, points: np.ndarray, t0: float, t1: float) -> np.ndarray:
-        R0, b0 = self.motion.transform(t0)
-        R1, b1 = self.motion.transform(t1)
-        return ((points - b0) @ R0) @ R1.T + b1
 
 
 def bone_from_config(cfg: dict, where: str, scene) -> Bone:
