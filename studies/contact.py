@@ -5,7 +5,7 @@ from a muscle vertex inside a bone (winding number > ½) to that bone's surface.
 barrier keeps a gap: its minimum distance, checked independently by the same winding-number
 test (penetration must be 0). Per frame: both, frame time and Newton iterations. Writes
 contact.csv, contact.json, contact.png (curves) and contact_render.png (final frames side by side).
-``--full`` adds the family of hard cases (FAMILY: time.frames 1-30, five gmsh sizes h, E × 1000 and
+``--full`` adds the family of hard cases (FAMILY: time.frames 1-30, seven gmsh sizes h, E × 1000 and
 / 1000, dynamic) as contact_family.csv: frames done, iterations per frame, s per frame, CCD share,
 min gap, penetration, inverted tets, intersecting pairs, failure. A failed case makes the study
 exit non-zero once every row is written. Contact runs on one rank, so the cases are solved on
@@ -64,7 +64,10 @@ def run_case(scene, contact: bool, bones):
 # ``--full``: the hard cases of issue 19 as a family, each a variant of the scene by overrides.
 FAMILY = {
     **{f"frames={n}": {"time": {"frames": n}} for n in (1, 2, 3, 6, 10, 30)},
-    **{f"h={h}": {"mesh": {"params": {"h": h}}} for h in (0.04, 0.045, 0.05, 0.055, 0.06)},
+    # issue 19's five sizes, and two finer: this machine's gmsh (Debian 12) meshes the bicep
+    # identically (1,222 vertices) for every h from 0.035 to 0.1 (its tendon sizing, ≤ 0.03,
+    # governs), 1,225 at 0.03 and 1,967 at 0.025
+    **{f"h={h}": {"mesh": {"params": {"h": h}}} for h in (0.025, 0.03, 0.04, 0.045, 0.05, 0.055, 0.06)},
     "E*1000": "E*1000", "E/1000": "E/1000",
     "dynamic": {"time": {"mode": "dynamic", "dt": 1.0 / 6.0}, "effects": {"inertia": {}}},
 }
