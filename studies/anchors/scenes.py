@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fem_skin.trimesh.surface import anchor_points, mean_edge_length, unit_face_normals
+from fem_skin.trimesh.barycentric import anchor_points
+from fem_skin.trimesh.geometry import mean_edge_length, unit_face_normals
 from meshes import procedural as P
 
 N_ANCHORS = 3000
