@@ -654,7 +654,7 @@ def test_study_contact_fails_when_a_case_fails_and_writes_the_others(tmp_path, m
     """`fem-skin study contact`: a case that fails (here "on", faked) makes the study raise
     SolverError (the CLI exits 2) after the rows of every case are written."""
     import json
-    import studies.contact as study
+    from studies.contact import study
     from fem_skin.solver.options import SolverError
 
     def fake_case(scene, contact, bones):
