@@ -112,6 +112,134 @@ def check_mesh(points: np.ndarray, cells: np.ndarray, source: str) -> None:
     if len(flat):
         raise MeshError(f"{source}: element {_first(flat)} has {what} (element {flat[0]}: "
                         f"vertices {cells[flat[0]].tolist()})")
+    check_overlaps(points, cells, source)
+
+
+# Around an interior edge of a conforming tet mesh the dihedral angles of its tets sum to 2π;
+# overlapping tets make them sum to a multiple of it (4π …). Round-off is far below this.
+DIHEDRAL_TOL = 1e-6
+
+
+def check_overlaps(points: np.ndarray, cells: np.ndarray, source: str) -> None:
+    """Refuse cells that occupy the same space, naming them: duplicated cells (the same vertices
+    in any order: dolfinx aborts the process on duplicated tets, malloc's 'mismatching
+    next->prev_size', and refuses duplicated triangles with a RuntimeError), and for tets a face
+    shared by more than two tets, two tets on the same side of their shared face, and tets that
+    wrap an interior edge more than once (dihedral angles summing past 2π), and a vertex strictly
+    inside a tet it is not a vertex of (a tet poking into others). Two tets crossing edge through
+    face with no vertex inside the other are not detected. Surfaces may fold and branch (a skin
+    crease, three sheets on an edge), so for triangles only duplicates are refused.""" 
+    srt = np.sort(cells, axis=1)
+    order = np.lexsort(srt.T[::-1])
+    dup = np.flatnonzero(np.all(srt[order][1:] == srt[order][:-1], axis=1))
+    if len(dup):
+        a, b = sorted(order[dup[0]:dup[0] + 2].tolist())
+        raise MeshError(f"{source}: elements {a} and {b} are duplicates (the same vertices "
+                        f"{srt[a].tolist()}; {len(dup)} duplicated element(s) in all)")
+    if cells.shape[1] != 4:
+        return
+    boundary = _check_shared_faces(points, cells, source)
+    _check_edge_winding(points, cells, boundary, source)
+    _check_vertices_inside(points, cells, source)
+
+
+# A vertex is inside a tet when every barycentric coordinate exceeds this (a vertex on a face of
+# another tet, a hanging node, is not an overlap of volume).
+INSIDE_TOL = 1e-9
+
+
+def _check_vertices_inside(points, cells, source):
+    from scipy.spatial import cKDTree
+    p = points[cells]
+    centre = p.mean(axis=1)
+    reach = np.linalg.norm(p - centre[:, None], axis=2).max(axis=1)
+    inv = np.linalg.inv(np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1)))
+    used = np.unique(cells)
+    tree = cKDTree(points[used])
+    # Candidate (vertex, tet) pairs: the vertex within the tet's reach of its centroid. Tets are
+    # binned by reach (factors of 2), so each bin's search radius is near its own tets' sizes.
+    level = np.floor(np.log2(reach / reach.min())).astype(int)
+    for lv in np.unique(level):
+        group = np.flatnonzero(level == lv)
+        pairs = cKDTree(centre[group]).sparse_distance_matrix(
+            tree, reach[group].max() * (1 + 1e-9), output_type="ndarray")
+        t, v, dist = group[pairs["i"]], used[pairs["j"]], pairs["v"]
+        keep = (dist <= reach[t] * (1 + 1e-9)) & ~np.any(cells[t] == v[:, None], axis=1)
+        t, v = t[keep], v[keep]
+        lam = np.einsum("nij,nj->ni", inv[t], points[v] - p[t, 0])
+        inside = np.flatnonzero((lam.min(axis=1) > INSIDE_TOL) & (1 - lam.sum(axis=1) > INSIDE_TOL))
+        if len(inside):
+            k = inside[np.argmin(t[inside])]
+            of = np.flatnonzero(np.any(cells == v[k], axis=1))
+            raise MeshError(f"{source}: vertex {int(v[k])} of element {_first(of, 3)} lies inside "
+                            f"element {int(t[k])} {cells[t[k]].tolist()}: the elements overlap")
+
+
+def _tet_faces(cells: np.ndarray):
+    """(sorted face vertices (4n, 3), owning cell (4n,), opposite vertex (4n,)) of every tet."""
+    n = len(cells)
+    faces = np.concatenate([cells[:, [1, 2, 3]], cells[:, [0, 2, 3]], cells[:, [0, 1, 3]],
+                            cells[:, [0, 1, 2]]])
+    return np.sort(faces, axis=1), np.tile(np.arange(n), 4), cells.T.ravel()
+
+
+def _check_shared_faces(points, cells, source) -> np.ndarray:
+    """Faces shared by at most two tets, from opposite sides; returns the boundary faces."""
+    faces, owner, opposite = _tet_faces(cells)
+    order = np.lexsort(faces.T[::-1])
+    f, own, opp = faces[order], owner[order], opposite[order]
+    new = np.concatenate([[True], np.any(f[1:] != f[:-1], axis=1)])
+    start = np.flatnonzero(new)
+    count = np.diff(np.concatenate([start, [len(f)]]))
+    many = np.flatnonzero(count > 2)
+    if len(many):
+        k = start[many[0]]
+        who = sorted(own[k:k + count[many[0]]].tolist())
+        raise MeshError(f"{source}: face {f[k].tolist()} is shared by {len(who)} elements "
+                        f"({_first(who)}): they overlap")
+    pairs = start[count == 2]
+    boundary = f[start[count == 1]]
+    if not len(pairs):
+        return boundary
+    a, b, c = (points[f[pairs, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    side = [np.einsum("ij,ij->i", normal, points[opp[pairs + j]] - a) for j in (0, 1)]
+    same = np.flatnonzero(side[0] * side[1] > 0)
+    if len(same):
+        k = pairs[same[0]]
+        x, y = sorted((int(own[k]), int(own[k + 1])))
+        raise MeshError(f"{source}: elements {x} and {y} lie on the same side of their shared face "
+                        f"{f[k].tolist()}: they overlap ({len(same)} such pair(s))")
+    return boundary
+
+
+def _check_edge_winding(points, cells, boundary, source):
+    # every tet edge with the two other vertices of its tet
+    pick = [(0, 1, 2, 3), (0, 2, 1, 3), (0, 3, 1, 2), (1, 2, 0, 3), (1, 3, 0, 2), (2, 3, 0, 1)]
+    quad = np.concatenate([cells[:, list(q)] for q in pick])
+    tet = np.tile(np.arange(len(cells)), 6)
+    ends = np.sort(quad[:, :2], axis=1)
+    p0, p1 = points[quad[:, 0]], points[quad[:, 1]]
+    e = p1 - p0
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    u, v = points[quad[:, 2]] - p0, points[quad[:, 3]] - p0
+    u -= np.einsum("ij,ij->i", u, e)[:, None] * e
+    v -= np.einsum("ij,ij->i", v, e)[:, None] * e
+    angle = np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
+    n = int(points.shape[0])
+    key = ends[:, 0].astype(np.int64) * n + ends[:, 1]
+    edges, inverse = np.unique(key, return_inverse=True)
+    total = np.zeros(len(edges))
+    np.add.at(total, inverse, angle)
+    bnd = np.concatenate([boundary[:, [0, 1]], boundary[:, [0, 2]], boundary[:, [1, 2]]])
+    on_boundary = np.isin(edges, bnd[:, 0].astype(np.int64) * n + bnd[:, 1])
+    wrong = np.flatnonzero(~on_boundary & (np.abs(total - 2 * np.pi) > DIHEDRAL_TOL * 2 * np.pi))
+    if len(wrong):
+        k = wrong[0]
+        who = sorted(set(tet[inverse == k].tolist()))
+        raise MeshError(f"{source}: the elements around interior edge {[int(edges[k] // n), int(edges[k] % n)]} "
+                        f"({_first(who)}) turn {np.degrees(total[k]):.1f} degrees instead of 360: "
+                        f"they overlap ({len(wrong)} such edge(s))")
 
 
 
@@ -160,6 +288,14 @@ def read_meshio(path: str | Path) -> MeshData:
     if kind not in mm.cells_dict or len(mm.cells_dict[kind]) == 0:
         raise MeshError(f"mesh file {path}: has neither tetra nor triangle cells")
     cells = mm.cells_dict[kind].astype(np.int64)
+    same_dim = ("tetra", "hexahedron", "wedge", "pyramid") if kind == "tetra" else ("triangle", "quad", "polygon")
+    others = {t: len(c) for t, c in mm.cells_dict.items() if t.startswith(same_dim) and t != kind and len(c)}
+    if others:
+        # not simulated, so never dropped silently: quads, or a face cut short (a truncated OBJ
+        # ends in a 'polygon' of one or two vertices)
+        what = ", ".join(f"{n} {t}" for t, n in sorted(others.items()))
+        raise MeshError(f"mesh file {path}: holds {what} cells besides its {len(cells)} {kind} cells "
+                        f"(only {kind} cells are simulated; a face cut short means a truncated file)")
     raw_points = np.asarray(mm.points, np.float64)
     if raw_points.ndim != 2 or raw_points.shape[1] not in (2, 3):
         raise MeshError(f"mesh file {path}: points of shape {raw_points.shape}, expected (n, 2) or (n, 3)")
@@ -178,6 +314,14 @@ def read_meshio(path: str | Path) -> MeshData:
                                                                            np.zeros(len(facets))), np.int32)
     names = {name: int(tag) for name, (tag, _dim) in getattr(mm, "field_data", {}).items()}
     used = np.unique(cells)
+    if kind == "triangle" and len(used) < len(raw_points):
+        # gmsh files keep nodes of geometry the tets do not use; a surface file (OBJ, PLY, STL
+        # …) with vertices no triangle uses is cut short or partial (a truncated OBJ reads as its
+        # first faces, 3 of 128, with every vertex)
+        free = np.setdiff1d(np.arange(len(raw_points)), used)
+        raise MeshError(f"mesh file {path}: {len(free)} of {len(raw_points)} vertices belong to no "
+                        f"triangle (the first: vertex {free[0]}); is the file truncated? "
+                        f"({len(cells)} triangles read)")
     remap = -np.ones(len(raw_points), np.int64)
     remap[used] = np.arange(len(used))
     keep = np.all(remap[facets] >= 0, axis=1) if len(facets) else np.zeros(0, bool)

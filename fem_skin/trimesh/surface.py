@@ -127,26 +127,35 @@ class KinematicSurface:
 
         path = os.fspath(path)
         frames = []
-        with meshio.xdmf.TimeSeriesReader(path) as reader:
-            points, cells = reader.read_points_cells()
-            tri = [c.data for c in cells if c.type == "triangle"]
-            if not tri:
-                raise SurfaceError(f"{path}: no triangle cells in the XDMF grid")
-            faces = np.concatenate(tri).astype(np.int64)
-            base = _points3(points, path, 0)
-            for k in range(reader.num_steps):
-                _, point_data, _ = reader.read_data(k)
-                if "position" in point_data:
-                    X = _points3(point_data["position"], path, k)
-                elif "displacement" in point_data:
-                    X = base + _points3(point_data["displacement"], path, k)
-                else:
-                    raise SurfaceError(f"{path} (frame {k}): point data has neither 'position' nor "
-                                       f"'displacement' (has {sorted(point_data)})")
-                if X.shape != base.shape:
-                    raise SurfaceError(f"{path} (frame {k}): positions have shape {X.shape}, "
-                                       f"geometry has {base.shape}")
-                frames.append(X)
+        try:
+            with meshio.xdmf.TimeSeriesReader(path) as reader:
+                points, cells = reader.read_points_cells()
+                tri = [c.data for c in cells if c.type == "triangle"]
+                if not tri:
+                    kinds = sorted({c.type for c in cells}) or ["none"]
+                    raise SurfaceError(f"{path}: no triangle cells in the XDMF grid (its cells: "
+                                       f"{', '.join(kinds)}; a skin surface is a triangle mesh)")
+                faces = np.concatenate(tri).astype(np.int64)
+                base = _points3(points, path, 0)
+                for k in range(reader.num_steps):
+                    _, point_data, _ = reader.read_data(k)
+                    if "position" in point_data:
+                        X = _points3(point_data["position"], path, k)
+                    elif "displacement" in point_data:
+                        X = base + _points3(point_data["displacement"], path, k)
+                    else:
+                        raise SurfaceError(f"{path} (frame {k}): point data has neither 'position' nor "
+                                           f"'displacement' (has {sorted(point_data)})")
+                    if X.shape != base.shape:
+                        raise SurfaceError(f"{path} (frame {k}): positions have shape {X.shape}, "
+                                           f"geometry has {base.shape}")
+                    frames.append(X)
+        except SurfaceError:
+            raise
+        except Exception as exc:  # meshio raises many types on a file that is not a time series
+            text = str(exc).strip().splitlines()
+            raise SurfaceError(f"{path}: not a readable XDMF time series of triangles "
+                               f"({type(exc).__name__}: {text[0] if text else ''})") from None
         if not frames:
             raise SurfaceError(f"{path}: the time series has no steps")
         return cls(faces, _FrameSource(np.stack(frames), None, len(frames)), path)
@@ -165,6 +174,13 @@ class KinematicSurface:
         if len(bad):
             raise SurfaceError(f"{self.source}: face {bad[0]} {f[bad[0]].tolist()} indexes outside "
                                f"0..{nv - 1}")
+        free = np.setdiff1d(np.arange(nv), f)
+        if len(free):
+            # a vertex no face holds cannot carry an anchor; a truncated OBJ frame reads as its
+            # first faces with every vertex
+            raise SurfaceError(f"{self._label(0)} (frame 0): {len(free)} of {nv} vertices belong to "
+                               f"no face (the first: vertex {free[0]}); is the file truncated? "
+                               f"({len(f)} faces read)")
         self.nv = nv
         self.neighbors, self.boundary_edge = face_neighbors(f, self.source)
         if self._frames.array is not None:

@@ -127,8 +127,10 @@ def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
     """An inverted tet in a file is flipped by the one orientation rule (fem_skin.fem.mesh.orient)
     shared by both readers, counted on MeshData.reoriented and named in a warning."""
     from meshes import gmsh_shapes
-    pts = np.vstack([UNIT_TET, [[1.0, 1.0, 1.0]]])
-    tets = np.array([[0, 1, 2, 3], [1, 3, 2, 4], [1, 2, 3, 4]])   # tets 1 is inverted (det < 0)
+    # tet 1 is inverted (det < 0); tets 0 and 2 share faces with it and with each other from
+    # opposite sides (an inverted duplicate of tet 1 would be refused as a duplicate)
+    pts = np.vstack([UNIT_TET, [[1.0, 1.0, 1.0], [-1.0, 0.0, 0.0]]])
+    tets = np.array([[0, 1, 2, 3], [1, 3, 2, 4], [0, 2, 5, 3]])
     det = lambda c: np.linalg.det(pts[c[:, 1:]] - pts[c[:, :1]])  # noqa: E731
     assert (det(tets) < 0).tolist() == [False, True, False]
     write_tets(tmp_path / "inv.msh", pts, tets)
