@@ -135,9 +135,15 @@ def _names_key(names: Mapping[str, str]) -> tuple[tuple[str, str], ...]:
 
 
 def _check_size(text: str):
-    """Length and bracket nesting before parsing, so the parser never recurses deeply."""
+    """Length, characters and bracket nesting before parsing, so the parser never recurses
+    deeply and never reads a look-alike: Python folds identifiers by NFKC, so a fullwidth 'ｘ' or
+    a bold '𝐱' would silently be the name x."""
     if len(text) > MAX_LENGTH:
         raise _Refused(f"expression is {len(text)} characters long, more than {MAX_LENGTH}")
+    other = next((i for i, ch in enumerate(text) if not (ch.isascii() and (ch.isprintable() or ch in "\t\n"))), None)
+    if other is not None:
+        raise _Refused(f"character {text[other]!r} (U+{ord(text[other]):04X}, col {other + 1}) is "
+                       f"not allowed: expressions are printable ASCII")
     depth = 0
     for i, ch in enumerate(text):
         depth += ch in "([{"
@@ -147,8 +153,10 @@ def _check_size(text: str):
 
 
 def _check_tree(tree: ast.AST):
-    """Node count and nesting depth, walked without recursion."""
-    stack, count = [(tree, 0)], 0
+    """Node count and nesting depth, walked without recursion. Depth counts the expressions
+    (operators, calls, names, numbers) nested in each other, not the parser's bookkeeping nodes
+    (load contexts, operator tokens), which carry no position for the message either."""
+    stack, count = [(tree.body, 1)], 0
     while stack:
         node, depth = stack.pop()
         count += 1
@@ -156,7 +164,8 @@ def _check_tree(tree: ast.AST):
             raise _Refused(f"expression nested more than {MAX_DEPTH} deep", node)
         if count > MAX_NODES:
             raise _Refused(f"expression has more than {MAX_NODES} parts", node)
-        stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+        stack.extend((child, depth + isinstance(child, ast.expr))
+                     for child in ast.iter_child_nodes(node) if hasattr(child, "lineno"))
 
 
 class _Compiler:

@@ -53,6 +53,14 @@ def check_fibers(f, where):
                          f"'fibers.samples'")
     if src == "axis" and np.linalg.norm(f["axis"]) == 0:
         raise SceneError(f"{where}: key 'fibers.axis' must be non-zero")
+    if src == "painted" and "samples" in f:
+        if not f["samples"]:
+            raise SceneError(f"{where}.fibers.samples: an empty list paints no fiber (every fiber "
+                             f"would default to one direction); give [x, y, z, dx, dy, dz] samples")
+        for i, smp in enumerate(f["samples"]):
+            if not np.linalg.norm(smp[3:]) > 0:
+                raise SceneError(f"{where}.fibers.samples[{i}]: direction {smp[3:]} is zero "
+                                 f"(a fiber sample needs a direction)")
 
 
 def fibers_from_config(mesh, f: dict, where: str) -> np.ndarray:
@@ -88,7 +96,8 @@ def activation_pattern(mesh, cfg: dict, where: str) -> np.ndarray:
             pattern[mesh.cell_tags == mesh.names[name]] = v
     if "where" in cfg:
         centroids = mesh.X[mesh.cell_dofs].mean(axis=1)
-        pattern *= np.clip(fields.at_points(cfg["where"], where + ".where", centroids), 0.0, 1.0)
+        pattern *= np.clip(fields.on_every_rank(mesh.comm, fields.at_points, cfg["where"],
+                                                where + ".where", centroids), 0.0, 1.0)
     if mesh.comm.allreduce(float(pattern.max(initial=0.0)), op=MPI.MAX) == 0:
         raise SceneError(f"{where}: the activation pattern selects no cells")
     return pattern
@@ -110,6 +119,8 @@ class Activation(Effect):
         check_fibers(cfg["fibers"], where)
         if ("level" in cfg) == ("curve" in cfg):
             raise SceneError(f"{where}: needs exactly one of 'level' (uniform) or 'curve' ([[t, a], …])")
+        if "curve" in cfg and not cfg["curve"]:
+            raise SceneError(f"{where}.curve: an empty curve gives no activation; give [[t, a], ...]")
         for t, a in cfg.get("curve", []):
             if not 0 <= a < 1:
                 raise SceneError(f"{where}.curve: activation must lie in [0, 1), got {a}")

@@ -17,11 +17,12 @@ from fem_skin.fem.compat import fpetsc
 from fem_skin.config import fields
 from fem_skin.effects.base import Effect
 from fem_skin.trimesh.topology import boundary_triangles
-from fem_skin.config.schema import ListOfTables, SceneError, Table, choice, list_of, number, of_type, vector
+from fem_skin.config.schema import (ListOfTables, SceneError, Table, choice, coefficient, list_of,
+                                    of_type, vector)
 from forms.penalties import target_spring
 from fem_skin.trimesh.geometry import rotation_matrix
 
-CONSTRAINT = Table({"stiffness": number(0, lo_open=True)},
+CONSTRAINT = Table({"stiffness": coefficient()},
                    {"group": of_type(str), "where": of_type(str),
                     "measure": choice("area", "volume", "vertex"),
                     "weights": of_type(str), "weight_data": of_type(str),
@@ -52,7 +53,12 @@ class SoftConstraint:
         Q, _, q_input, _ = mesh.scalar_p1()
         measure = cfg.get("measure", "area")
         ids = fields.group_vertices(mesh, cfg["group"], where + ".group") if "group" in cfg else None
-        k_in = self._stiffness_input_order(ids, measure) if mesh.comm.rank == 0 else None
+        k_in = None
+        if mesh.comm.rank == 0:
+            try:
+                k_in = self._stiffness_input_order(ids, measure)
+            except SceneError as e:             # raised on every rank below: none waits
+                k_in = str(e)
         k_in = mesh.comm.bcast(k_in, root=0)
         if isinstance(k_in, str):
             raise SceneError(k_in)
@@ -120,13 +126,13 @@ class SoftConstraint:
 
     def set_time(self, t: float):
         U = self.u_target.x.array.reshape(-1, 3)
-        U[self.blocks] = self.target_positions(t) - self.Xs
+        U[self.blocks] = fields.on_every_rank(self.mesh.comm, self.target_positions, t) - self.Xs
 
 
 class Constraints(Effect):
     """Handles: ``terms`` — one SoftConstraint per entry (weights ``kw``, target ``u_target``)."""
     NAME = "constraints"
-    SCHEMA = ListOfTables(CONSTRAINT)
+    SCHEMA = ListOfTables(CONSTRAINT, min_items=1)
     ORDER = 60
 
     @classmethod
@@ -147,7 +153,7 @@ class Constraints(Effect):
             for e in c.get("displacement", []):
                 fields.check(e, f"{where}.displacement", fields.OF_X_T)
             if "rotation" in c:
-                fields.check(c["rotation"]["angle"], f"{where}.rotation.angle", fields.OF_T)
+                fields.check_of_time(c["rotation"]["angle"], f"{where}.rotation.angle", scene.time)
 
     def __init__(self, ctx, cfg):
         super().__init__(ctx, cfg)

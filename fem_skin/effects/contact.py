@@ -73,7 +73,7 @@ class Contact(Effect):
             if np.linalg.norm(m.get("axis", [0.0, 0.0, 1.0])) == 0:
                 raise SceneError(f"{where}.motion.axis: must be non-zero")
             for e in ([m["angle"]] if "angle" in m else []) + m.get("translation", []):
-                fields.check(e, f"{where}.motion", fields.OF_T)
+                fields.check_of_time(e, f"{where}.motion", scene.time)    # finite at every t
             if "capsule" in b and np.linalg.norm(b["capsule"].get("axis", [1.0, 0, 0])) == 0:
                 raise SceneError(f"{where}.capsule.axis: must be non-zero")
 

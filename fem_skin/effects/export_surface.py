@@ -7,13 +7,13 @@ import numpy as np
 from fem_skin.effects.base import Effect
 from fem_skin.io.surface_export import FORMATS, SurfaceExporter
 from fem_skin.io.output import gather_input_order
-from fem_skin.config.schema import Table, choice, of_type
+from fem_skin.config.schema import Table, choice, of_type, plain_name
 
 
 class ExportSurface(Effect):
     """Handles: ``exporter`` (the SurfaceExporter on rank 0, None elsewhere)."""
     NAME = "export_surface"
-    SCHEMA = Table({"folder": of_type(str)}, {"format": choice(*FORMATS), "name": of_type(str)})
+    SCHEMA = Table({"folder": of_type(str)}, {"format": choice(*FORMATS), "name": plain_name})
     ORDER = 90
 
     def __init__(self, ctx, cfg):

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dolfinx import fem
 
 from fem_skin.effects.base import Effect
-from fem_skin.config.schema import SceneError, Table, choice
+from fem_skin.config.schema import MAX_COEFFICIENT, SceneError, Table, choice
 from forms import inertia as inertia_forms
 
 PREDICTORS = ("inertial", "previous", "extrapolate", "surface")
@@ -33,6 +33,25 @@ class Inertia(Effect):
     NAME = "inertia"
     SCHEMA = Table({}, {"mass": choice("lumped", "consistent"), "predictor": choice(*PREDICTORS)})
     ORDER = 40
+
+    @classmethod
+    def check(cls, scene, cfg, file):
+        """Inertia is the backward-Euler step of a dynamic scene; in a static scene (t a load
+        parameter, dt meaningless) it changed the answer (a box's u_y -0.446 instead of the
+        static -0.170), so it is refused. Its coefficient ρ/h² must stay finite with room for
+        the energy's products (MAX_COEFFICIENT): dt = 1e-300 or density = 1e308 are refused here,
+        naming the key, instead of reaching the solver as a residual of [nan]."""
+        t = scene.time
+        if t["mode"] != "dynamic":
+            raise SceneError(f"{file}: [effects.inertia] needs time.mode = 'dynamic' (a static "
+                             f"scene has no time step: its t is a load parameter)")
+        h = t["dt"] / t["substeps"]
+        for i, m in enumerate(scene.materials):
+            rho = m.get("density", 1.0)
+            if not rho / h / h <= MAX_COEFFICIENT:
+                raise SceneError(f"{file}: key 'time.dt': density / (dt / substeps)^2 = "
+                                 f"{rho:g} / {h:g}^2 (materials[{i}]) exceeds {MAX_COEFFICIENT:g}: "
+                                 f"the inertia energy would overflow")
 
     def __init__(self, ctx, cfg):
         super().__init__(ctx, cfg)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from dolfinx import fem
+from mpi4py import MPI
 
 from fem_skin.fem import compat
 from fem_skin.config import fields
@@ -14,23 +15,28 @@ from fem_skin.config.schema import SceneError, Table, list_of, number, of_type
 def target_points(ctx, cfg: dict, where: str) -> np.ndarray:
     """Target vertex positions in input order (every rank), checked for the same topology."""
     from fem_skin.io.meshing import generate
-    from fem_skin.fem.mesh import read_meshio
+    from fem_skin.fem.mesh import MeshError, read_meshio
     mesh = ctx.mesh
-    data = None
-    if mesh.comm.rank == 0:
+
+    def on_root():
+        X = mesh.data.points
         if "displacement" in cfg:
-            X = mesh.data.points
-            data = X + np.column_stack([fields.at_points(e, where + ".displacement", X)
+            return X + np.column_stack([fields.at_points(e, where + ".displacement", X)
                                         for e in cfg["displacement"]])
-        else:
+        try:
             tgt = (read_meshio(ctx.scene.resolve(cfg["file"])) if "file" in cfg
-                   else generate(cfg["generator"], cfg.get("params", {}), where + ".generator"))
-            if tgt.points.shape != mesh.data.points.shape or not np.array_equal(
-                    np.sort(tgt.cells, axis=1), np.sort(mesh.data.cells, axis=1)):
-                raise SceneError(f"{where}: target {tgt.source} does not have the topology of the "
-                                 f"simulation mesh ({len(tgt.points)} vs {len(mesh.data.points)} "
-                                 f"vertices, {len(tgt.cells)} vs {len(mesh.data.cells)} tets)")
-            data = tgt.points
+                   else generate(cfg["generator"], cfg.get("params", {}), where + ".generator",
+                                 MPI.COMM_SELF))          # rank 0 alone: gmsh waits for no rank
+        except MeshError as e:
+            raise SceneError(f"{where}.file: {e}") from None
+        if tgt.points.shape != X.shape or not np.array_equal(np.sort(tgt.cells, axis=1),
+                                                             np.sort(mesh.data.cells, axis=1)):
+            raise SceneError(f"{where}: target {tgt.source} does not have the topology of the "
+                             f"simulation mesh ({len(tgt.points)} vs {len(X)} vertices, "
+                             f"{len(tgt.cells)} vs {len(mesh.data.cells)} tets)")
+        return tgt.points
+    # rank 0 reads; its refusal is raised on every rank (none waits in the broadcast)
+    data = fields.on_every_rank(mesh.comm, on_root if mesh.comm.rank == 0 else lambda: None)
     return mesh.comm.bcast(data, root=0)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+from fem_skin.config.memory import BYTES_PER_TET, BYTES_PER_TRIANGLE, check_fits
 from fem_skin.fem.mesh import MeshData, MeshError, check_mesh, grid_box, grid_sheet, read_meshio
 from fem_skin.config.schema import SceneError
 from meshes import gmsh_shapes
@@ -17,8 +18,11 @@ def _counts(n, dim: int) -> tuple:
     if (not isinstance(n, (list, tuple)) or len(n) != dim
             or any(isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in n)):
         raise ValueError(f"parameter 'n' must be a list of {dim} positive integers, got {n!r}")
-    if math.prod(n) * (6 if dim == 3 else 2) > MAX_GRID_CELLS:
+    cells = math.prod(n) * (6 if dim == 3 else 2)
+    if cells > MAX_GRID_CELLS:
         raise ValueError(f"parameter 'n' = {list(n)} makes more than {MAX_GRID_CELLS} cells")
+    check_fits(cells * (BYTES_PER_TET if dim == 3 else BYTES_PER_TRIANGLE),
+               f"parameter 'n' = {list(n)} ({cells:,} cells)")
     return tuple(n)
 
 

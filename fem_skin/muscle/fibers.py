@@ -122,8 +122,8 @@ def smooth_structure(cells: np.ndarray, d: np.ndarray, iterations: int, weight: 
 
 def _group_ids(mesh: SimMesh, groups) -> np.ndarray:
     groups = [groups] if isinstance(groups, str) else list(groups)
-    ids = [mesh.data.group_vertices(g) for g in groups] if mesh.comm.rank == 0 else None
-    ids = mesh.comm.bcast(ids, root=0)
+    ids = mesh.comm.bcast(_on_root(mesh, lambda: [mesh.data.group_vertices(g) for g in groups]),
+                          root=0)
     return np.unique(np.concatenate(ids))
 
 
@@ -160,14 +160,15 @@ def laplace_fibers(mesh: SimMesh, origin="origin", insertion="insertion",
     sign-agnostic smoothing sweeps)."""
     _, g = laplace_potential(mesh, origin, insertion)
     g_in = gather_cells(mesh, g)
-    d_in = None
-    if mesh.comm.rank == 0:
+
+    def directions():
         norm = np.linalg.norm(g_in, axis=1)
         valid = norm > FLAT_GRADIENT_REL * np.median(norm)
         d_in = np.where(valid[:, None], g_in / np.maximum(norm, 1e-300)[:, None], 0.0)
         if smoothing or not valid.all():
             d_in = _orient_like(smooth_structure(mesh.data.cells, d_in, smoothing, valid=valid), g_in)
-    return scatter_cells(mesh, d_in)
+        return d_in
+    return scatter_cells(mesh, _on_root(mesh, directions))
 
 
 def _orient_like(d: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -192,7 +193,16 @@ def interpolate_painted(data: MeshData, positions: np.ndarray, directions: np.nd
     c = centroids(data)
     p = np.asarray(positions, float).reshape(-1, 3)
     d = np.asarray(directions, float).reshape(-1, 3)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    if len(p) == 0 or len(p) != len(d):
+        # an empty tensor sum has every eigenvalue 0: each cell would get the same arbitrary axis
+        raise ValueError(f"painted fibers need at least one sample with a position and a "
+                         f"direction (got {len(p)} positions, {len(d)} directions)")
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    bad = np.flatnonzero(~(norm[:, 0] > 0) | ~np.isfinite(norm[:, 0]) | ~np.isfinite(p).all(axis=1))
+    if len(bad):
+        raise ValueError(f"painted fiber sample {bad[0]} at {p[bad[0]].tolist()} has direction "
+                         f"{d[bad[0]].tolist()}: directions must be finite and non-zero")
+    d = d / norm
     h = np.cbrt(np.mean(np.abs(np.linalg.det(data.points[data.cells[:, 1:]]
                                              - data.points[data.cells[:, :1]])) / 6.0))
     T = np.zeros((len(c), 3, 3))
@@ -207,21 +217,44 @@ def interpolate_painted(data: MeshData, positions: np.ndarray, directions: np.nd
     return out
 
 
+def _on_root(mesh: SimMesh, fn):
+    """``fn()`` on rank 0 (None elsewhere); its KeyError or ValueError raised on every rank, so no
+    rank waits in the scatter for a rank 0 that refused the input."""
+    out, err = None, None
+    if mesh.comm.rank == 0:
+        try:
+            out = fn()
+        except (KeyError, ValueError) as e:
+            err = e
+    err = mesh.comm.bcast(err, root=0)
+    if err is not None:
+        raise err
+    return out
+
+
 def painted_fibers(mesh: SimMesh, positions=None, directions=None, point_data: str | None = None,
                    smoothing: int = 0, radius: float | None = None) -> np.ndarray:
     """Painted samples (explicit, or a per-vertex vector field of the mesh file) → local cells."""
-    d_in = None
-    if mesh.comm.rank == 0:
-        data = mesh.data
-        if point_data is not None:
-            if point_data not in data.point_data:
-                raise KeyError(f"{data.source}: no point data named {point_data!r} "
-                               f"(has {sorted(data.point_data)})")
-            vec = np.asarray(data.point_data[point_data], float)
-            keep = np.linalg.norm(vec, axis=1) > 0      # unpainted vertices carry zeros
-            positions, directions = data.points[keep], vec[keep]
-        d_in = interpolate_painted(data, positions, directions, smoothing, radius)
-    return scatter_cells(mesh, d_in)
+    return scatter_cells(mesh, _on_root(mesh, lambda: _painted_input(
+        mesh.data, positions, directions, point_data, smoothing, radius)))
+
+
+def _painted_input(data: MeshData, positions, directions, point_data, smoothing, radius):
+    """Rank 0: the painted fibers per input cell."""
+    if point_data is not None:
+        if point_data not in data.point_data:
+            raise KeyError(f"{data.source}: no point data named {point_data!r} "
+                           f"(has {sorted(data.point_data)})")
+        vec = np.asarray(data.point_data[point_data], float)
+        if vec.ndim != 2 or vec.shape[1] != 3:
+            raise ValueError(f"{data.source}: point data {point_data!r} has shape {vec.shape}, "
+                             f"expected one 3-vector per vertex")
+        keep = np.linalg.norm(vec, axis=1) > 0      # unpainted vertices carry zeros
+        if not keep.any():
+            raise ValueError(f"{data.source}: point data {point_data!r} paints no vertex "
+                             f"(every vector is zero)")
+        positions, directions = data.points[keep], vec[keep]
+    return interpolate_painted(data, positions, directions, smoothing, radius)
 
 
 # -- dolfinx field ---------------------------------------------------------------------------------

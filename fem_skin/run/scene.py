@@ -7,14 +7,16 @@ names the file and the dotted key.
 """
 from __future__ import annotations
 
+import logging
 import math
 import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from fem_skin.config.schema import (ListOfTables, SceneError, Table, apply_check, choice, key_of, list_of,  # noqa: F401
-                             number, of_type, vector)
+from fem_skin.config.schema import (MAX_COEFFICIENT, ListOfTables, SceneError, Table, apply_check,  # noqa: F401
+                                    choice, coefficient, finite, key_of, list_of, number, of_type,
+                                    plain_name, shown, vector)
 from fem_skin.io.png import FIELDS as RENDER_FIELDS
 from fem_skin.solver import options as solver_options
 from forms import models as model_registry
@@ -25,14 +27,48 @@ from forms import models as model_registry
 # Upper bounds that catch typos (frames = 1e9 would run for ever before anyone noticed).
 MAX_FRAMES = 100_000
 MAX_SUBSTEPS = 1_000
+# TOML integers are 64-bit (the spec: one that cannot be held losslessly is an error).
+INT64 = (-2 ** 63, 2 ** 63 - 1)
+# No scene key nests deeper than a few tables and arrays; tomllib and json recurse.
+MAX_NESTING = 16
+log = logging.getLogger(__name__)
 _PETSC_NAME = re.compile(r"-?[A-Za-z][A-Za-z0-9_]*")
+
+
+# PETSc reads an option only when the object it belongs to asks for it: a direct solve never
+# reads -ksp_rtol, so ksp_rtol = "abc" passed unseen. Options of these endings take numbers
+# (integers for the counts) and are checked here, whatever reads them.
+PETSC_REALS = ("_rtol", "_atol", "_divtol", "_dtol", "_stol", "_threshold", "_shift_amount",
+               "_fill", "_damping", "_omega", "_tol", "_eps")
+PETSC_INTS = ("_max_it", "_max_its", "_restart", "_levels", "_max_funcs", "_nlevels",
+              "_max_levels", "_lag_jacobian", "_lag_preconditioner", "_coarse_eq_limit")
+# Tolerances only an iterative solve reads (a factorisation ends in one step).
+KRYLOV_ONLY = ("ksp_rtol", "ksp_atol", "ksp_divtol", "ksp_max_it", "ksp_gmres_restart")
+
+
+def _petsc_number(name: str, val):
+    """The number an option of a numeric ending holds (PETSc also takes numbers as strings)."""
+    want_int = name.endswith(PETSC_INTS)
+    if not name.endswith(PETSC_INTS + PETSC_REALS):
+        return
+    x = val
+    if isinstance(val, str):
+        try:
+            x = int(val) if want_int else float(val)
+        except ValueError:
+            x = None
+    if (isinstance(x, bool) or not isinstance(x, (int, float)) or not finite(x)
+            or (want_int and not float(x).is_integer())):
+        raise ValueError(f"option {name!r} takes {'an integer' if want_int else 'a number'}, "
+                         f"got {shown(val)}")
 
 
 def petsc_options(v):
     """A flat table of PETSc options: name → string, number or boolean (PETSc has no nesting)."""
     if not isinstance(v, dict):
-        raise ValueError(f"expected a table of PETSc options, got {v!r}")
+        raise ValueError(f"expected a table of PETSc options, got {shown(v)}")
     for name, val in v.items():
+        _petsc_number(name, val)
         if not _PETSC_NAME.fullmatch(name):
             raise ValueError(f"option {name!r} is not a PETSc option name")
         if isinstance(val, dict) or isinstance(val, list):
@@ -47,9 +83,9 @@ def petsc_options(v):
 
 MATERIAL = Table(
     required={"model": key_of(model_registry.MODELS),
-              "youngs_modulus": number(0, lo_open=True),
+              "youngs_modulus": coefficient(),
               "poisson_ratio": number(-1, 0.5, lo_open=True, hi_open=True)},
-    optional={"region": of_type(str, int), "density": number(0, lo_open=True)},
+    optional={"region": of_type(str, int), "density": coefficient()},
     # A model's own keys (biphasic's stiff phase …) are declared by the model: _check_material.
     open_keys=lambda where, v: v)
 
@@ -66,7 +102,7 @@ SOLVER = Table(required={}, optional={
 
 TIME = Table(required={}, optional={
     "mode": choice("static", "dynamic"), "frames": number(1, MAX_FRAMES, integer=True),
-    "dt": number(0, lo_open=True), "substeps": number(1, MAX_SUBSTEPS, integer=True)})
+    "dt": coefficient(), "substeps": number(1, MAX_SUBSTEPS, integer=True)})
 
 MESH = Table(required={}, optional={
     "generator": of_type(str), "params": of_type(dict), "file": of_type(str)})
@@ -97,8 +133,8 @@ def scene_schema(effect_names, file: str) -> Table:
         if n not in known():
             raise SceneError(f"{file}: unknown key 'effects.{n}' (known keys: {', '.join(known())})")
     effects = Table({}, {n: effect_class(n).SCHEMA for n in effect_names})
-    return Table(required={"mesh": MESH, "materials": ListOfTables(MATERIAL)},
-                 optional={"name": of_type(str), "description": of_type(str), "solver": SOLVER,
+    return Table(required={"mesh": MESH, "materials": ListOfTables(MATERIAL, min_items=1)},
+                 optional={"name": plain_name, "description": of_type(str), "solver": SOLVER,
                            "time": TIME, "effects": effects, "output": OUTPUT})
 
 
@@ -147,11 +183,39 @@ def load_scene(path: str | Path, overrides: dict | None = None) -> Scene:
     raw = _read_toml(path)
     apply_overrides(raw, overrides or {}, str(path))
     file = str(path)
+    check_values(raw, file)
     names = list(raw.get("effects", {})) if isinstance(raw.get("effects"), dict) else []
     clean = scene_schema(names, file)(raw, "", file)
+    if "name" not in clean:
+        try:
+            plain_name(path.stem)
+        except ValueError as e:
+            raise SceneError(f"{file}: the run is named after the scene file when 'name' is not "
+                             f"set, and {e}; set name = \"...\" in the scene") from None
     scene = Scene(path, clean.get("name", path.stem), clean)
     _check_consistency(scene, file)
     return scene
+
+
+def check_values(raw: dict, file: str) -> None:
+    """What no key may hold, whatever its schema: integers outside TOML's 64 bits, nesting deeper
+    than MAX_NESTING, NUL characters (no file name or expression holds one). Walked without
+    recursion (a value of 3,000 nested arrays must not exhaust the stack)."""
+    stack = [("", raw, 0)]
+    while stack:
+        where, v, depth = stack.pop()
+        key = where or "the scene"
+        if depth > MAX_NESTING:
+            raise SceneError(f"{file}: key '{key}': tables and arrays nested more than "
+                             f"{MAX_NESTING} deep")
+        if isinstance(v, int) and not isinstance(v, bool) and not INT64[0] <= v <= INT64[1]:
+            raise SceneError(f"{file}: key '{key}': integer {shown(v)} is outside TOML's 64-bit range")
+        if isinstance(v, str) and "\0" in v:
+            raise SceneError(f"{file}: key '{key}': the string holds a NUL character")
+        if isinstance(v, dict):
+            stack.extend((f"{where}.{k}" if where else str(k), x, depth + 1) for k, x in v.items())
+        elif isinstance(v, list):
+            stack.extend((f"{where}[{i}]", x, depth + 1) for i, x in enumerate(v))
 
 
 def _read_toml(path: Path) -> dict:
@@ -170,6 +234,10 @@ def _read_toml(path: Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise SceneError(f"{path}: not readable TOML: arrays or tables nested too deeply") from None
+    except ValueError as e:          # an integer of more than 4300 digits
+        raise SceneError(f"{path}: not readable TOML: {e}") from None
 
 
 _INDEXED = re.compile(r"(?P<key>[^\[\]]+)\[(?P<index>\d+)\]")
@@ -218,6 +286,19 @@ def _check_consistency(scene: Scene, file: str):
                              f"(known: {', '.join(generator_names())})")
     for i, m in enumerate(scene.materials):
         _check_material(m, f"materials[{i}]", file)
+    frames = scene.time["frames"]
+    past = [f for f in scene.output["png_frames"] if not -frames <= f < frames]
+    if past:
+        # a shortened run (--set time.frames=8) keeps its scene's png_frames: said, not refused
+        log.warning("%s: key 'output.png_frames': frame%s %s past the last frame (%d) of the run: "
+                    "not drawn", file, "s" * (len(past) > 1), ", ".join(map(str, past)), frames - 1)
+    direct = scene.solver.get("linear_solver") in ("mumps", "mumps-cholesky") or \
+        scene.solver.get("petsc_options", {}).get("ksp_type") == "preonly"
+    unread = [k for k in scene.solver.get("petsc_options", {}) if k in KRYLOV_ONLY]
+    if direct and unread:
+        log.warning("%s: key 'solver.petsc_options': %s %s not read by a direct solve "
+                    "(linear_solver %r)", file, ", ".join(unread), "is" if len(unread) == 1 else "are",
+                    scene.solver.get("linear_solver", "auto"))
     if scene.time["mode"] == "dynamic" and "inertia" not in scene.effects:
         raise SceneError(f"{file}: time.mode = 'dynamic' needs [effects.inertia]")
     if "elasticity" not in scene.effects:
@@ -247,8 +328,16 @@ def _check_material(m: dict, where: str, file: str):
             raise SceneError(f"{file}: missing required key '{where}.{key}' for the {m['model']} model "
                              f"({spec.doc})")
     extra = {k: v for k, v in m.items() if k in declared}
-    try:
-        model_registry.get(m["model"]).parameters(m["youngs_modulus"], m["poisson_ratio"], 3, **extra)
-    except ValueError as e:
-        raise SceneError(f"{file}: [{where}]: {e}") from None
+    for dim in (3, 2):
+        try:
+            params = model_registry.get(m["model"]).parameters(m["youngs_modulus"], m["poisson_ratio"],
+                                                               dim, **extra)
+        except (ValueError, OverflowError, ZeroDivisionError) as e:
+            raise SceneError(f"{file}: [{where}]: {e}") from None
+        for name, val in params.items():
+            if isinstance(val, (int, float)) and not (finite(val) and abs(val) <= MAX_COEFFICIENT):
+                raise SceneError(f"{file}: [{where}]: the {m['model']} model's {name} = {val:g} "
+                                 f"(from youngs_modulus = {m['youngs_modulus']:g}, poisson_ratio = "
+                                 f"{m['poisson_ratio']:g}) is not finite or above {MAX_COEFFICIENT:g}: "
+                                 f"the energy would overflow")
 

@@ -27,22 +27,91 @@ def _rigid_sheet(n=(8, 8), size=(1.0, 1.0), nframes=10, axis=(0.0, 1.0, 0.0), an
                         center)
 
 
+# Integer parameters of the generators and their least values; a count of 0 leaves a surface
+# with no frames or no faces (nframes = 0 was an IndexError traceback).
+_COUNTS = {"n": 1, "n_triangles": 1, "nframes": 1, "n_around": 3, "n_along": 1, "kicks": 1}
+_VECTORS = ("axis", "velocity", "center")     # 3-vectors (center's default is None)
+
+
+def _generator_function(name: str):
+    if name == "rigid_sheet":
+        return _rigid_sheet
+    from meshes import procedural
+    return getattr(procedural, name)
+
+
+def _size(name: str, v: dict) -> tuple[float, float, float]:
+    """(triangles, vertices, frames) a generator makes with the parameters ``v`` (defaults in)."""
+    frames = len(v["angles"]) if v.get("angles") is not None else v.get("nframes", 1)
+    if name == "raccoon_limb":
+        tris = v["n_triangles"]
+    elif name == "folded_sheet":
+        tris = 4 * v["n"] ** 2
+    elif name == "bent_tube":
+        tris = 2 * v["n_around"] * v["n_along"]
+    else:
+        tris = 2 * v["n"][0] * v["n"][1]
+    return tris, tris / 2 + 2, frames
+
+
+def check_generator_params(name: str, params: dict) -> None:
+    """A surface generator's parameters, before it runs: known names, counts that are integers
+    >= their least value, finite numbers and lists of them, and a surface (its triangles and every
+    kinematic frame) that fits in memory. ValueError naming the parameter (the caller names the
+    scene key, as for the gmsh shapes)."""
+    import inspect
+
+    from fem_skin.config.memory import BYTES_PER_FRAME_VERTEX, BYTES_PER_TRIANGLE, check_fits
+    from fem_skin.config.schema import finite, shown
+
+    def number(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and finite(x)
+
+    def count(x, least):
+        return isinstance(x, int) and not isinstance(x, bool) and x >= least
+
+    sig = inspect.signature(_generator_function(name))
+    unknown = sorted(set(params) - set(sig.parameters))
+    if unknown:
+        raise ValueError(f"{name}: unknown parameter {unknown[0]!r} (known: "
+                         f"{', '.join(sig.parameters)})")
+    for k, v in params.items():
+        if k == "n" and name == "rigid_sheet":
+            ok, need = isinstance(v, list) and len(v) == 2 and all(count(x, 1) for x in v), \
+                "a list of 2 integers >= 1"
+        elif k in _COUNTS:
+            ok, need = count(v, _COUNTS[k]), f"an integer >= {_COUNTS[k]}"
+        elif k in _VECTORS or isinstance(sig.parameters[k].default, (tuple, list)):
+            size = len(sig.parameters[k].default) if k not in _VECTORS else 3
+            ok, need = isinstance(v, list) and len(v) == size and all(map(number, v)), \
+                f"a list of {size} finite numbers"
+        elif k == "angles":
+            ok, need = isinstance(v, list) and len(v) >= 1 and all(map(number, v)), \
+                "a non-empty list of finite numbers (one angle per frame)"
+        else:
+            ok, need = number(v), "a finite number"
+        if not ok:
+            raise ValueError(f"{name}: parameter {k!r} must be {need}, got {shown(v)}")
+    values = {k: q.default for k, q in sig.parameters.items()} | dict(params)
+    tris, verts, frames = _size(name, values)
+    check_fits(tris * BYTES_PER_TRIANGLE + verts * frames * BYTES_PER_FRAME_VERTEX,
+               f"{name}: {tris:.3g} triangles with {frames} kinematic frames")
+
+
 def generate_surface(name: str, params: dict):
     """The AnimatedSurface of a generator (cached: the skin mesh and the effect share it)."""
     key = (name, repr(sorted(params.items())))
     if key not in _CACHE:
-        if name == "rigid_sheet":
-            make = _rigid_sheet
-        else:
-            from meshes import procedural
-            make = getattr(procedural, name)
+        make = _generator_function(name)
         _CACHE.clear()
         _CACHE[key] = make(**params)
     return _CACHE[key]
 
 
 def rest_mesh(name: str, params: dict) -> MeshData:
-    """[mesh] generator: the skin rest mesh = frame 0 of a kinematic surface generator."""
+    """[mesh] generator: the skin rest mesh = frame 0 of a kinematic surface generator
+    (parameters checked first: ValueError)."""
+    check_generator_params(name, params)
     s = generate_surface(name, params)
     labels = np.zeros(len(s.faces), np.int64) if s.labels is None else s.labels
     return MeshData(s.frames[0].copy(), s.faces.copy(), (labels + 1).astype(np.int32),
@@ -82,6 +151,11 @@ def check_surface_config(scene, cfg: dict, file: str, where: str) -> None:
                          f"{s['generator']!r} (known: {', '.join(SURFACE_GENERATORS)})")
     if "params" in s and not isinstance(s["params"], dict):
         raise SceneError(f"{file}: key '{where}.params' must be a table")
+    if "generator" in s:
+        try:
+            check_generator_params(s["generator"], s.get("params", {}))
+        except ValueError as e:
+            raise SceneError(f"{file}: key '{where}.params': {e}") from None
     for k in ("folder", "xdmf"):
         if k in s and not scene.resolve(s[k]).exists():
             raise SceneError(f"{file}: key '{where}.{k}': {scene.resolve(s[k])} does not exist")

@@ -6,7 +6,9 @@ choice and its reason are in ``SolveStats``. The matrix keeps its sparsity, so P
 symbolic factorisation / preconditioner structure between iterations and frames.
 
 **Switch to a factorisation.** Where "auto" picked CG and an exact tangent turns out indefinite
-(CG breaks down), the solver switches to MUMPS LDLᵀ for good (``LinearSolver.switch_to_direct``).
+(CG breaks down), or CG breaks down on a projected tangent (GAMG's preconditioner can be
+indefinite on a PSD matrix: DIVERGED_INDEFINITE_PC in a large compression), the solver switches
+to MUMPS LDLᵀ for good (``LinearSolver.switch_to_direct``).
 
 **Options database.** A Solver's options live in PETSc's global database under a prefix of its
 own (``OptionEntries``) only until its KSP (and SNES) have read them.
@@ -43,6 +45,11 @@ KSP_OPTIONS = {
                   "sub_pc_factor_levels": 1, "ksp_rtol": 1e-10, "ksp_pc_side": "right"},
 }
 DIRECT_FALLBACK = "mumps-cholesky"      # what "auto" switches CG to on an indefinite tangent
+# CG's reasons for an indefinite operator or preconditioner (a PSD tangent's CG fails so only
+# when the preconditioner is indefinite).
+BREAKDOWNS = (PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_PC,
+              PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT,
+              PETSc.KSP.ConvergedReason.DIVERGED_BREAKDOWN)
 
 
 def choose_linear_solver(problem: Problem, requested: str) -> tuple[str, str]:
@@ -167,16 +174,21 @@ class LinearSolver:
         names = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
         return f"{self.name}: {names.get(code, code)}"
 
-    def switch_to_direct(self) -> bool:
-        """"auto" picked CG and an exact tangent was indefinite (CG breaks down): from now on
-        this solver factorises (LDLᵀ handles indefinite tangents; projecting every such
-        iteration would converge only linearly where elements stay indefinite, e.g. active
-        muscle). False where the rule does not apply."""
+    def switch_to_direct(self, projected: bool = False) -> bool:
+        """"auto" picked CG and an exact tangent was indefinite (CG breaks down), or CG broke
+        down on a projected tangent (``projected``; the matrix is PSD there, so only a
+        breakdown, not a slow solve, says the preconditioner is indefinite): from now on this
+        solver factorises (LDLᵀ handles indefinite tangents; projecting every such iteration
+        would converge only linearly where elements stay indefinite, e.g. active muscle). False
+        where the rule does not apply."""
         if self.requested != "auto" or not self.name.startswith("cg-"):
+            return False
+        if projected and self.ksp.getConvergedReason() not in BREAKDOWNS:
             return False
         reason = self.failure()
         self.name = DIRECT_FALLBACK
-        self.reason += f"; switched to {DIRECT_FALLBACK}: {reason} on an exact tangent"
+        self.reason += (f"; switched to {DIRECT_FALLBACK}: {reason} on "
+                        f"{'a projected' if projected else 'an exact'} tangent")
         self.ksp.setType("preonly")
         pc = self.ksp.getPC()
         pc.setType("cholesky")

@@ -344,7 +344,7 @@ class Solver:
         ok = self.linear.solve(r, d)
         self._t_linear += time.perf_counter() - t0
         ok = ok and math.isfinite(d.norm())
-        if not ok and not projected and self.linear.switch_to_direct():
+        if not ok and self.linear.switch_to_direct(projected):
             return self._direction(d, r, projected)
         return ok, (r.dot(d) if ok else math.nan)
 

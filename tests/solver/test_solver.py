@@ -282,3 +282,35 @@ def test_near_incompressible_failure_names_the_cause_and_the_remedy(scene_file, 
     err = capsys.readouterr().err
     assert "nearly incompressible" in err and "0.499" in err and "Traceback" not in err
     assert json.loads((out / "stats.json").read_text())["failure"]["frame"] == 0
+
+
+# GAMG with over-relaxed Richardson smoothing: a preconditioner that is indefinite although the
+# (projected) tangent is PSD, as GAMG became at 69,984 tets in a compression (issue 17).
+INDEFINITE_GAMG = {"mg_levels_ksp_type": "richardson", "mg_levels_ksp_richardson_scale": 3.0,
+                   "mg_levels_pc_type": "jacobi"}
+
+
+@pytest.mark.parametrize("squeeze", [0.05, 0.1, 0.15])
+def test_auto_switches_to_the_factorisation_when_cg_breaks_down_on_a_projected_tangent(squeeze):
+    """Always-projected Newton on a compressed box: CG + GAMG ends in DIVERGED_INDEFINITE_PC on
+    the first (PSD) tangent; "auto" switches to MUMPS LDLᵀ as documented and converges to what
+    an LDLᵀ solve from the start gives (before: DIVERGED_LINEAR_SOLVE)."""
+    results = []
+    for linear, extra in (("auto", INDEFINITE_GAMG), ("mumps-cholesky", {})):
+        mesh = SimMesh(grid_box((4, 4, 4)))
+        p = Problem(mesh)
+        p.add_elasticity([Material("snh", youngs_modulus=1.0, poisson_ratio=0.3)])
+        X = mesh.X
+        p.add_dirichlet(np.flatnonzero(X[:, 2] < 1e-9), np.zeros(3))
+        p.add_dirichlet_component(2, np.flatnonzero(X[:, 2] > 1 - 1e-9), -squeeze)
+        p.compile(projected_newton=True)
+        p.apply_bcs_to_state()
+        solver = Solver(p, SolverOptions(linear_solver=linear, projected_newton=True,
+                                         petsc_options=extra))
+        st = solver.solve(step=0)
+        assert st.reason.startswith("CONVERGED"), st.reason
+        results.append((st, p.u.x.array.copy()))
+    (st, u), (_, u_ref) = results
+    assert st.linear_solver == "mumps-cholesky"
+    assert "DIVERGED_INDEFINITE_PC on a projected tangent" in results[0][0].linear_solver_reason
+    assert np.abs(u - u_ref).max() <= 1e-8 * np.abs(u_ref).max()
