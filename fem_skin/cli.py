@@ -1,6 +1,6 @@
 """fem-skin command line: run scenes, the default demo, studies and benchmarks.
 
-    fem-skin run SCENE --out DIR [--resume] [--anchor-update raywalk|projection] [--set key=value ...]
+    fem-skin run SCENE --out DIR [--resume] [--force] [--anchor-update raywalk|projection] [--set key=value ...]
     fem-skin demo --out DIR
     fem-skin study NAME --out DIR
     fem-skin bench --out DIR [--large] [--no-skin]
@@ -11,12 +11,15 @@ Every command runs under ``mpirun -n N`` (the mesh is distributed; studies sprea
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import re
 import signal
 import sys
 import tomllib
 from pathlib import Path
+
+from fem_skin.run.interrupt import Interrupted
 
 
 _SET_PART = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*(\[\d+\])?")
@@ -40,6 +43,9 @@ def _parse_set(items):
             value = tomllib.loads(f"v = {val}")["v"]
         except tomllib.TOMLDecodeError:
             value = val
+        except (RecursionError, ValueError) as e:     # 3,000 nested brackets; 5,000 digits
+            raise SceneError(f"--set {item[:60]!r}{'...' if len(item) > 60 else ''}: the value is "
+                             f"not readable TOML ({'nested too deeply' if isinstance(e, RecursionError) else e})") from None
         d = out
         for p in parts[:-1]:
             d = d.setdefault(p, {})
@@ -51,8 +57,12 @@ def _parse_set(items):
 
 def _check_out_dir(out) -> None:
     """--out must be a folder we can write, known before any work: created here (with its
-    parents), and a probe file written and removed."""
+    parents), and a probe file written and removed. An empty --out is refused (Path("") is the
+    current folder, which a run would then fill)."""
     from fem_skin.run.scene import SceneError
+    if not str(out).strip():
+        raise SceneError(f"--out {out!r} is empty: name the output folder (use --out . for the "
+                         f"current one)")
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise SceneError(f"--out {out}: is a file, not a folder")
@@ -81,15 +91,40 @@ def cmd_run(args):
         raise SceneError(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
     _check_out_dir(args.out)
     sim = Simulation(scene)
-    files = sim.run(args.out, progress=not args.quiet, resume=args.resume)
+    files = sim.run(args.out, progress=not args.quiet, resume=args.resume, force=args.force)
     if sim.comm.rank == 0:
         print(f"{args.out}: {len(sim.stats)} frames; files:")
         for f in files:
             print(f"  {f}")
 
 
-def _terminate(signum, frame):
-    from fem_skin.run.durable import Interrupted
+# Seconds a rank other than 0 lives on after a signal (see _on_signal).
+RANK_GRACE_S = 10
+SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+
+def _rank() -> int:
+    """This process's MPI rank from the launcher's environment (known before MPI starts)."""
+    for key in ("OMPI_COMM_WORLD_RANK", "PMIX_RANK", "PMI_RANK"):
+        if os.environ.get(key, "").isdigit():
+            return int(os.environ[key])
+    return 0
+
+
+def _on_signal(signum, frame):
+    """SIGTERM (kill, a batch system's time limit, mpirun) and SIGINT end a run with its record:
+    rank 0 raises ``Interrupted`` wherever it is, the run writes status and failure to
+    stats.json without collective calls and the CLI prints one line. Further signals are ignored
+    while that happens. Under mpirun every rank gets the signal (mpirun sends SIGTERM for both);
+    the other ranks keep computing, so that a rank 0 waiting for them in a collective call gets
+    back to Python and records the interrupt before mpirun's SIGKILL, and end by SIGALRM
+    RANK_GRACE_S later if nothing else ends them first."""
+    for s in SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+    if _rank() != 0:
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        signal.alarm(RANK_GRACE_S)
+        return
     raise Interrupted(signal.Signals(signum).name)
 
 
@@ -128,6 +163,58 @@ def cmd_models(args):
 
 
 def main(argv=None):
+    # The handlers come first: a signal during the imports below (dolfinx takes seconds) ends
+    # with the one line too, never a KeyboardInterrupt traceback or a silent -15.
+    previous = {s: signal.signal(s, _on_signal) for s in SIGNALS}
+    warnings = _warnings_to_stderr()
+    # The form compiler's C build logs 'INFO:root:running build_ext' through a root handler that
+    # ffcx installs, after setuptools lowered the root level: no INFO line reaches stderr.
+    disabled = logging.root.manager.disable
+    logging.disable(logging.INFO)
+    code, interrupted = 0, False
+    try:
+        code = _main(argv)
+    except KeyboardInterrupt:
+        code, interrupted = _interrupted("SIGINT"), True
+    except Interrupted as e:
+        code, interrupted = _interrupted(e.signal_name), True
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        logger = logging.getLogger("fem_skin")
+        logger.removeHandler(warnings)
+        logger.propagate = warnings.propagated
+        logging.disable(disabled)
+    if interrupted and "mpi4py.MPI" in sys.modules:
+        from mpi4py import MPI
+        if MPI.COMM_WORLD.size > 1:
+            # the other ranks may sit in a collective call: MPI_Finalize at exit would wait
+            sys.stderr.flush()
+            os._exit(code)
+    return code
+
+
+def _interrupted(name: str) -> int:
+    if _rank() == 0:
+        print(f"fem-skin: interrupted ({name}); completed frames are kept (--resume continues)",
+              file=sys.stderr)
+    return 128 + signal.Signals[name].value
+
+
+def _warnings_to_stderr() -> logging.Handler:
+    """fem_skin's warnings (a mesh file's re-oriented tets, png_frames past the end) as
+    'fem-skin: warning: …' lines on rank 0."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setLevel(logging.WARNING if _rank() == 0 else logging.CRITICAL + 1)
+    handler.setFormatter(logging.Formatter("fem-skin: warning: %(message)s"))
+    logger = logging.getLogger("fem_skin")
+    logger.addHandler(handler)
+    handler.propagated = logger.propagate
+    logger.propagate = False          # a library may have configured the root logger as well
+    return handler
+
+
+def _main(argv):
     # An empty PETSC_DIR (left by some shells' profiles) makes petsc4py look for PETSc in the
     # working folder; unset it before anything imports PETSc (here, not at import time).
     if os.environ.get("PETSC_DIR", "x").strip() == "":
@@ -138,9 +225,13 @@ def main(argv=None):
     r = sub.add_parser("run", help="run a scene file and write XDMF, stats.json and PNGs to --out")
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--out", required=True,
-                   help="output folder (created; every completed frame is written before the next starts)")
+                   help="output folder (created; every completed frame is written before the next "
+                        "starts); it must be empty, new or a fem-skin run folder (see --force)")
     r.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last completed frame (same scene and --set)")
+    r.add_argument("--force", action="store_true",
+                   help="write into a non-empty --out that is not a fem-skin run folder (nothing "
+                        "in it is deleted; files with the run's names are replaced)")
     from fem_skin.sliding.anchor_updates import UPDATERS
     r.add_argument("--anchor-update", choices=sorted(UPDATERS),
                    help="override effects.skin.anchor_update")
@@ -170,29 +261,22 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from fem_skin.run.scene import SceneError
     from fem_skin.solver.options import SolverError
-    from fem_skin.run.durable import Interrupted
-    # SIGTERM (kill, a batch system's time limit) ends a run like SIGINT: frames kept, failure
-    # recorded in stats.json, one line on stderr.
-    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         args.func(args)
-    except (SceneError, SolverError, FileNotFoundError) as e:
-        print(f"fem-skin: error: {e}", file=sys.stderr)
+    except (SceneError, SolverError, OSError) as e:
+        # bad input, a failed solve, the output folder gone or the disk full mid-run: one line
+        _error(str(e))
         return 2
-    except OSError as e:   # output folder gone, disk full … mid-run: one line, no traceback
-        print(f"fem-skin: error: {e}", file=sys.stderr)
+    except MemoryError:
+        _error("out of memory (the frames completed before are kept; --resume continues)")
         return 2
-    except KeyboardInterrupt:
-        print("fem-skin: interrupted (SIGINT); completed frames are kept (--resume continues)",
-              file=sys.stderr)
-        return 130
-    except Interrupted as e:
-        print(f"fem-skin: interrupted ({e.signal_name}); completed frames are kept (--resume "
-              f"continues)", file=sys.stderr)
-        return 128 + signal.Signals[e.signal_name].value
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     return 0
+
+
+def _error(text: str) -> None:
+    if _rank() == 0:
+        lines = text.strip().splitlines() or ["(no message)"]
+        print(f"fem-skin: error: {' '.join(ln.strip() for ln in lines)}", file=sys.stderr)
 
 
 if __name__ == "__main__":

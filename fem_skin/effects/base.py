@@ -59,6 +59,11 @@ class Effect:
     def finish(self, out_dir, frames_done: int) -> None:
         """At the end of a run (also a failed one): files next to the main outputs."""
 
+    def output_files(self) -> list[str]:
+        """The names (relative to the run's folder) ``finish`` writes: the run's manifest names
+        them before they are written, so a later run may delete them and nothing else."""
+        return []
+
     def line_search_filters(self) -> list[LineSearchFilter]:
         """Step-length limits applied before the energy line search (continuous collision)."""
         return []

@@ -117,6 +117,11 @@ class SkinEffect(Effect):
     def output_fields(self):
         return list(self.out.values())
 
+    def output_files(self):
+        # the kinematic series: meshio's XDMF and the HDF5 file beside it
+        stem = f"{self.scene.name}_kinematic"
+        return [f"{stem}.xdmf", f"{stem}.h5"] if self.scene.output["xdmf"] else []
+
     def finish(self, out_dir, frames_done: int):
         # The kinematic surface the skin slid on goes next to the skin's XDMF (ParaView opens both).
         from fem_skin.io.output import write_surface_series

@@ -4,6 +4,7 @@ so a reader never sees half a file; the per-frame run folder lives in ``fem_skin
 PNG drawing in ``fem_skin.io.png``."""
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
@@ -12,11 +13,39 @@ import numpy as np
 from mpi4py import MPI
 
 
+def tmp_path(path: Path) -> Path:
+    """Where ``path`` is written before it is moved into place: NAME + ".tmp"."""
+    path = Path(path)
+    return path.with_name(path.name + ".tmp")
+
+
+def replace_atomically(path: Path, write) -> None:
+    """``write(tmp)`` then ``os.replace(tmp, path)``; whatever stops it (a full disk, a signal)
+    removes the temporary file, so a failed write leaves neither half a file nor a leftover."""
+    tmp = tmp_path(path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    replace_atomically(path, lambda tmp: tmp.write_bytes(data))
+
+
+def write_npz(path: Path, arrays: dict) -> None:
+    """An .npz archive, built in memory first: numpy's zip writer, failing on a full disk, would
+    retry in its destructor and print 'Exception ignored in ZipFile.__del__'."""
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    write_bytes(path, buf.getvalue())
+
+
 def write_json(path: Path, data, comm: MPI.Comm):
     if comm.rank == 0:
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text(json.dumps(data, indent=1, default=_jsonable))
-        os.replace(tmp, path)
+        write_bytes(path, json.dumps(data, indent=1, default=_jsonable).encode())
 
 
 def _jsonable(o):

@@ -4,7 +4,6 @@ drawing itself. matplotlib is imported when a picture is drawn, never at import.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +80,8 @@ def render_png(path: Path, points: np.ndarray, triangles: np.ndarray, title: str
     ax.set_xlabel("x"); ax.set_ylabel("y"); ax.set_zlabel("z")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    tmp = Path(path).with_name(Path(path).name + ".tmp")
-    fig.savefig(tmp, format="png", metadata=metadata)
-    plt.close(fig)
-    os.replace(tmp, path)
+    from fem_skin.io.output import replace_atomically
+    try:
+        replace_atomically(Path(path), lambda tmp: fig.savefig(tmp, format="png", metadata=metadata))
+    finally:
+        plt.close(fig)

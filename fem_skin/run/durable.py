@@ -17,19 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_skin.io.output import write_json
 from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
+from fem_skin.run.interrupt import Interrupted
 from fem_skin.run.renders import FrameRenders
+from fem_skin.config.schema import SceneError
 from fem_skin.solver.options import SolverError
-
-
-class Interrupted(BaseException):
-    """A termination signal (SIGTERM) turned into an exception so a run records it (the CLI
-    installs the handler); SIGINT arrives as KeyboardInterrupt."""
-
-    def __init__(self, signal_name: str):
-        super().__init__(signal_name)
-        self.signal_name = signal_name
 
 
 # -- what a checkpoint holds -----------------------------------------------------------------------
@@ -78,6 +70,10 @@ def _owned_by(owner: str, state: dict) -> dict:
 
 
 # -- a run into a folder ---------------------------------------------------------------------------
+# The failure reason of a run that ended on something other than a solve (``failure.reason``).
+END_REASONS = {SceneError: "INPUT_ERROR", OSError: "IO_ERROR", MemoryError: "OUT_OF_MEMORY"}
+
+
 class DurableRun:
     """``sim`` (a Simulation) run into ``out_dir`` (layout: fem_skin.io.run_folder)."""
 
@@ -86,20 +82,25 @@ class DurableRun:
         self.folder = RunFolder(out_dir, sim.scene.name, sim.comm)
         self.run_info: dict = {}
 
-    def run(self, progress: bool = True, on_frame=None, resume: bool = False) -> list[Path]:
+    def run(self, progress: bool = True, on_frame=None, resume: bool = False,
+            force: bool = False) -> list[Path]:
         """Every frame, each durable before the next starts; ``on_frame(FrameResult)`` is
         called after each frame is written. ``resume``: continue the run in the folder from its
         last completed frame (the scene must be the same; a completed run is left as it is).
+        ``force``: write into a non-empty folder that is not a fem-skin run folder.
 
-        A failed solve keeps the frames before it, records the failure in stats.json and raises
-        SolverError; an interrupt (KeyboardInterrupt, ``Interrupted``) records it likewise and
-        is re-raised. Returns the top-level files of the folder."""
+        Every way the run ends after the folder is opened leaves a final status in stats.json:
+        ``complete``; ``failed`` with the failure (a failed solve, a frame that is no answer, an
+        input error found while running, an I/O error such as a full disk), re-raised as
+        SolverError, SceneError or OSError; ``interrupted`` (KeyboardInterrupt, ``Interrupted``),
+        re-raised. Returns the top-level files of the folder."""
         sim, folder = self.sim, self.folder
         sc, comm = sim.scene, sim.comm
         frames = sc.time["frames"]
         renders = FrameRenders(sim, folder)     # a png_field the scene lacks stops here
         key = scene_hash(sc)
-        prev = folder.open(resume)
+        inputs = [sc.path] + ([sc.resolve(sc.mesh["file"])] if "file" in sc.mesh else [])
+        prev = folder.open(resume, force, inputs)
         if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:
             sim.stats = list(prev["frames"])
             if comm.rank == 0:
@@ -109,61 +110,90 @@ class DurableRun:
         start = self._resume(prev, key) if prev is not None else 0
         self.run_info = {"scene_hash": key, "resumed_from": start if resume else None}
         layouts = self._output_layouts() if sc.output["xdmf"] else []
-        if layouts and comm.rank == 0:
-            folder.write_mesh(sim.mesh.data.points, sim.mesh.data.cells)
-        if comm.rank == 0 and progress:
-            print(_build_summary(sim.build), file=sys.stderr)
-        if start == 0:
-            write_json(folder.stats_path, self._stats_record("running", None), comm)
+        # What the run writes, in the manifest before it is written (fem_skin.io.run_folder).
+        folder.claim(folder.stats_path, *([folder.index, folder.mesh_file] if layouts else []),
+                     *renders.outputs(), *[folder.dir / f for e in sim.effects.values()
+                                           for f in e.output_files()])
+        folder.claim_dirs(*([folder.frames_dir] if layouts else []), folder.ckpt_dir,
+                          *([renders.dir] if renders.frames else []))
+        if start < frames:
+            folder.claim(*folder.frame_files(start, bool(layouts)), *renders.kept_files(start))
+        initial = {**self._stats_record("running", None), "frames_completed": 0, "frames": []}
         failure = None
-        from tqdm import tqdm
         try:
+            folder.write_stats(self._stats_record("running", None))
+            if layouts and comm.rank == 0:
+                folder.write_mesh(sim.mesh.data.points, sim.mesh.data.cells)
+            if comm.rank == 0 and progress:
+                print(_build_summary(sim.build), file=sys.stderr)
+            from tqdm import tqdm
             with tqdm(total=frames, initial=start, desc=sc.name, unit="frame", file=sys.stderr,
                       dynamic_ncols=True, disable=not (progress and comm.rank == 0)) as bar:
                 for res in sim.frames(start):
+                    if res.ok:
+                        res.failure = self._make_durable(res, layouts, renders)
                     if not res.ok:
                         failure = res.failure
                         if on_frame is not None:
                             on_frame(res)
                         break
-                    self._make_durable(res, layouts, renders)
                     bar.update(1)
                     if on_frame is not None:
                         on_frame(res)
                     bar.set_postfix(newton=res.record["newton_iterations"], res=f"{res.record['residual']:.1e}")
+            renders.finish()            # every kept frame on one colour range and one set of axes
+            for eff in sim.effects.values():
+                eff.finish(folder.dir, len(sim.stats))
         except (KeyboardInterrupt, Interrupted) as e:
             # No collective calls here: the ranks may be anywhere. stats.json on disk names the
             # frames whose files and checkpoints are complete; only the failure is added.
             name = e.signal_name if isinstance(e, Interrupted) else "SIGINT"
-            folder.record_interrupt(name, sc.path, {**self._stats_record("running", None),
-                                                    "frames_completed": 0, "frames": []})
+            mpi = "" if comm.size == 1 else " (mpirun passes SIGINT and SIGTERM to the ranks as SIGTERM)"
+
+            def message(frame):
+                where = (f"during frame {frame}" if frame < frames
+                         else "after the last frame (renders and outputs)")
+                return f"{sc.path}: interrupted by {name} {where}{mpi}"
+            folder.record_end("interrupted", "INTERRUPTED", message, initial)
             raise
-        renders.finish()            # every kept frame on one colour range and one set of axes
-        for eff in sim.effects.values():
-            eff.finish(folder.dir, len(sim.stats))
+        except Exception as e:
+            reason = next((r for t, r in END_REASONS.items() if isinstance(e, t)), "ERROR")
+            text = str(e) if reason != "ERROR" else f"{type(e).__name__}: {e}"
+            folder.record_end("failed", reason, lambda frame: text, initial)
+            raise
         complete = failure is None
-        write_json(folder.stats_path, self._stats_record("complete" if complete else "failed", failure),
-                   comm)
+        final = self._stats_record("complete" if complete else "failed", failure)
+        folder.write_stats(final)
         if complete:
-            folder.drop_checkpoints()
+            folder.drop_checkpoints(final)
         files = folder.listing()
         if failure is not None:
             raise SolverError(failure["message"], failure["reason"], failure["frame"], [])
         return files
 
-    def _make_durable(self, res, layouts, renders: FrameRenders) -> None:
+    def _make_durable(self, res, layouts, renders: FrameRenders) -> dict | None:
         """A completed frame onto disk, in the order that keeps the folder consistent: its
-        fields, its render, its checkpoint, then stats.json and the XDMF index naming it."""
+        fields, its render, its checkpoint, then stats.json and the XDMF index naming it (and,
+        ahead, what the next frame writes). A frame whose fields are not finite is not written:
+        its failure is returned (and its record dropped)."""
         sim, folder = self.sim, self.folder
         ti = time.perf_counter()
         t = float(sim.ctx.time.value)
         res.record["sim_time"] = t
-        self._write_frame(layouts, res.frame, t)
+        bad = self._write_frame(layouts, res.frame, t)
+        if bad is not None:
+            sim.stats.pop()
+            return {"frame": res.frame, "reason": "NON_FINITE_FIELD",
+                    "message": f"{sim.scene.path}: frame {res.frame}: {bad}"}
         renders.keep(res.frame)
         folder.save_checkpoint(res.frame, checkpoint(sim), sim.mesh)
         res.record["time"]["io"] = time.perf_counter() - ti
+        nxt = res.frame + 1
+        ahead = ([*folder.frame_files(nxt, bool(layouts)), *renders.kept_files(nxt)]
+                 if nxt < sim.scene.time["frames"] else [])
         folder.commit(self._stats_record("running", None),
-                      self._index_args(layouts) if layouts else None)
+                      self._index_args(layouts) if layouts else None, ahead)
+        return None
 
     def _resume(self, prev: dict, key: str) -> int:
         """Check that ``prev`` (the folder's stats.json) is this scene's run and restore the
@@ -177,7 +207,15 @@ class DurableRun:
                               f"run without --resume to start over, or choose another --out")
         done = int(prev["frames_completed"])
         if done > 0:
-            restore(sim, folder.load_checkpoint(done - 1, sim.mesh))
+            try:
+                restore(sim, folder.load_checkpoint(done - 1, sim.mesh))
+            except ResumeError:
+                raise
+            except (KeyError, ValueError, IndexError, TypeError) as e:
+                raise ResumeError(f"{where}: checkpoint {folder.dir / 'checkpoint'} of frame "
+                                  f"{done - 1} does not hold this scene's state "
+                                  f"({type(e).__name__}: {e}); start over in a new --out, or with "
+                                  f"--force") from None
         sim.stats = list(prev["frames"][:done])
         return done
 
@@ -205,14 +243,27 @@ class DurableRun:
         frames = [(r["frame"], r["sim_time"]) for r in self.sim.stats]
         return data.cells.shape, len(data.points), [fl for _, fl in layouts], frames
 
-    def _write_frame(self, layouts, frame: int, t: float):
-        if layouts:
-            sim = self.sim
-            data = sim.mesh.data
-            counts = {"Node": len(data.points), "Cell": len(data.cells)}
-            arrays = {fl.name: gather_field(fl, f, sim.comm, counts[fl.center]) for f, fl in layouts}
-            if sim.comm.rank == 0:
+    def _write_frame(self, layouts, frame: int, t: float) -> str | None:
+        """Rank 0 writes the frame's fields; what is wrong with them when one is not finite
+        (nothing written), on every rank."""
+        if not layouts:
+            return None
+        sim = self.sim
+        data = sim.mesh.data
+        counts = {"Node": len(data.points), "Cell": len(data.cells)}
+        arrays = {fl.name: gather_field(fl, f, sim.comm, counts[fl.center]) for f, fl in layouts}
+        bad = None
+        if sim.comm.rank == 0:
+            for (_, fl), (name, a) in zip(layouts, arrays.items()):
+                rows = np.flatnonzero(~np.isfinite(np.asarray(a).reshape(len(a), -1)).all(axis=1))
+                if len(rows):
+                    what = "vertices" if fl.center == "Node" else "elements"
+                    bad = (f"field {name!r} is not finite at {len(rows)} {what} (the first: "
+                           f"{', '.join(map(str, rows[:5]))}); the frame is not written")
+                    break
+            if bad is None:
                 self.folder.write_frame(frame, t, arrays)
+        return sim.comm.bcast(bad, root=0)
 
 
 def _build_summary(build: dict) -> str:

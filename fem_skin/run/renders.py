@@ -17,7 +17,7 @@ import json
 import numpy as np
 
 from fem_skin.muscle.fibers import fiber_glyph_overlay
-from fem_skin.io.output import gather_input_order
+from fem_skin.io.output import gather_input_order, write_npz
 from fem_skin.io.png import FIELDS, render_png
 from fem_skin.trimesh.topology import boundary_faces
 from fem_skin.io.run_folder import field_layout, gather_field
@@ -66,6 +66,14 @@ class FrameRenders:
                              f"{', '.join(f.name for f in sim.effects[effect].output_fields())})")
         return found[0], label
 
+    def outputs(self) -> list:
+        """The PNGs ``finish`` may draw (one per rendered frame)."""
+        return [self.out / f"{self.name}_frame{f:04d}.png" for f in sorted(self.frames)]
+
+    def kept_files(self, frame: int) -> list:
+        """What ``keep(frame)`` writes."""
+        return [self.dir / f"{frame:04d}.npz"] if frame in self.frames else []
+
     def _gather(self, f):
         lay = field_layout(self.mesh, f)
         n = len(self.mesh.data.cells if lay.center == "Cell" else self.mesh.data.points) \
@@ -87,9 +95,7 @@ class FrameRenders:
             data["fiber"] = self._gather(self._fiber)[1]
         if self.comm.rank == 0:
             self.dir.mkdir(parents=True, exist_ok=True)
-            tmp = self.dir / f"{frame:04d}.tmp.npz"
-            np.savez(tmp, **data)
-            tmp.replace(self.dir / f"{frame:04d}.npz")
+            write_npz(self.dir / f"{frame:04d}.npz", data)
 
     def finish(self) -> list:
         """Rank 0: draw every kept frame on the run's shared colour range and axes."""

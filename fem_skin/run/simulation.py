@@ -13,10 +13,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
 from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from fem_skin.config import fields
 from fem_skin.fem import compat
 from fem_skin.effects.base import Effect
 from fem_skin.effects.context import BuildContext
@@ -30,6 +32,11 @@ from fem_skin.run.scene import Scene, SceneError, load_scene
 from fem_skin.solver.newton import Solver
 from fem_skin.solver.options import SolverOptions
 from fem_skin.solver.options import SolverError
+
+
+# A tet whose volume ratio is this close to 0 has collapsed (SNH under extreme compression
+# converges to J = 6e-32, a saddle of its energy): the frame fails (Simulation.check_state).
+COLLAPSED_J = 1e-8
 
 
 @dataclass
@@ -122,11 +129,31 @@ class Simulation:
     # -- stepping ------------------------------------------------------------------------------
     def load_parameter(self, step: int) -> float:
         """Physical time (dynamic) or a load parameter in (0, 1] reaching 1 at the end (static)."""
-        t_cfg = self.scene.time
-        sub = t_cfg["substeps"]
-        if t_cfg["mode"] == "dynamic":
-            return step * t_cfg["dt"] / sub
-        return step / (t_cfg["frames"] * sub)
+        return fields.load_parameter(self.scene.time, step)
+
+    def check_state(self, frame: int) -> None:
+        """A converged frame is still no answer when its displacement is not finite, or when a
+        tet has collapsed (|J| <= COLLAPSED_J: no model gives a stress there, σ = P Fᵀ / J, and
+        the von Mises field is NaN): SolverError NON_FINITE / COLLAPSED_CELLS, the frame
+        failed. Inverted tets (J < 0) are states the inversion-safe models represent."""
+        u = self.problem.u_blocks
+        where = f"{self.scene.path}: frame {frame}"
+        if self.comm.allreduce(int(not np.isfinite(u[: self.mesh.num_dofs_owned]).all())):
+            raise SolverError(f"{where}: the displacement is not finite", "NON_FINITE", frame, [])
+        if self.mesh.dim != 3:
+            return
+        x = (self.mesh.X + u)[self.mesh.cell_dofs[: self.mesh.num_cells_owned]]
+        X = self.mesh.X[self.mesh.cell_dofs[: self.mesh.num_cells_owned]]
+        J = np.linalg.det(x[:, 1:] - x[:, :1]) / np.linalg.det(X[:, 1:] - X[:, :1])
+        mine = self.mesh.cell_input[: self.mesh.num_cells_owned][np.abs(J) <= COLLAPSED_J]
+        found = np.sort(np.concatenate(self.comm.allgather(mine)))
+        if len(found):
+            shown = ", ".join(map(str, found[:5])) + (f" (and {len(found) - 5} more)" if len(found) > 5 else "")
+            raise SolverError(f"{where}: {len(found)} tets collapsed to |J| <= {COLLAPSED_J:g} "
+                              f"(elements {shown}): no model gives a stress at J = 0; the answer "
+                              f"is not physical (a smaller load step, a model that resists "
+                              f"compression such as snh_log or neohookean, or a finer mesh)",
+                              "COLLAPSED_CELLS", frame, [])
 
     def step(self, frame: int) -> dict:
         """One whole frame: every substep solved, the effects' frame hooks run, its record kept
@@ -157,6 +184,7 @@ class Simulation:
             for eff in effects:
                 eff.after_solve(t)
             hook_time += time.perf_counter() - th
+        self.check_state(frame)
         rec = {"frame": frame, "newton_iterations": iters, "converged": True,
                "residual": st.residual, "energy": st.energy,
                "solver": {"linear_solver": st.linear_solver, "stop": st.stop},
@@ -182,11 +210,12 @@ class Simulation:
 
     # -- a whole run, durable ----------------------------------------------------------------
     def run(self, out_dir: str | Path, progress: bool = True, on_frame=None,
-            resume: bool = False) -> list[Path]:
+            resume: bool = False, force: bool = False) -> list[Path]:
         """Every frame into ``out_dir``, each completed frame durable before the next starts;
-        ``resume`` continues the run there (fem_skin.run.durable.DurableRun.run says how).
-        Returns the top-level files of ``out_dir``."""
-        return durable.DurableRun(self, out_dir).run(progress, on_frame, resume)
+        ``resume`` continues the run there, ``force`` writes into a non-empty folder that is not
+        a run's (fem_skin.run.durable.DurableRun.run says how). Returns the top-level files of
+        ``out_dir``."""
+        return durable.DurableRun(self, out_dir).run(progress, on_frame, resume, force)
 
     def checkpoint(self) -> dict:
         """This rank's state after a completed frame (fem_skin.run.durable.checkpoint)."""

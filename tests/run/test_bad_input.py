@@ -295,3 +295,175 @@ def test_study_help_lists_the_studies(capsys):
 def test_load_scene_errors_are_scene_errors(tmp_path):
     with pytest.raises(SceneError, match="is a folder"):
         load_scene(tmp_path)
+
+
+# -- issue 17: input that crashed, escaped or slipped through (each case failed before its fix) ----
+
+ACTIVATED = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
+[effects.activation]
+level = 0.2
+fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }""")
+DYNAMIC = GOOD.replace("frames = 1", 'frames = 2\nmode = "dynamic"\ndt = 0.01').replace(
+    "[effects.elasticity]", "[effects.elasticity]\n[effects.inertia]\n[effects.gravity]")
+CONSTRAINED = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
+[[effects.constraints]]
+where = "x[2] > 1 - 1e-9"
+stiffness = 10.0
+rotation = { axis = [0.0, 0.0, 1.0], angle = "0.1 * t" }""")
+RETARGETED = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
+[effects.retarget]
+displacement = ["0.1 * x[0]", "0.0", "0.0"]""")
+
+
+BONE = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
+[effects.contact]
+dhat = 0.01
+[[effects.contact.bones]]
+capsule = { length = 0.5, radius = 0.1 }
+motion = { angle = "0.5 * t", translation = ["0", "0", "0.1 * t"] }""")
+
+ISSUE17_CASES = [
+    # tracebacks (exit 1) before: OverflowError, UFL errors, RecursionError, IndexError, ...
+    (GOOD, "materials[0].youngs_modulus=1e308", ["materials[0].youngs_modulus", "1e+150"]),
+    (GOOD.replace("youngs_modulus = 10.0", "youngs_modulus = 1e140"), "materials[0].poisson_ratio=0.4999999999999999",
+     ["[materials[0]]", "lambda", "overflow"]),
+    (GOOD, "time.frames=" + "7" * 400, ["time.frames", "64-bit"]),
+    (GOOD, "materials[0].youngs_modulus=" + "9" * 400, ["materials[0].youngs_modulus", "64-bit"]),
+    (GOOD, "materials=[]", ["'materials'", "at least 1"]),
+    (GOOD, "name=" + "[" * 3000 + "]" * 3000, ["--set", "nested too deeply"]),
+    (GOOD, "mesh.params.n=" + "[" * 20 + "1" + "]" * 20, ["mesh.params.n", "nested more than 16"]),
+    (ACTIVATED.replace("level = 0.2\n", ""), "effects.activation.curve=[]", ["effects.activation.curve", "empty"]),
+    (ACTIVATED, 'effects.activation.fibers={ source = "painted", samples = [[0.5, 0.5, 0.5, 0.0, 0.0, 0.0]] }',
+     ["effects.activation.fibers.samples[0]", "direction"]),
+    (ACTIVATED, 'effects.activation.fibers={ source = "painted", samples = [] }',
+     ["effects.activation.fibers.samples", "empty"]),
+    (GOOD, 'mesh.file="a\\u0000b.msh"', ["mesh.file", "NUL"]),
+    # path escape: the name is a file name inside --out
+    (GOOD, 'name="../escape"', ["'name'", "plain file name"]),
+    (GOOD, 'name="/tmp/escape"', ["'name'", "plain file name"]),
+    (GOOD, 'name="sub/escape"', ["'name'", "plain file name"]),
+    (GOOD, 'name=".hidden"', ["'name'", "plain file name"]),
+    # silent wrong results before (exit 0)
+    (GOOD, 'effects.attachments[0].where="sqrt(-1.0)"', ["effects.attachments[0].where", "finite"]),
+    (GOOD, 'effects.attachments[0].where="0/0"', ["effects.attachments[0].where", "finite"]),
+    (GOOD, 'effects.attachments[0].where="sqrt(x[0] - 0.5)"', ["effects.attachments[0].where", "nan at"]),
+    (GOOD, 'effects.attachments[0].where="ｘ[0] < 1e-9"', ["effects.attachments[0].where", "U+FF58"]),
+    (GOOD, 'effects.attachments[0].where="𝐱[0] < 1e-9"', ["effects.attachments[0].where", "U+1D431"]),
+    (GOOD, 'effects.attachments[0].components=[]', ["effects.attachments[0].components", "empty"]),
+    (GOOD, 'effects.attachments[1]={ where = "x[2] > 1 - 1e-9", components = [1], displacement = ["0.0"] }',
+     ["effects.attachments[1] and effects.attachments[0] both set component 1 of vertex"]),
+    (GOOD, 'effects.attachments[1].where="x[0] < 1e-9"', ["effects.attachments[1]", "both set component 0"]),
+    (GOOD, 'effects.attachments[1].displacement=["sqrt(-t)"]',
+     ["effects.attachments[1].displacement[0]", "nan at t = 1"]),
+    (GOOD, 'effects.attachments[1].displacement=["1 / (t - 1)"]',
+     ["effects.attachments[1].displacement[0]", "inf at t = 1"]),
+    (GOOD, 'effects.attachments[1].displacement=[nan]', ["effects.attachments[1].displacement", "not a finite"]),
+    (GOOD, 'solver.petsc_options={ ksp_rtol = "abc" }', ["solver.petsc_options", "'ksp_rtol' takes a number"]),
+    (GOOD, 'solver.petsc_options={ ksp_max_it = 2.5 }', ["solver.petsc_options", "'ksp_max_it' takes an integer"]),
+    (GOOD, 'time.mode="dynamic"', ["time.mode", "effects.inertia"]),
+    (GOOD.replace("[effects.elasticity]", "[effects.elasticity]\n[effects.inertia]"), 'time.frames=1',
+     ["[effects.inertia]", "time.mode = 'dynamic'"]),
+    (DYNAMIC, "materials[0].density=1e308", ["materials[0].density", "1e+150"]),
+    (DYNAMIC, "time.dt=1e308", ["time.dt", "1e+150"]),
+    (DYNAMIC, "time.dt=1e-300", ["time.dt", "density / (dt / substeps)^2"]),
+    (DYNAMIC, "effects.gravity.g=[0.0, 0.0, -1e308]", ["effects.gravity.g", "overflow"]),
+    (CONSTRAINED, 'effects.constraints[0].rotation.angle="0/0"', ["effects.constraints[0].rotation.angle", "nan"]),
+    (CONSTRAINED, 'effects.constraints[0].rotation.angle="log(t - 0.5)"',
+     ["effects.constraints[0].rotation.angle", "nan at t = 0"]),
+    (CONSTRAINED, 'effects.constraints[0].rotation.axis=[nan, 0.0, 1.0]', ["effects.constraints[0].rotation.axis"]),
+    # NaN or inf in a contact bone's motion (an IndexError traceback before)
+    (BONE, 'effects.contact.bones[0].motion.angle=nan', ["effects.contact.bones[0].motion", "not a finite"]),
+    (BONE, 'effects.contact.bones[0].motion.angle="sqrt(-t)"', ["effects.contact.bones[0].motion", "nan at t"]),
+    (BONE, 'effects.contact.bones[0].motion.translation=["0", inf, "0"]',
+     ["effects.contact.bones[0].motion", "finite"]),
+    (BONE, 'effects.contact.bones[0].motion.translation=["0", "1 / (t - 1)", "0"]',
+     ["effects.contact.bones[0].motion", "inf at t = 1"]),
+    (RETARGETED, 'effects.retarget.displacement=["0/0", "0", "0"]', ["effects.retarget.displacement", "finite"]),
+    (RETARGETED, 'effects.retarget.displacement=["sqrt(x[0] - 0.5)", "0", "0"]',
+     ["effects.retarget.displacement", "nan at"]),
+]
+
+
+@pytest.mark.parametrize("text,setting,names", ISSUE17_CASES, ids=[c[1][:50] for c in ISSUE17_CASES])
+def test_issue17_inputs_are_refused_naming_the_key(tmp_path, capsys, text, setting, names):
+    p = scene_file(tmp_path, text)
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--set", setting)
+    assert code == 2, err
+    assert_clean(err, *names)
+    assert str(p) in err or "--set" in err
+    assert not (tmp_path / "o" / "stats.json").exists()         # refused before any work
+
+
+def test_expression_nesting_counts_expressions_not_parser_nodes():
+    """48 leading minus signs are below the documented nesting limit of 50 (they raised an
+    AttributeError); 49 and more are refused with the limit and a column."""
+    from fem_skin.config.expressions import POSITION, compile_expression
+    x = np.ones((3, 2))
+    for n in range(0, 49):
+        assert compile_expression("-" * n + "x[0]", "k", POSITION)(x=x)[0] == (-1.0) ** n
+    for n in (49, 50, 64, 200):
+        with pytest.raises(SceneError, match=r"nested more than 50 deep \(col \d+\)"):
+            compile_expression("-" * n + "x[0]", "k", POSITION)
+
+
+@pytest.mark.parametrize("text", ["ｘ[0]", "x[0] + ｔ", "𝐱[0]", "x[0] < ¹", "x[0]\u00a0< 1", "x[0] < 1\x00"])
+def test_expressions_are_printable_ascii(text):
+    """Python folds identifiers by NFKC, so 'ｘ' and '𝐱' were read as x: every character outside
+    printable ASCII is refused, naming it and its column."""
+    from fem_skin.config.expressions import POSITION_TIME, check
+    with pytest.raises(SceneError, match=r"character .* \(U\+[0-9A-F]{4,5}, col \d+\) is not allowed"):
+        check(text, "k", POSITION_TIME)
+
+
+def test_scene_file_nested_too_deeply_or_with_huge_numbers(tmp_path, capsys):
+    for text, names in ((GOOD + "x = " + "[" * 3000 + "]" * 3000 + "\n", ["not readable TOML", "nested"]),
+                        (GOOD.replace("frames = 1", "frames = " + "1" * 5000), ["not readable TOML"]),
+                        (GOOD.replace("frames = 1", "frames = " + "1" * 300), ["time.frames", "64-bit"])):
+        p = scene_file(tmp_path, text)
+        code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+        assert code == 2
+        assert_clean(err, p, *names)
+
+
+def test_surface_generator_parameters_checked_before_the_generator_runs(tmp_path, capsys, monkeypatch):
+    """nframes = 0 was an IndexError; a surface that cannot fit in memory is refused before one
+    vertex is allocated (the estimate: fem_skin.config.memory)."""
+    from fem_skin.sliding import sources
+    monkeypatch.setattr(sources, "generate_surface", lambda *a: pytest.fail("the generator ran"))
+    raccoon = pathlib.Path(__file__).parents[2] / "scenes" / "raccoon.toml"
+    for setting, names in (("mesh.params.nframes=0", ["mesh.params", "'nframes' must be an integer >= 1"]),
+                           ("mesh.params.n_triangles=-5", ["mesh.params", "'n_triangles'"]),
+                           ("mesh.params.bend_deg=nan", ["mesh.params", "'bend_deg' must be a finite number"]),
+                           ("mesh.params.n_triangles=1000000000", ["mesh.params", "GiB of memory"]),
+                           ("mesh.params.nframes=10000000", ["mesh.params", "GiB of memory"])):
+        code, err = run_cli(capsys, "run", raccoon, "--out", tmp_path / "o", "--set", setting)
+        assert code == 2, err
+        assert_clean(err, raccoon, *names)
+
+
+def test_a_grid_that_cannot_fit_in_memory_is_refused_before_allocation(tmp_path, capsys, monkeypatch):
+    from fem_skin.config import memory
+    from fem_skin.io import meshing
+    monkeypatch.setattr(memory, "available_bytes", lambda: 2 ** 30)          # a 1 GiB machine
+    monkeypatch.setattr(meshing, "grid_box", lambda *a: pytest.fail("the grid was allocated"))
+    p = scene_file(tmp_path, GOOD.replace("n = [1, 1, 1]", "n = [100, 100, 100]"))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "mesh.params", "6,000,000 cells", "GiB of memory")
+    assert memory.available_bytes() == 2 ** 30 and memory.check_fits(2 ** 29, "half") is None
+
+
+def test_png_frames_past_the_end_are_named_in_a_warning(tmp_path, capsys):
+    p = scene_file(tmp_path, GOOD.replace("png_frames = []", "png_frames = [0, 100]"))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
+    assert code == 0
+    assert err.count("\n") == 1 and err.startswith("fem-skin: warning: ")
+    assert "output.png_frames" in err and "frame 100 past the last frame (0)" in err
+
+
+def test_krylov_options_with_a_direct_solver_are_named_in_a_warning(tmp_path, capsys):
+    p = scene_file(tmp_path, GOOD.replace("[time]", '[solver]\nlinear_solver = "mumps"\n'
+                                                    'petsc_options = { ksp_rtol = 1e-3 }\n[time]'))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
+    assert code == 0
+    assert err.startswith("fem-skin: warning: ") and "ksp_rtol is not read by a direct solve" in err

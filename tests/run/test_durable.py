@@ -180,6 +180,11 @@ def test_sigkill_at_a_random_frame_keeps_every_completed_frame_and_resume_repeat
     n = stats["frames_completed"]
     assert k <= n < 60 and stats["status"] == "running", (k, n)
     assert [r["frame"] for r in stats["frames"]] == list(range(n))
+    # the manifest is written ahead: whatever the kill left, the run's record names it (a file
+    # cut short by the kill, under NAME.tmp, by NAME)
+    made = {p.relative_to(out).as_posix().removesuffix(".tmp") + ("/" if p.is_dir() else "")
+            for p in out.rglob("*")}
+    assert made <= set(stats["files"]), made - set(stats["files"])
     # exactly the completed frames are indexed, readable, and already equal the straight run
     index = _read_index(out, "box")
     assert len(index) == n
@@ -262,20 +267,30 @@ def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path):
     assert _stats(out)["frames_completed"] == 3 and len(_read_index(out, "fail")) == 3
 
 
-def test_a_fresh_run_clears_what_a_dead_run_left(box, tmp_path):
+def test_a_fresh_run_clears_what_the_runs_manifest_names_and_nothing_else(box, tmp_path):
+    """A fresh run in a run folder deletes the previous run's files (its manifest, stats.json
+    'files'), their temporary names and dead staging folders of earlier versions, and keeps
+    everything else: a frame file and a note someone else put there (issue 17: a fresh run used
+    to delete every frames/ and checkpoint/ folder, whoever made them)."""
     scene, straight = box
     out = tmp_path / "out"
-    out.mkdir()
+    assert _run(scene, out, "--set", "time.frames=5").returncode == 0
+    files = _stats(out)["files"]
+    assert "frames/0004.h5" in files and "stats.json" in files and "box.xdmf" in files
     dead = out / ".partial-999999999"          # staging folder of an earlier version's dead run
     dead.mkdir()
     (dead / "box.h5").write_bytes(b"not hdf5")
-    (out / "frames").mkdir()
     (out / "frames" / "0099.h5").write_bytes(b"left by another run")
+    (out / "frames" / "0002.h5.tmp").write_bytes(b"half a frame of this run")
     (out / "stats.json.tmp").write_text("{")
+    (out / "notes.txt").write_text("mine")
     r = _run(scene, out, "--set", "time.frames=3")
     assert r.returncode == 0, r.stderr
     assert not dead.exists()
-    assert sorted(p.name for p in (out / "frames").iterdir()) == ["0000.h5", "0001.h5", "0002.h5"]
+    assert sorted(p.name for p in (out / "frames").iterdir()) == ["0000.h5", "0001.h5", "0002.h5", "0099.h5"]
+    assert (out / "frames" / "0099.h5").read_bytes() == b"left by another run"
+    assert (out / "notes.txt").read_text() == "mine"
+    assert "frames/0099.h5" not in _stats(out)["files"] and "notes.txt" not in _stats(out)["files"]
     _assert_frames_equal(out, straight, range(3))
     _no_leftovers(out)
 
@@ -317,10 +332,10 @@ def test_two_ranks_sigterm_and_resume_on_two_or_one_rank(box, tmp_path):
     _start_and_signal(scene, out, short, 3, signal.SIGTERM, ranks=2)
     stats = _stats(out)
     n = stats["frames_completed"]
-    # mpirun forwards SIGTERM and may end a rank stuck in a collective before its handler writes
-    # the record (measured: 1 run in about 4); what was completed is then on disk as after a
-    # SIGKILL, which is what this test resumes from. The one-rank record is checked above.
-    assert stats["ranks"] == 2 and stats["status"] in ("interrupted", "running") and 3 <= n < 60
+    # mpirun forwards SIGTERM to every rank and kills them 1 s later; rank 1 keeps computing
+    # until rank 0, which may be waiting for it in a collective call, has recorded the interrupt
+    # (before, the record was missing in about 1 run in 4)
+    assert stats["ranks"] == 2 and stats["status"] == "interrupted" and 3 <= n < 60
     assert (out / "checkpoint" / f"{n - 1:04d}.npz").exists()
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
@@ -361,3 +376,140 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
     # (5.6e-17). A solver that kept GAMG's aggregation drifts 1e-10 here: a loose rtol stops
     # Newton where the linear solves' differences are not yet squared away.
     assert np.abs(results[0] - results[1]).max() <= 1e-13 * np.abs(results[1]).max()
+
+
+# -- issue 17: every way a run ends leaves a final status, exit 0, 2, 130 or 143, one line --------
+
+def _catches(pid, sig) -> bool:
+    """Whether process ``pid`` has a handler installed for ``sig`` (/proc/PID/status SigCgt)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    except FileNotFoundError:
+        pass
+    return False
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_while_starting_up_is_one_line_and_its_exit_code(box, tmp_path, sig, code):
+    """Sent as soon as the command line has its handlers, while it still imports dolfinx (0.3 s
+    into a run SIGTERM gave -15 and no message, SIGINT a KeyboardInterrupt traceback)."""
+    scene, _ = box
+    proc = subprocess.Popen(_cmd(scene, tmp_path / "out"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 60
+    while not _catches(proc.pid, signal.SIGTERM) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    assert err.strip() == (f"fem-skin: interrupted ({signal.Signals(sig).name}); completed frames are "
+                           f"kept (--resume continues)")
+    assert not (tmp_path / "out").exists()        # it never got to the folder
+
+
+def test_a_signal_while_drawing_the_pngs_is_recorded_and_the_resume_draws_them(tmp_path, capsys,
+                                                                                monkeypatch):
+    """The SIGTERM arrives from the operating system while the second PNG is drawn (it left
+    status 'running' before): interrupted, after the last frame; --resume completes the run."""
+    from fem_skin.cli import main
+    from fem_skin.io import png
+    scene = tmp_path / "box.toml"
+    scene.write_text(BOX.replace("frames = 60", "frames = 4").replace("png_frames = []", "png_frames = [0, 1, 2, 3]"))
+    out = tmp_path / "out"
+    drawn = []
+    real = png.render_png
+
+    def render(path, *a, **kw):
+        drawn.append(path)
+        if len(drawn) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(path, *a, **kw)
+    monkeypatch.setattr(png, "render_png", render)
+    monkeypatch.setattr("fem_skin.run.renders.render_png", render)
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 143
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1].startswith("fem-skin: interrupted (SIGTERM)") and "Traceback" not in err
+    stats = _stats(out)
+    assert stats["status"] == "interrupted" and stats["frames_completed"] == 4
+    assert stats["failure"]["reason"] == "INTERRUPTED" and "after the last frame" in stats["failure"]["message"]
+    assert not list(out.glob("*.tmp")) and len(list(out.glob("box_frame*.png"))) <= 1
+    monkeypatch.setattr("fem_skin.run.renders.render_png", real)
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--resume"]) == 0
+    assert _stats(out)["status"] == "complete"
+    assert sorted(p.name for p in out.glob("box_frame*.png")) == [f"box_frame000{k}.png" for k in range(4)]
+    _no_leftovers(out)
+
+
+def test_an_input_error_found_while_running_is_recorded(tmp_path):
+    """A target that is 0 up to t = 0.6 and overflows at frame 3 (t = 0.8: exp(1e5)): status
+    failed, reason INPUT_ERROR, the key named, frames 0 to 2 kept (it left 'running' and no
+    failure before)."""
+    scene = tmp_path / "over.toml"
+    scene.write_text(FAILS_AT_3.replace("max_iterations = 4", "max_iterations = 20").replace(
+        '"0.05 * t + 1.5 * (t > 0.7)"', '"0.05 * t"') + """
+[[effects.constraints]]
+where = "x[2] > 1 - 1e-9"
+stiffness = 1.0
+displacement = ["0.0", "0.0", "1e-3 * x[2] * exp(1e6 * (t - 0.7))"]
+""")
+    out = tmp_path / "out"
+    r = _run(scene, out)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("fem-skin: error: ") and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "effects.constraints[0].displacement" in r.stderr and "overflow" in r.stderr
+    stats = _stats(out)
+    assert stats["status"] == "failed" and stats["failure"]["reason"] == "INPUT_ERROR"
+    assert stats["frames_completed"] == 3 and stats["failure"]["frame"] == 3
+    assert "effects.constraints[0].displacement" in stats["failure"]["message"]
+
+
+def test_a_full_disk_is_recorded_with_no_leftover_and_no_ignored_exception(box, tmp_path):
+    """Files may grow to 40 kB (RLIMIT_FSIZE: writes past it fail with EFBIG, as on a full disk):
+    stats.json fits, the first checkpoint does not. Before: status running, failure null,
+    'Exception ignored in ZipFile.__del__' and checkpoint/png/*.tmp.npz left."""
+    import resource
+    scene = tmp_path / "big.toml"
+    scene.write_text(BOX.replace("n = [6, 3, 3]", "n = [12, 6, 6]").replace("frames = 60", "frames = 3")
+                     .replace("png_frames = []", "png_frames = [0]\nxdmf = false"))
+    warm = _run(scene, tmp_path / "warm")           # forms compiled and cached without the limit
+    assert warm.returncode == 0, warm.stderr
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
+    out = tmp_path / "out"
+    # PMIx keeps its MPI start-up data in a shared-memory file larger than the limit: in memory
+    env = {**_env(), "PMIX_MCA_gds": "hash"}
+    r = subprocess.run(_cmd(scene, out), capture_output=True, text=True, timeout=600, env=env,
+                       cwd=tmp_path, preexec_fn=limit)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("fem-skin: error: ") and r.stderr.count("\n") == 1, r.stderr
+    assert "File too large" in r.stderr and "Exception ignored" not in r.stderr
+    stats = _stats(out)
+    assert stats["status"] == "failed" and stats["failure"]["reason"] == "IO_ERROR"
+    assert stats["frames_completed"] == 0
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]
+    r = _run(scene, out, "--resume")                 # with room again, the run completes
+    assert r.returncode == 0, r.stderr
+    assert _stats(out)["status"] == "complete"
+
+
+@pytest.mark.mpi
+@pytest.mark.heavy
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_two_ranks_interrupted_through_mpirun_record_it_with_one_line(box, tmp_path, sig):
+    """Ctrl-C or kill on mpirun: Open MPI sends SIGTERM to every rank (for SIGINT too) and exits 1
+    itself, whatever the ranks return; the record and the one line (rank 0 only) say SIGTERM and
+    why (before: one line per rank, and sometimes no record)."""
+    scene, _ = box
+    out = tmp_path / "out"
+    rc, err = _start_and_signal(scene, out, [], 3, sig, ranks=2)
+    assert rc == 1 and "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("fem-skin:")]
+    assert lines == ["fem-skin: interrupted (SIGTERM); completed frames are kept (--resume continues)"], err
+    stats = _stats(out)
+    assert stats["status"] == "interrupted" and stats["failure"]["reason"] == "INTERRUPTED"
+    assert "mpirun passes SIGINT and SIGTERM to the ranks as SIGTERM" in stats["failure"]["message"]
