@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 OUT     ?= out/demo
 MPIRUN  := mpirun --allow-run-as-root --oversubscribe
 
-.PHONY: setup demo test test-quick bench figures clean
+.PHONY: setup demo test test-quick fuzz bench figures clean
 
 setup:
 	@bash scripts/install.sh
@@ -16,6 +16,13 @@ test: setup
 
 test-quick: setup
 	FEM_SKIN_QUICK=1 $(PY) -m pytest -q -ra -m "not heavy"
+
+# The bad-input sweep of the suite (tests/run/test_fuzz.py) plus FUZZ_PAIRS random pairs of
+# mutations (FUZZ_SEED picks them): every malformed scene ends with exit 2 and one line.
+FUZZ_PAIRS ?= 2000
+FUZZ_SEED  ?= 0
+fuzz: setup
+	FEM_SKIN_FUZZ_PAIRS=$(FUZZ_PAIRS) FUZZ_SEED=$(FUZZ_SEED) $(PY) -m pytest -q -ra tests/run/test_fuzz.py
 
 bench: setup
 	$(PY) -m fem_skin bench --large --out out/bench

@@ -37,7 +37,10 @@ Limits: at most `MAX_LENGTH` characters, brackets and syntax nested at most `MAX
 at most `MAX_NODES` syntax nodes, and ``**`` with a constant exponent |p| ≤ `MAX_EXPONENT`.
 Sub-expressions without names are folded when compiling, so ``9**9**9`` or ``1e308 * 10`` are
 refused at once instead of being computed. At evaluation, overflow is an error; division by zero
-and invalid operations give inf / nan, which the caller checks where it matters.
+and invalid operations give inf / nan, which the caller checks where it matters; a comparison,
+``not`` or choice (``if``/``where``) on a NaN gives NaN, not False, so the undefined stays
+visible to the caller (``sqrt(x[0] - 0.5) < 1`` is NaN for x[0] < 0.5); ``and``/``or`` (and
+``&``/``|``) are NaN only where the defined operands do not decide them.
 
 API: `compile_expression` (reusable `Expression`), `evaluate` (numbers pass through, strings are
 compiled once through a cache and evaluated) and `check` (compile only, for scene validation).
@@ -72,20 +75,56 @@ def _smoothstep(edge0, edge1, v):
     return smoothstep((v - edge0) / (edge1 - edge0))
 
 
+def _undefined_on_nan(fn, conditions: int | None = None):
+    """``fn`` over conditions (its first ``conditions`` operands, all by default), NaN where
+    one of them is NaN: a comparison or a choice on an undefined value is undefined, not false
+    (numpy makes NaN < 1 False and NaN true in a logical and, so ``sqrt(x[0] - 0.5) < 1`` would
+    select points quietly where it means nothing)."""
+    def run(*vs):
+        out = fn(*vs)
+        tested = vs if conditions is None else vs[:conditions]
+        nan = [np.isnan(v) for v in tested if np.asarray(v).dtype.kind == "f"]
+        if nan:
+            bad = functools.reduce(np.logical_or, nan)
+            if np.any(bad):
+                return np.where(bad, np.nan, out)
+        return out
+    return run
+
+
+def _kleene(fn, decides: bool):
+    """A logical and (``decides`` = False) or or (True) over operands that may be NaN: an operand
+    equal to ``decides`` settles the result wherever the others are undefined (x[0] > 0.5 and
+    sqrt(x[0] - 0.5) > 0 is False, not NaN, for x[0] <= 0.5); otherwise NaN stays NaN."""
+    def undefined(v):
+        return np.isnan(v) if np.asarray(v).dtype.kind == "f" else np.zeros(np.shape(v), bool)
+
+    def run(*vs):
+        out = functools.reduce(fn, vs)
+        nan = [undefined(v) for v in vs]
+        anywhere = functools.reduce(np.logical_or, nan)
+        if not np.any(anywhere):
+            return out
+        settled = functools.reduce(np.logical_or, [
+            ~u & ((np.asarray(v) != 0) == decides) for v, u in zip(vs, nan)])
+        return np.where(settled, float(decides), np.where(anywhere, np.nan, out))
+    return run
+
+
 FUNCTIONS: dict[str, tuple[Callable, int]] = {
     **{name: (getattr(np, name), 1) for name in (
         "sin", "cos", "tan", "arcsin", "arccos", "arctan", "sinh", "cosh", "tanh", "exp", "log",
         "log10", "sqrt", "abs", "floor", "ceil", "sign")},
     **{name: (getattr(np, name), 2) for name in ("arctan2", "hypot", "minimum", "maximum")},
-    "where": (np.where, 3), "clip": (np.clip, 3), "smoothstep": (_smoothstep, 3),
+    "where": (_undefined_on_nan(np.where, 1), 3), "clip": (np.clip, 3), "smoothstep": (_smoothstep, 3),
 }
 CONSTANTS = {"pi": np.float64(np.pi), "e": np.float64(np.e)}
 
 _BINARY = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.true_divide,
            ast.FloorDiv: np.floor_divide, ast.Mod: np.mod, ast.Pow: np.power,
-           ast.BitAnd: np.logical_and, ast.BitOr: np.logical_or}
-_UNARY = {ast.UAdd: np.positive, ast.USub: np.negative, ast.Not: np.logical_not,
-          ast.Invert: np.logical_not}
+           ast.BitAnd: _kleene(np.logical_and, False), ast.BitOr: _kleene(np.logical_or, True)}
+_UNARY = {ast.UAdd: np.positive, ast.USub: np.negative, ast.Not: _undefined_on_nan(np.logical_not),
+          ast.Invert: _undefined_on_nan(np.logical_not)}
 _COMPARE = {ast.Lt: np.less, ast.LtE: np.less_equal, ast.Gt: np.greater,
             ast.GtE: np.greater_equal, ast.Eq: np.equal, ast.NotEq: np.not_equal}
 _BOOL = {ast.And: np.logical_and, ast.Or: np.logical_or}
@@ -258,9 +297,8 @@ class _Compiler:
         return self._apply(_UNARY[type(node.op)], [self.build(node.operand)], node)
 
     def _BoolOp(self, node):
-        fn = _BOOL[type(node.op)]
-        return self._apply(lambda *vs: functools.reduce(fn, vs),
-                           [self.build(v) for v in node.values], node)
+        run = _kleene(_BOOL[type(node.op)], isinstance(node.op, ast.Or))
+        return self._apply(run, [self.build(v) for v in node.values], node)
 
     def _Compare(self, node):
         if any(type(op) not in _COMPARE for op in node.ops):
@@ -270,12 +308,12 @@ class _Compiler:
         def chained(*vs):
             pairs = [op(a, b) for op, a, b in zip(ops, vs, vs[1:])]
             return functools.reduce(np.logical_and, pairs)
-        return self._apply(chained, [self.build(v) for v in [node.left, *node.comparators]],
-                           node)
+        return self._apply(_undefined_on_nan(chained),
+                           [self.build(v) for v in [node.left, *node.comparators]], node)
 
     def _IfExp(self, node):
         parts = [self.build(n) for n in (node.test, node.body, node.orelse)]
-        return self._apply(np.where, parts, node)
+        return self._apply(_undefined_on_nan(np.where, 1), parts, node)
 
     def _Call(self, node):
         func = node.func

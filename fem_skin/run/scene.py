@@ -93,8 +93,8 @@ MATERIAL = Table(
 SOLVER = Table(required={}, optional={
     "method": choice(*solver_options.METHODS), "line_search": choice(*solver_options.LINE_SEARCHES),
     "linear_solver": choice(*solver_options.LINEAR_SOLVERS),
-    "rtol": number(0, 1, lo_open=True), "atol": number(0), "stol": number(0),
-    "update_rtol": number(0, 1, lo_open=True),
+    "rtol": number(0, 1, lo_open=True, hi_open=True), "atol": number(0), "stol": number(0),
+    "update_rtol": number(0, 1, lo_open=True, hi_open=True),
     "max_iterations": number(1, integer=True),
     "projected_newton": choice(*solver_options.PROJECTED_NEWTON),
     "hessian_projection": choice(*solver_options.HESSIAN_PROJECTIONS),

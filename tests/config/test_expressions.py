@@ -274,3 +274,27 @@ def test_every_scene_and_test_expression_compiles_and_evaluates():
         value = evaluate(text, WHERE, POSITION_TIME, x=X, t=0.5)
         assert np.broadcast_to(value, (X.shape[1],)).shape == (X.shape[1],)
         assert np.all(np.isfinite(np.asarray(value, float)))
+
+
+@pytest.mark.parametrize("text,expected", [
+    # a comparison, `not` or a choice on an undefined value is undefined (numpy: NaN < 1 is False)
+    ("sqrt(x[1] - 0.3) < 1", [math.nan, 1.0, 1.0, 0.0]),
+    ("not (sqrt(x[1] - 0.3) < 1)", [math.nan, 0.0, 0.0, 1.0]),
+    ("~(log(x[1] - 0.3) < 0)", [math.nan, 0.0, 0.0, 1.0]),
+    ("1 if sqrt(x[1] - 0.3) > 0 else 2", [math.nan, 1.0, 1.0, 1.0]),
+    ("where(0 * sqrt(x[1] - 0.3) == 0, 1, 2)", [math.nan, 1.0, 1.0, 1.0]),
+    ("0 < sqrt(x[1] - 0.3) < 2", [math.nan, 1.0, 1.0, 1.0]),
+    # and / or are undefined only where the defined operands do not decide them (Kleene)
+    ("x[1] > 0.3 and sqrt(x[1] - 0.3) > 0", [0.0, 1.0, 1.0, 1.0]),
+    ("(x[1] > 0.3) & (sqrt(x[1] - 0.3) > 0)", [0.0, 1.0, 1.0, 1.0]),
+    ("x[1] < 0.3 or sqrt(x[1] - 0.3) > 0.8", [1.0, 0.0, 1.0, 1.0]),
+    ("(x[1] > 0.3) or (sqrt(x[1] - 0.3) > 0)", [math.nan, 1.0, 1.0, 1.0]),
+    ("(x[1] > 0.3) | (sqrt(x[1] - 0.3) > 0)", [math.nan, 1.0, 1.0, 1.0]),
+    # without a NaN nothing changes: booleans stay booleans
+    ("(x[1] > 0.3) and (x[0] > 0)", [False, True, True, False]),
+])
+def test_undefined_values_stay_undefined_through_comparisons_and_logic(text, expected):
+    value = compile_expression(text, WHERE, POSITION_TIME)(x=X, t=0.5)
+    assert np.array_equal(value, expected, equal_nan=True), value
+    if "sqrt" not in text and "log" not in text:          # no undefined operand anywhere
+        assert value.dtype == bool
