@@ -174,10 +174,11 @@ def main(argv=None):
     code, interrupted = 0, False
     try:
         code = _main(argv)
-    except KeyboardInterrupt:
-        code, interrupted = _interrupted("SIGINT"), True
-    except Interrupted as e:
-        code, interrupted = _interrupted(e.signal_name), True
+    except BaseException as e:
+        name = _signal_in(e)
+        if name is None:
+            raise
+        code, interrupted = _interrupted(name), True
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
@@ -192,6 +193,21 @@ def main(argv=None):
             sys.stderr.flush()
             os._exit(code)
     return code
+
+
+def _signal_in(exc: BaseException) -> str | None:
+    """The signal an exception stands for: ``Interrupted``, KeyboardInterrupt, or either as the
+    cause of another (a signal while a C extension initialises becomes 'ImportError:
+    initialization failed', raised from ours)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, Interrupted):
+            return exc.signal_name
+        if isinstance(exc, KeyboardInterrupt):
+            return "SIGINT"
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _interrupted(name: str) -> int:

@@ -467,3 +467,13 @@ def test_krylov_options_with_a_direct_solver_are_named_in_a_warning(tmp_path, ca
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
     assert code == 0
     assert err.startswith("fem-skin: warning: ") and "ksp_rtol is not read by a direct solve" in err
+
+
+def test_number_validators_refuse_what_no_float_holds():
+    """A Python int past 1.8e308 (TOML reads any length) made math.isfinite raise OverflowError;
+    scenes refuse it earlier (64-bit integers), the validators on their own too."""
+    from fem_skin.config.schema import coefficient, finite, number
+    for check in (number(), number(0, integer=True), coefficient()):
+        with pytest.raises(ValueError, match="must be finite"):
+            check(10 ** 400)
+    assert not finite(10 ** 400) and finite(10 ** 300) and not finite(float("nan"))

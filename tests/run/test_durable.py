@@ -380,27 +380,25 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
 
 # -- issue 17: every way a run ends leaves a final status, exit 0, 2, 130 or 143, one line --------
 
-def _catches(pid, sig) -> bool:
-    """Whether process ``pid`` has a handler installed for ``sig`` (/proc/PID/status SigCgt)."""
+def _importing_petsc(pid) -> bool:
+    """Whether process ``pid`` has mapped PETSc's library: importing dolfinx is under way, a second
+    of Python imports still ahead of it (/proc/PID/maps)."""
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("SigCgt:"):
-                return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
-    except FileNotFoundError:
-        pass
-    return False
+        return "libpetsc" in Path(f"/proc/{pid}/maps").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_while_starting_up_is_one_line_and_its_exit_code(box, tmp_path, sig, code):
-    """Sent as soon as the command line has its handlers, while it still imports dolfinx (0.3 s
-    into a run SIGTERM gave -15 and no message, SIGINT a KeyboardInterrupt traceback)."""
+    """Sent while the command line imports dolfinx, before any scene is read (0.3 s into a run
+    SIGTERM gave -15 and no message, SIGINT a KeyboardInterrupt traceback)."""
     scene, _ = box
     proc = subprocess.Popen(_cmd(scene, tmp_path / "out"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
-    while not _catches(proc.pid, signal.SIGTERM) and proc.poll() is None and time.monotonic() < deadline:
+    while not _importing_petsc(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.001)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
