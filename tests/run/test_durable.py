@@ -511,3 +511,16 @@ def test_two_ranks_interrupted_through_mpirun_record_it_with_one_line(box, tmp_p
     stats = _stats(out)
     assert stats["status"] == "interrupted" and stats["failure"]["reason"] == "INTERRUPTED"
     assert "mpirun passes SIGINT and SIGTERM to the ranks as SIGTERM" in stats["failure"]["message"]
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("setting", ['effects.attachments[0].where="sqrt(x[0] - 0.5) < 1"',
+                                     'materials[0].youngs_modulus=-1.0'])
+def test_two_ranks_refuse_bad_input_with_one_line(box, tmp_path, setting):
+    """Found when reading (every rank) or while building on the ranks' own vertices (raised on
+    every rank, none left waiting): exit 2 through mpirun and one line, from rank 0."""
+    scene, _ = box
+    r = _run(scene, tmp_path / "out", "--set", setting, ranks=2)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("fem-skin:")]
+    assert len(lines) == 1 and lines[0].startswith("fem-skin: error: ") and "Traceback" not in r.stderr
