@@ -20,8 +20,9 @@ file (or a folder the run created) is in the manifest on disk before it is first
 kill never leaves a file of the run that the manifest does not name. A run deletes only manifest
 entries (and their temporary names): a fresh run those of the previous run in the folder, a
 completed run its checkpoints. A folder is a fem-skin run folder when its stats.json is such a
-record (``format``); a non-empty folder that is not is refused unless ``--force`` (then nothing
-in it is deleted, and files with the run's names are replaced). A resume needs a readable record
+record (``format``; a record of an earlier version, without a manifest, counts too, and nothing
+of it is deleted); a non-empty folder that is not is refused unless ``--force`` (then nothing in
+it is deleted, and files with the run's names are replaced). A resume needs a readable record
 and checkpoint; a malformed one is a clear error naming the file.
 """
 from __future__ import annotations
@@ -100,15 +101,13 @@ FORMAT = "fem-skin run folder 1"
 LEGACY_KEYS = ("scene_hash", "frames_completed", "frames", "status")
 
 
-def record_problem(data, legacy_ok: bool = False) -> str | None:
-    """Why ``data`` (a parsed stats.json) is not a fem-skin run record, or None."""
+def record_problem(data) -> str | None:
+    """Why ``data`` (a parsed stats.json) is not a fem-skin run record, or None. A record of an
+    earlier version (no ``format``, no manifest) is one if it has their keys."""
     if not isinstance(data, dict):
         return f"a {type(data).__name__}, not a table"
-    if data.get("format") != FORMAT:
-        legacy = all(k in data for k in LEGACY_KEYS)
-        if not (legacy and legacy_ok):
-            return ("a record of an earlier fem-skin version, without the manifest of its files"
-                    if legacy else f"no 'format': {FORMAT!r}")
+    if data.get("format") != FORMAT and not all(k in data for k in LEGACY_KEYS):
+        return f"no 'format': {FORMAT!r}"
     files = data.get("files", [])
     if not isinstance(files, list) or not all(isinstance(f, str) and _safe(f) for f in files):
         return "'files' is not a list of paths inside the folder"
@@ -193,7 +192,9 @@ class RunFolder:
             if self._writes(Path(p)):
                 raise SceneError(f"--out {self.dir}: {p} is an input of this run and a path the "
                                  f"run writes; move it or choose another --out")
-        prev, why = self._read_record(legacy_ok=resume)
+        # an earlier version's record (no manifest) marks a run folder too; nothing of its run
+        # is known to be its own, so nothing is deleted
+        prev, why = self._read_record()
         if resume and why is not None:
             raise ResumeError(f"{self.dir}: --resume: {self.stats_path} {why}; this folder "
                               f"cannot be resumed (start over in a new --out, or with --force)")
@@ -205,7 +206,7 @@ class RunFolder:
                                  f"({why or 'no ' + STATS}; it holds {shown}); choose an empty or "
                                  f"new folder, or add --force to write into it (nothing there is "
                                  f"deleted; files with the run's names are replaced)")
-        owned = set(prev.get("files", [])) if prev is not None else set()
+        owned = set(prev.get("files", [])) if prev is not None and prev.get("format") == FORMAT else set()
         self.files = set(owned)
         if prev is not None:
             _remove_dead_staging(self.dir)
@@ -231,7 +232,7 @@ class RunFolder:
         return p in fixed or inside or (p.parent == d and p.name.startswith(self.name)
                                         and p.suffix in (".png", ".xdmf", ".h5"))
 
-    def _read_record(self, legacy_ok: bool):
+    def _read_record(self):
         """(stats.json as a run record, None) or (None, why it is not one; None if absent)."""
         if not self.stats_path.exists():
             return None, None
@@ -239,7 +240,7 @@ class RunFolder:
             data = json.loads(self.stats_path.read_text())
         except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
             return None, f"is not readable JSON ({str(e).splitlines()[0][:100]})"
-        problem = record_problem(data, legacy_ok)
+        problem = record_problem(data)
         if problem:
             return None, f"is not a fem-skin run record ({problem})"
         return data, None
@@ -368,7 +369,7 @@ class RunFolder:
         record may not be written (stats.json then keeps its last complete version)."""
         if self.comm.rank != 0:
             return
-        stats, _ = self._read_record(legacy_ok=True)
+        stats, _ = self._read_record()
         stats = stats or initial
         frame = int(stats["frames_completed"])
         stats["status"] = status

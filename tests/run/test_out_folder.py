@@ -260,3 +260,18 @@ def test_resume_with_a_corrupt_checkpoint_is_a_clean_error(failed_run, capsys, d
     assert code == 2
     one_error(err, "--resume", "checkpoint")
     assert tree(out) == before
+
+
+def test_a_folder_of_an_earlier_version_is_reused_and_nothing_in_it_deleted(scene, tmp_path, capsys):
+    """Its stats.json has no manifest: it is a run folder (no --force needed, `make demo` runs
+    again into an old out/demo), but nothing of it is known to be the run's, so nothing goes."""
+    out = tmp_path / "out"
+    assert run(capsys, "run", scene, "--out", out)[0] == 0
+    stats = json.loads((out / "stats.json").read_text())
+    (out / "stats.json").write_text(json.dumps({k: v for k, v in stats.items() if k not in ("format", "files")}))
+    (out / "frames" / "0009.h5").write_bytes(b"an old frame")
+    code, err = run(capsys, "run", scene, "--out", out, "--set", "time.frames=2")
+    assert code == 0, err
+    assert (out / "frames" / "0009.h5").read_bytes() == b"an old frame"
+    assert (out / "t_frame0003.png").exists()                # the old run's render is kept too
+    assert json.loads((out / "stats.json").read_text())["format"] == FORMAT
