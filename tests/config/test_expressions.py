@@ -260,6 +260,7 @@ def _project_expressions():
     # Built by test_flesh from corner coordinates (not a literal line).
     found.add("(abs(x[0] - 0) < 1e-9) & (abs(x[1] - 0.4) < 1e-9) & (abs(x[2] - 0) < 1e-9)")
     found.discard("x[0] <")        # test_scene's deliberately unparsable edit (not a TOML line)
+    found.discard("sqrt(x[0] - 0.5) < 1")    # test_durable's deliberately undefined selector
     return sorted(found)
 
 
