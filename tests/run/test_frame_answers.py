@@ -10,35 +10,21 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import COLLAPSED_J, Simulation
+from tests.support.scenes import make_scene
 
 # Every vertex of a one-cell box is on x = 0 or x = 1 and fully prescribed: the map is affine,
 # J = 1 − d in all six tets exactly.
-CLAMPED = """
-name = "clamped"
-[mesh]
-generator = "grid_box"
-params = {{ n = [1, 1, 1] }}
-[[materials]]
-model = "{model}"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[time]
-frames = 1
-[output]
-png_frames = []
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-displacement = ["-{d!r} * t", "0", "0"]
-"""
+def _clamped(d, model):
+    return {"name": "clamped", "mesh": {"generator": "grid_box", "params": {"n": [1, 1, 1]}},
+            "materials": [{"model": model, "youngs_modulus": 10.0, "poisson_ratio": 0.3}],
+            "output": {"png_frames": []},
+            "effects": {"attachments": [{"where": "x[0] < 1e-9"},
+                                        {"where": "x[0] > 1 - 1e-9",
+                                         "displacement": [f"-{d!r} * t", "0", "0"]}]}}
 
 
 def _scene(tmp_path, d, model="snh"):
-    p = tmp_path / "clamped.toml"
-    p.write_text(CLAMPED.format(d=d, model=model))
-    return p
+    return make_scene(tmp_path, _clamped(d, model), "clamped")
 
 
 @pytest.mark.parametrize("J", [0.0, 1e-12, 0.5 * COLLAPSED_J, -0.5 * COLLAPSED_J])

@@ -1,4 +1,4 @@
-"""The bad-input sweep (issue 17): over 400 malformed scenes, each a valid scene with one mutation
+"""The bad-input sweep (issue 17): 434 malformed scenes, each a valid scene with one mutation
 that makes it nonsense (tests/support/fuzz.py), run through the command line, every one ends
 clean: exit 2 with one error line naming the scene file and the mutated key, no traceback, no
 native crash, nothing touched outside --out, never exit 0. The cases run in one child process

@@ -11,30 +11,15 @@ import pytest
 
 from fem_skin.cli import main
 from fem_skin.io.run_folder import FORMAT
+from tests.support.scenes import to_toml
 
-SCENE = """
-name = "t"
-[mesh]
-generator = "grid_box"
-params = { n = [2, 1, 1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[solver]
-max_iterations = 4
-[time]
-frames = 4
-[output]
-png_frames = [0, -1]
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.05 * t"]
-"""
+SCENE = to_toml({
+    "name": "t", "mesh": {"generator": "grid_box", "params": {"n": [2, 1, 1]}},
+    "materials": [{"model": "snh", "youngs_modulus": 10.0, "poisson_ratio": 0.3}],
+    "solver": {"max_iterations": 4}, "time": {"frames": 4}, "output": {"png_frames": [0, -1]},
+    "effects": {"elasticity": {}, "attachments": [
+        {"where": "x[0] < 1e-9"},
+        {"where": "x[0] > 1 - 1e-9", "components": [0], "displacement": ["0.05 * t"]}]}})
 # frames 0 and 1 converge, frame 2 needs more Newton iterations than allowed
 FAILS_AT_2 = SCENE.replace('["0.05 * t"]', '["0.05 * t + 1.5 * (t > 0.6)"]')
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tests.support.scenes import to_toml  # noqa: F401 - the sweep writes its scenes with it
+
 NAN, INF = math.nan, math.inf
 DELETE = object()
 
@@ -265,51 +267,6 @@ def extra_cases(n: int, seed: int = 0) -> list[Case]:
 
 def _short(v) -> str:
     return json.dumps(v, ensure_ascii=False, default=str)[:24]
-
-
-# -- TOML ---------------------------------------------------------------------------------------
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v == INF else "-inf" if v == -INF else repr(v))
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(repr(v))
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() and k.isascii() else json.dumps(k)
-
-
-def to_toml(scene: dict) -> str:
-    """Plain keys of a table first, then its tables and arrays of tables, recursively."""
-    def table(d, prefix):
-        lines, subs = [], []
-        for k, v in d.items():
-            if isinstance(v, dict) and k not in ("params", "fibers", "rotation", "petsc_options", "surface"):
-                subs.append((k, v))
-            elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-                subs.append((k, v))
-            else:
-                lines.append(f"{_key(k)} = {_toml_value(v)}")
-        text = "\n".join(lines) + ("\n" if lines else "")
-        for k, v in subs:
-            name = f"{prefix}{_key(k)}"
-            if isinstance(v, list):
-                for item in v:
-                    text += f"[[{name}]]\n" + table(item, name + ".")
-            else:
-                text += f"[{name}]\n" + table(v, name + ".")
-        return text
-    return table(scene, "")
 
 
 # -- broken mesh files ----------------------------------------------------------------------------

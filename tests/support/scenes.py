@@ -23,28 +23,36 @@ def _value(v) -> str:
     if isinstance(v, (int, float)):
         return repr(float(v)) if isinstance(v, float) else str(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return json.dumps(v, ensure_ascii=False)      # TOML takes any character, escapes like JSON
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"no TOML for {v!r}")
+
+
+def _key(k: str) -> str:
+    """A bare key, or a quoted one where TOML needs it (a test may name any key)."""
+    return k if k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k) else json.dumps(k)
+
+
+INLINE = ("params", "surface", "fibers", "rotation", "regions", "petsc_options")
 
 
 def to_toml(data: dict, prefix: str = "") -> str:
     """TOML text of nested dicts: plain keys first, then [tables] and [[arrays of tables]];
-    dicts under "params", "surface", "fibers" and "rotation" stay inline."""
+    dicts under the INLINE keys ("params", "surface", "fibers", …) stay inline."""
     lines, tables = [], []
     for k, v in data.items():
-        if isinstance(v, dict) and k not in ("params", "surface", "fibers", "rotation", "regions"):
+        if isinstance(v, dict) and k not in INLINE:
             tables.append((k, v))
         elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
             tables.append((k, v))
         else:
-            lines.append(f"{k} = {_value(v)}")
+            lines.append(f"{_key(k)} = {_value(v)}")
     out = "\n".join(lines) + ("\n" if lines else "")
     for k, v in tables:
-        name = f"{prefix}{k}"
+        name = f"{prefix}{_key(k)}"
         if isinstance(v, list):
             for item in v:
                 out += f"[[{name}]]\n" + to_toml(item, name + ".")
