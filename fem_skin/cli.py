@@ -55,14 +55,18 @@ def _parse_set(items):
     return out
 
 
-def _check_out_dir(out) -> None:
-    """--out must be a folder we can write, known before any work: created here (with its
+def _check_out_dir(out, scene, args) -> None:
+    """--out must be a folder we can write, known before any work: empty, new or a run folder
+    (or --force: fem_skin.io.run_folder says what a run may use), created here (with its
     parents), and a probe file written and removed. An empty --out is refused (Path("") is the
     current folder, which a run would then fill)."""
+    from fem_skin.io.run_folder import RunFolder
     from fem_skin.run.scene import SceneError
     if not str(out).strip():
         raise SceneError(f"--out {out!r} is empty: name the output folder (use --out . for the "
                          f"current one)")
+    from mpi4py import MPI
+    RunFolder(out, scene.name, MPI.COMM_SELF).check(args.resume, args.force, scene.inputs())
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise SceneError(f"--out {out}: is a file, not a folder")
@@ -89,7 +93,7 @@ def cmd_run(args):
     scene = load_scene(args.scene, overrides)
     if args.anchor_update and "skin" not in scene.effects:
         raise SceneError(f"{args.scene}: --anchor-update needs a scene with [effects.skin]")
-    _check_out_dir(args.out)
+    _check_out_dir(args.out, scene, args)
     sim = Simulation(scene)
     files = sim.run(args.out, progress=not args.quiet, resume=args.resume, force=args.force)
     if sim.comm.rank == 0:

@@ -184,21 +184,22 @@ class RunFolder:
         self.files = self.comm.bcast(self.files, root=0)
         return self.comm.bcast(prev, root=0)
 
-    def _open_rank0(self, resume: bool, force: bool, inputs):
+    def check(self, resume: bool, force: bool, inputs=()) -> dict | None:
+        """Read only (rank 0; the command line asks before building anything): refuse the
+        folder (SceneError, ResumeError) where the run may not use it; the previous record
+        (None when there is none). An earlier version's record (no manifest) marks a run
+        folder too."""
         if self.dir.exists() and not self.dir.is_dir():
-            raise NotADirectoryError("it is a file")
-        self.dir.mkdir(parents=True, exist_ok=True)
+            raise SceneError(f"--out {self.dir}: is a file, not a folder")
         for p in inputs:
             if self._writes(Path(p)):
                 raise SceneError(f"--out {self.dir}: {p} is an input of this run and a path the "
                                  f"run writes; move it or choose another --out")
-        # an earlier version's record (no manifest) marks a run folder too; nothing of its run
-        # is known to be its own, so nothing is deleted
         prev, why = self._read_record()
         if resume and why is not None:
             raise ResumeError(f"{self.dir}: --resume: {self.stats_path} {why}; this folder "
                               f"cannot be resumed (start over in a new --out, or with --force)")
-        if prev is None and not force:
+        if prev is None and not force and self.dir.is_dir():
             held = sorted(p.name for p in self.dir.iterdir())
             if held:
                 shown = ", ".join(held[:5]) + (f" (and {len(held) - 5} more)" if len(held) > 5 else "")
@@ -206,6 +207,12 @@ class RunFolder:
                                  f"({why or 'no ' + STATS}; it holds {shown}); choose an empty or "
                                  f"new folder, or add --force to write into it (nothing there is "
                                  f"deleted; files with the run's names are replaced)")
+        return prev
+
+    def _open_rank0(self, resume: bool, force: bool, inputs):
+        prev = self.check(resume, force, inputs)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        # nothing of an earlier version's run is known to be its own: nothing is deleted
         owned = set(prev.get("files", [])) if prev is not None and prev.get("format") == FORMAT else set()
         self.files = set(owned)
         if prev is not None:

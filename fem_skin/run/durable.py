@@ -99,8 +99,7 @@ class DurableRun:
         frames = sc.time["frames"]
         renders = FrameRenders(sim, folder)     # a png_field the scene lacks stops here
         key = scene_hash(sc)
-        inputs = [sc.path] + ([sc.resolve(sc.mesh["file"])] if "file" in sc.mesh else [])
-        prev = folder.open(resume, force, inputs)
+        prev = folder.open(resume, force, sc.inputs())
         if prev is not None and prev.get("status") == "complete" and prev.get("scene_hash") == key:
             sim.stats = list(prev["frames"])
             if comm.rank == 0:

@@ -170,6 +170,10 @@ class Scene:
     def output(self) -> dict:
         return {"xdmf": True, "png_frames": [0, -1], **self.raw.get("output", {})}
 
+    def inputs(self) -> list[Path]:
+        """The files a run reads that it must never overwrite: the scene file, its mesh file."""
+        return [self.path] + ([self.resolve(self.mesh["file"])] if "file" in self.mesh else [])
+
     def resolve(self, relative: str) -> Path:
         """Paths in a scene are relative to the scene file."""
         p = Path(relative)

@@ -75,7 +75,11 @@ def test_a_completed_runs_manifest_names_every_file_it_left(scene, tmp_path, cap
     assert "checkpoint/" not in stats["files"] and not (out / "checkpoint").exists()
 
 
-def test_a_non_empty_folder_that_is_no_run_folder_is_refused_and_untouched(scene, tmp_path, capsys):
+def test_a_non_empty_folder_that_is_no_run_folder_is_refused_and_untouched(scene, tmp_path, capsys,
+                                                                              monkeypatch):
+    """Refused before anything is built (the mesh, the forms)."""
+    from fem_skin.run import simulation
+    monkeypatch.setattr(simulation.Simulation, "__init__", lambda *a, **k: pytest.fail("built"))
     out = tmp_path / "out"
     user_files(out)
     (out / "stats.json").write_text('{"mine": true}')
