@@ -477,3 +477,21 @@ def test_number_validators_refuse_what_no_float_holds():
         with pytest.raises(ValueError, match="must be finite"):
             check(10 ** 400)
     assert not finite(10 ** 400) and finite(10 ** 300) and not finite(float("nan"))
+
+
+def test_a_tet_xdmf_given_as_the_skin_surface_is_named(tmp_path, capsys):
+    """A tet mesh written by meshio (no time series: a ReadError traceback before) and the XDMF
+    a box run writes (tets, fields in frames/*.h5) as effects.skin.surface."""
+    meshio.write(tmp_path / "tets.xdmf", meshio.Mesh(UNIT_TET, [("tetra", np.array([[0, 1, 2, 3]]))]))
+    box = scene_file(tmp_path, GOOD.replace("xdmf = false", "xdmf = true"), "box.toml")
+    code, err = run_cli(capsys, "run", box, "--out", tmp_path / "box", "--quiet")
+    assert code == 0, err
+    raccoon = pathlib.Path(__file__).parents[2] / "scenes" / "raccoon.toml"
+    for xdmf, said in ((tmp_path / "tets.xdmf", "not a readable XDMF time series"),
+                       (tmp_path / "box" / "t.xdmf", "no triangle cells in the XDMF grid (its cells: tetra")):
+        code, err = run_cli(capsys, "run", raccoon, "--out", tmp_path / "skin", "--quiet",
+                            "--set", "mesh.params.n_triangles=300", "--set", "mesh.params.nframes=2",
+                            "--set", "time.frames=1", "--set", "output.png_frames=[]",
+                            "--set", f'effects.skin.surface={{ xdmf = "{xdmf}" }}')
+        assert code == 2
+        assert_clean(err, raccoon, "effects.skin.surface", said)
