@@ -490,8 +490,7 @@ class Solver:
         if rhs is not r:
             rhs.destroy()
         ok = ok and math.isfinite(d.norm())
-        if not ok and (not projected or lift) and self.linear.switch_to_direct(
-                "a projected tangent with bones pushing" if projected else "an exact tangent"):
+        if not ok and self.linear.switch_to_direct(projected):
             return self._direction(d, r, projected, eta, lift)
         return ok, (r.dot(d) if ok else math.nan)
 
