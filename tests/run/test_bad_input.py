@@ -11,19 +11,37 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.fem.mesh import orient, read_meshio
 from fem_skin.run.scene import SceneError, load_scene
-from tests.support.scenes import NO_FILES, edited, grid_mesh, snh, stretch
 
-# One cell stretched by 0.1 in one frame, writing no files.
-GOOD = {"name": "t", "mesh": grid_mesh([1, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 1},
-        "output": NO_FILES, "effects": {"attachments": stretch("0.1 * t")}}
+GOOD = """
+name = "t"
+[mesh]
+generator = "grid_box"
+params = { n = [1, 1, 1] }
+[[materials]]
+model = "snh"
+youngs_modulus = 10.0
+poisson_ratio = 0.3
+[time]
+frames = 1
+[output]
+xdmf = false
+png_frames = []
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+[[effects.attachments]]
+where = "x[0] > 1 - 1e-9"
+components = [0]
+displacement = ["0.1 * t"]
+"""
 UNIT_TET = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 
 
-def assert_refused(capsys, argv, *names):
-    """``fem-skin ARGV`` exits 2 with one clean line naming each of ``names``."""
+def run_cli(capsys, *argv):
+    """(exit code, stderr) of ``fem-skin ...``."""
     code = main([str(a) for a in argv])
-    assert code == 2
-    assert_clean(capsys.readouterr().err, *names)
+    err = capsys.readouterr().err
+    return code, err
 
 
 def assert_clean(err, *names):
@@ -33,8 +51,15 @@ def assert_clean(err, *names):
         assert str(n) in err, (n, err)
 
 
-def with_mesh_file(scene_file, mesh_name):
-    return scene_file({**GOOD, "mesh": {"file": mesh_name}})
+def scene_file(tmp_path, text=GOOD, name="scene.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def with_mesh_file(tmp_path, mesh_name):
+    return scene_file(tmp_path, GOOD.replace('generator = "grid_box"\nparams = { n = [1, 1, 1] }',
+                                             f'file = "{mesh_name}"'))
 
 
 def write_tets(path, points, tets):
@@ -48,12 +73,16 @@ def write_tets(path, points, tets):
 
 def test_scene_not_utf8(tmp_path, capsys):
     p = tmp_path / "scene.toml"
-    p.write_bytes(b'# the name is Latin-1, not UTF-8\nname = "\xff\xfe"\n')
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "UTF-8", "line 2")
+    p.write_bytes(GOOD.encode().replace(b'name = "t"', b'name = "\xff\xfe"'))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "UTF-8", "line 2")
 
 
 def test_scene_path_is_folder(tmp_path, capsys):
-    assert_refused(capsys, ["run", tmp_path, "--out", tmp_path / "o"], tmp_path, "folder")
+    code, err = run_cli(capsys, "run", tmp_path, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, tmp_path, "folder")
 
 
 # -- mesh files ---------------------------------------------------------------------------------
@@ -64,18 +93,21 @@ def test_scene_path_is_folder(tmp_path, capsys):
     ("bad.vtu", b"<VTKFile garbage"),
     ("random.msh", bytes(range(256)) * 4),
 ])
-def test_unreadable_mesh_file(tmp_path, scene_file, capsys, name, content):
+def test_unreadable_mesh_file(tmp_path, capsys, name, content):
     (tmp_path / name).write_bytes(content)
-    scene = with_mesh_file(scene_file, name)
-    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / name)
+    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, name), "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, "mesh.file", tmp_path / name)
 
 
-def test_mesh_path_is_folder_or_toml(tmp_path, scene_file, capsys):
+def test_mesh_path_is_folder_or_toml(tmp_path, capsys):
     (tmp_path / "meshdir").mkdir()
-    scene = with_mesh_file(scene_file, "meshdir")
-    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / "meshdir", "folder")
-    scene = with_mesh_file(scene_file, "scene.toml")
-    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / "scene.toml")
+    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, "meshdir"), "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, "mesh.file", tmp_path / "meshdir", "folder")
+    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, "scene.toml"), "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, "mesh.file", tmp_path / "scene.toml")
 
 
 @pytest.mark.parametrize("points,tets,message", [
@@ -84,10 +116,11 @@ def test_mesh_path_is_folder_or_toml(tmp_path, scene_file, capsys):
     (UNIT_TET, [[0, 1, 2, 3], [0, 1, 1, 3]], "element 1 repeats a vertex"),
     (np.vstack([UNIT_TET, [[np.nan, 0.0, 1.0]]]), [[0, 1, 2, 3], [1, 2, 3, 4]], "vertex 4"),
 ])
-def test_bad_tets_named(tmp_path, scene_file, capsys, points, tets, message):
+def test_bad_tets_named(tmp_path, capsys, points, tets, message):
     write_tets(tmp_path / "m.msh", points, tets)
-    scene = with_mesh_file(scene_file, "m.msh")
-    assert_refused(capsys, ["run", scene, "--out", tmp_path / "o"], "mesh.file", tmp_path / "m.msh", message)
+    code, err = run_cli(capsys, "run", with_mesh_file(tmp_path, "m.msh"), "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, "mesh.file", tmp_path / "m.msh", message)
 
 
 def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
@@ -116,38 +149,44 @@ def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
 # -- generators ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("params,message", [
-    ({"n": [0, 3, 3]}, "parameter 'n'"),
-    ({"n": [-2, 3, 3]}, "parameter 'n'"),
-    ({"n": [2, 2]}, "parameter 'n'"),
-    ({"n": [1, 1, 1], "size": [1.0, 0.0, 1.0]}, "parameter 'size'"),
-    ({"n": [1, 1, 1], "origin": [float("nan"), 0.0, 0.0]}, "parameter 'origin'"),
+    ("n = [0, 3, 3]", "parameter 'n'"),
+    ("n = [-2, 3, 3]", "parameter 'n'"),
+    ("n = [2, 2]", "parameter 'n'"),
+    ("n = [1, 1, 1], size = [1.0, 0.0, 1.0]", "parameter 'size'"),
+    ("n = [1, 1, 1], origin = [nan, 0.0, 0.0]", "parameter 'origin'"),
 ])
-def test_grid_counts_and_sizes(tmp_path, scene_file, capsys, params, message):
-    p = scene_file(edited(GOOD, {"mesh.params": params}))
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "mesh.params", message)
+def test_grid_counts_and_sizes(tmp_path, capsys, params, message):
+    p = scene_file(tmp_path, GOOD.replace("n = [1, 1, 1]", params))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "mesh.params", message)
 
 
 @pytest.mark.parametrize("params,message", [
-    ({"h": 0.0}, "'h' must be a positive length"),
-    ({"h": -0.1}, "'h' must be a positive length"),
-    ({"h": 1e-9}, "'h' = 1e-09 is below"),
-    ({"lx": float("inf")}, "'lx' must be a finite number"),
-    ({"hh": 0.1}, "unknown parameter 'hh'"),
+    ("h = 0.0", "'h' must be a positive length"),
+    ("h = -0.1", "'h' must be a positive length"),
+    ("h = 1e-9", "'h' = 1e-09 is below"),
+    ("lx = inf", "'lx' must be a finite number"),
+    ("hh = 0.1", "unknown parameter 'hh'"),
 ])
-def test_gmsh_parameters_checked_before_gmsh(tmp_path, scene_file, capsys, monkeypatch, params, message):
+def test_gmsh_parameters_checked_before_gmsh(tmp_path, capsys, monkeypatch, params, message):
     from meshes import gmsh_shapes
     monkeypatch.setattr(gmsh_shapes, "_write_mesh", lambda *a: pytest.fail("gmsh was called"))
-    p = scene_file({**GOOD, "mesh": {"generator": "box", "params": params}})
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "mesh.params", message)
+    p = scene_file(tmp_path, GOOD.replace('"grid_box"', '"box"').replace("n = [1, 1, 1]", params))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "mesh.params", message)
 
 
 # -- expressions, regions -----------------------------------------------------------------------
 
-def test_where_of_wrong_shape(tmp_path, scene_file, capsys, monkeypatch):
+def test_where_of_wrong_shape(tmp_path, capsys, monkeypatch):
     """A bare vector is refused by the compiler; a value of another shape (a guard: the grammar
     gives one value per point) is refused by fields.at_points, naming the key."""
-    p = scene_file(edited(GOOD, {"effects.attachments[0].where": "x"}))
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "effects.attachments[0].where", "'x' is a point")
+    p = scene_file(tmp_path, GOOD.replace('where = "x[0] < 1e-9"', 'where = "x"'))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "effects.attachments[0].where", "'x' is a point")
     from fem_skin.config import expressions
     from fem_skin.config import fields
     monkeypatch.setattr(expressions, "evaluate", lambda expr, where, names, x, **kw: x)
@@ -155,10 +194,12 @@ def test_where_of_wrong_shape(tmp_path, scene_file, capsys, monkeypatch):
         fields.at_points("x[0]", "key 'w'", np.zeros((4, 3)), dtype=bool)
 
 
-@pytest.mark.parametrize("region,message", [("belly", "has no region 'belly'"), (7, "region 7 has no cells")])
-def test_region_without_cells(tmp_path, scene_file, capsys, region, message):
-    p = scene_file(edited(GOOD, {"materials[0].region": region}))
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "materials[0].region", message)
+@pytest.mark.parametrize("region,message", [('"belly"', "has no region 'belly'"), ("7", "region 7 has no cells")])
+def test_region_without_cells(tmp_path, capsys, region, message):
+    p = scene_file(tmp_path, GOOD.replace("poisson_ratio = 0.3", f"poisson_ratio = 0.3\nregion = {region}"))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "materials[0].region", message)
 
 
 # -- --set, solver and time keys ----------------------------------------------------------------
@@ -171,13 +212,15 @@ def test_region_without_cells(tmp_path, scene_file, capsys, region, message):
     ('materials[x].model="arap"', ["materials[x]", "not a key"]),
     ('time.frames', ["KEY=VALUE"]),
 ])
-def test_set_through_arrays(tmp_path, scene_file, capsys, setting, names):
-    p = scene_file(GOOD)
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o", "--set", setting], *names)
+def test_set_through_arrays(tmp_path, capsys, setting, names):
+    p = scene_file(tmp_path)
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--set", setting)
+    assert code == 2
+    assert_clean(err, *names)
 
 
-def test_set_indexes_one_array_element(scene_file):
-    scene = load_scene(scene_file(GOOD), {"materials[0]": {"model": "arap"},
+def test_set_indexes_one_array_element(tmp_path):
+    scene = load_scene(scene_file(tmp_path), {"materials[0]": {"model": "arap"},
                                               "effects": {"attachments[1]": {"components": [1]}}})
     assert scene.materials[0]["model"] == "arap"
     att = scene.effects["attachments"]
@@ -191,40 +234,50 @@ def test_cli_set_parses_indices():
         {"materials[0]": {"model": "arap"}, "solver": {"rtol": 1e-6}}
 
 
-@pytest.mark.parametrize("changes,names", [
-    ({"solver.petsc_options": {"ksp": {"type": "cg"}}}, ["solver.petsc_options", "option 'ksp' is a table"]),
-    ({"solver.petsc_options": {"ksp_type": ["cg"]}}, ["solver.petsc_options", "option 'ksp_type' is a list"]),
-    ({"time.frames": 1000000}, ["time.frames", "100000"]),
-    ({"time.substeps": 100000}, ["time.substeps", "1000"]),
+@pytest.mark.parametrize("edit,names", [
+    (("[time]", '[solver]\npetsc_options = { ksp = { type = "cg" } }\n[time]'),
+     ["solver.petsc_options", "option 'ksp' is a table"]),
+    (("[time]", '[solver]\npetsc_options = { ksp_type = ["cg"] }\n[time]'),
+     ["solver.petsc_options", "option 'ksp_type' is a list"]),
+    (("frames = 1", "frames = 1000000"), ["time.frames", "100000"]),
+    (("frames = 1", "frames = 1\nsubsteps = 100000"), ["time.substeps", "1000"]),
 ])
-def test_solver_and_time_bounds(tmp_path, scene_file, capsys, changes, names):
-    p = scene_file(edited(GOOD, changes))
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, *names)
+def test_solver_and_time_bounds(tmp_path, capsys, edit, names):
+    p = scene_file(tmp_path, GOOD.replace(*edit))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, *names)
 
 
-def test_unknown_petsc_option_value(tmp_path, scene_file, capsys):
-    p = scene_file(edited(GOOD, {"solver.petsc_options": {"ksp_type": "nosuchksp"}}))
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "o"], p, "nosuchksp")
+def test_unknown_petsc_option_value(tmp_path, capsys):
+    p = scene_file(tmp_path, GOOD.replace("[time]", '[solver]\npetsc_options = { ksp_type = "nosuchksp" }\n[time]'))
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
+    assert code == 2
+    assert_clean(err, p, "nosuchksp")
 
 
 # -- the output folder --------------------------------------------------------------------------
 
-def test_out_is_a_file_or_under_a_file(tmp_path, scene_file, capsys):
-    p = scene_file(GOOD)
+def test_out_is_a_file_or_under_a_file(tmp_path, capsys):
+    p = scene_file(tmp_path)
     f = tmp_path / "taken"
     f.write_text("x")
     for out, names in ((f, [f, "is a file"]), (f / "sub" / "dir", [f, "is a file"])):
-        assert_refused(capsys, ["run", p, "--out", out], "--out", *names)
+        code, err = run_cli(capsys, "run", p, "--out", out)
+        assert code == 2
+        assert_clean(err, "--out", *names)
     assert f.read_text() == "x"
 
 
-def test_out_on_read_only_file_system(tmp_path, scene_file, capsys, monkeypatch):
-    p = scene_file(GOOD)
+def test_out_on_read_only_file_system(tmp_path, capsys, monkeypatch):
+    p = scene_file(tmp_path)
 
     def read_only(self, data):
         raise OSError(errno.EROFS, "Read-only file system", str(self))
     monkeypatch.setattr(pathlib.Path, "write_bytes", read_only)
-    assert_refused(capsys, ["run", p, "--out", tmp_path / "ro"], "--out", tmp_path / "ro", "Read-only file system")
+    code, err = run_cli(capsys, "run", p, "--out", tmp_path / "ro")
+    assert code == 2
+    assert_clean(err, "--out", tmp_path / "ro", "Read-only file system")
 
 
 # -- help ---------------------------------------------------------------------------------------

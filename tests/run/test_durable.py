@@ -5,6 +5,7 @@ why; ``--resume`` continues from the last completed frame and repeats the uninte
 The runs go through the command line in subprocesses, the way a user (or a batch system's kill)
 meets them."""
 import json
+import os
 import random
 import shutil
 import signal
@@ -17,15 +18,68 @@ import h5py
 import meshio
 import numpy as np
 import pytest
-from tests.support.mpi import child_env
 from tests.support.paths import ROOT
-from tests.support.scenes import FAILS_AT_3, SWINGING_BOX as BOX, make_scene
 
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
 SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frames=12",
             "output.png_frames=[]"]
 
+# A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
+BOX = """
+name = "box"
+[mesh]
+generator = "grid_box"
+params = { n = [6, 3, 3] }
+[[materials]]
+model = "snh"
+youngs_modulus = 200.0
+poisson_ratio = 0.3
+density = 2.0
+[time]
+mode = "dynamic"
+frames = 60
+dt = 0.05
+substeps = 2
+[effects.elasticity]
+[effects.inertia]
+[effects.gravity]
+g = [0.0, 0.0, -9.81]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
+[output]
+png_frames = []
+"""
+
+# Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
+# iterations, frame 3 needs more than the 4 allowed.
+FAILS_AT_3 = """
+name = "fail"
+[mesh]
+generator = "grid_box"
+params = { n = [3, 2, 2] }
+[[materials]]
+model = "snh"
+youngs_modulus = 10.0
+poisson_ratio = 0.3
+[solver]
+max_iterations = 4
+[time]
+frames = 5
+[effects.elasticity]
+[[effects.attachments]]
+where = "x[0] < 1e-9"
+[[effects.attachments]]
+where = "x[0] > 1 - 1e-9"
+components = [0]
+displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
+"""
+
+
+def _env():
+    # a clean environment: this process's own MPI singleton must not leak into the children
+    return {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
 
 
 def _cmd(scene, out, *extra, ranks=None):
@@ -37,7 +91,7 @@ def _cmd(scene, out, *extra, ranks=None):
 
 def _run(scene, out, *extra, ranks=None):
     return subprocess.run(_cmd(scene, out, *extra, ranks=ranks), capture_output=True, text=True,
-                          timeout=600, env=child_env(), cwd=Path(out).parent)
+                          timeout=600, env=_env(), cwd=Path(out).parent)
 
 
 def _stats(out):
@@ -49,7 +103,7 @@ def _start_and_signal(scene, out, extra, after_frames, sig, ranks=None):
     # A shell without job control starts background jobs with SIGINT ignored, and Python keeps
     # an ignored SIGINT ignored: restore the default so the test sends what a terminal sends.
     proc = subprocess.Popen(_cmd(scene, out, *extra, ranks=ranks), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=child_env(), cwd=Path(out).parent,
+                            text=True, env=_env(), cwd=Path(out).parent,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     stats = Path(out) / "stats.json"
     deadline = time.monotonic() + 300
@@ -109,7 +163,8 @@ def _no_leftovers(out):
 def box(tmp_path_factory):
     """The box scene and its uninterrupted run."""
     d = tmp_path_factory.mktemp("box")
-    scene = make_scene(d, BOX, "box")
+    scene = d / "box.toml"
+    scene.write_text(BOX)
     r = _run(scene, d / "straight")
     assert r.returncode == 0, r.stderr
     return scene, d / "straight"
@@ -184,8 +239,9 @@ def test_interrupt_records_the_failure_exits_with_one_line_and_resumes(box, tmp_
     _no_leftovers(out)
 
 
-def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path, scene_file):
-    scene = scene_file(FAILS_AT_3, "fail")
+def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path):
+    scene = tmp_path / "fail.toml"
+    scene.write_text(FAILS_AT_3)
     out = tmp_path / "out"
     r = _run(scene, out)
     assert r.returncode == 2
