@@ -4,6 +4,16 @@
 One face frame for every walk (skin-sliding reference §4): Q (3x2, orthonormal) and R (2x2, upper
 triangular) of the edge matrix [e1, e2], with the face's corners at v0 -> (0,0), v1 -> (R00, 0),
 v2 -> (R01, R11). Tolerances are named once here; each walk's own stop rules live in its file.
+
+Ties (issue 17). A walk meets exact ties whenever a mesh is regular: a start on a vertex or an edge,
+a drive exactly along an edge, a line through a vertex. Which side round-off puts such an input on
+depends on the CPU (numpy's SIMD kernels, FMA contraction), so no decision here reads the sign of
+round-off: a value within its tolerance below is the tie itself, and a tie is resolved by one
+symbolic rule, the same in every face and both walks: **the drive line is shifted infinitesimally to
+its left** (in the face's own counter-clockwise orientation). A line through a vertex therefore
+passes it on its left, leaving the face through the edge (k, k+1) at its corner k; a drive exactly
+along an edge out of a vertex belongs to the face on the edge's left. The rule needs no geometry,
+only the local corner order, so every machine takes the same decision.
 """
 from __future__ import annotations
 
@@ -14,8 +24,11 @@ import numpy as np
 
 # --- tolerances (all relative, dimensionless) ----------------------------------------------------------------
 EPS_LEN = 1e-13       # a 2D step shorter than EPS_LEN * |e1| of the face is negligible -> INSIDE
-EPS_BARY = 1e-14      # barycentric slack of the inside test (beta + delta >= -EPS_BARY), then clamp
+EPS_BARY = 1e-12      # barycentric slack of the inside test (beta + delta >= -EPS_BARY), then clamp; it
+                      # must exceed the round-off of a step that ends exactly on an edge or vertex (a
+                      # few ulps of the positions, over the edge length: about 1e-14 on a 0.1 grid)
 EPS_DELTA = 1e-13     # barycentric step components below EPS_DELTA * max|delta| are rounding noise -> 0
+EPS_VERTEX = 1e-12    # an exit that leaves another barycentric within EPS_VERTEX of 0 passes a vertex
 DEGEN_TAU = 1e-12     # face is degenerate when |R[1,1]| <= DEGEN_TAU * max(R[0,0], |e2|) (reference §4.6)
 DEFAULT_FACE_BUDGET_PER_FACE = 10  # max_faces default: 10 * nFaces (reference §7)
 MIN_CHUNK = 2048      # anchors per parallel chunk at least
@@ -159,10 +172,22 @@ NO_EXIT = -2
 
 
 @numba.njit(cache=True)
+def left_exit_at_vertex(k):
+    """The edge a line through corner k leaves by when it passes the corner on its left: (k, k+1),
+    the edge opposite corner k+2. Both edges at k are exits of the line there (their barycentrics
+    reach 0 together); the line shifted to its left meets the one on its left side, and in a
+    counter-clockwise face that is the edge towards corner k+1 (corner k+1 lies left of any line
+    leaving the face at k)."""
+    return (k + 2) % 3
+
+
+@numba.njit(cache=True)
 def advance_in_face(beta, delta, ein, t_max):
     """Steps 5, 7, 8: if beta + delta stays in the face, move there (ENDS_INSIDE, t = 1); otherwise
     move to the first edge (not the entry edge) the step leaves through and return (its index, t).
-    NO_EXIT (unreachable when sum(delta) = 0) leaves beta in place."""
+    When a second exit edge is reached at the same point (within EPS_VERTEX), the step passes a
+    vertex: the point snaps onto it and leaves by ``left_exit_at_vertex``, whatever the round-off
+    of the two crossing times. NO_EXIT (unreachable when sum(delta) = 0) leaves beta in place."""
     inside = True
     for i in range(3):
         if beta[i] + delta[i] < -EPS_BARY:
@@ -186,6 +211,11 @@ def advance_in_face(beta, delta, ein, t_max):
     for i in range(3):
         beta[i] += t * delta[i]
     beta[istar] = 0.0
+    for j in range(3):
+        if j != istar and j != ein and delta[j] < 0.0 and beta[j] <= EPS_VERTEX:
+            beta[j] = 0.0
+            istar = left_exit_at_vertex(3 - istar - j)
+            break
     clamp_renormalise(beta)
     return istar, t
 

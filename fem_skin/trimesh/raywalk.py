@@ -42,11 +42,13 @@ Two variants of mode D:
   step; on flat regions both variants are identical. The crease rule is unchanged (it depends on the
   direction only), so it is the default.
 
-Vertex starts (step 0) choose the incident face whose wedge contains the re-projected direction; when
-no wedge contains it (the normal offset tilts it out of every incident face: a ridge through the
-vertex), the walk slides along the incident edge most aligned with the drive, by the drive's component
-along it, so a vertex start never sticks at zero length. Edge
-starts and mid-walk vertex hits are handled by exiting at t = 0 (clamp-and-nudge, reference §5.3/§7).
+Vertex starts (step 0) choose the incident face whose wedge contains the re-projected direction (a
+drive exactly along an edge belongs to the face on the edge's left; of equal scores the first face
+wins: the tie rules of ``fem_skin.trimesh.barycentric``); when no wedge contains it (the normal
+offset tilts it out of every incident face: a ridge through the vertex), the walk slides along the
+incident edge most aligned with the drive, by the drive's component along it, so a vertex start
+never sticks at zero length. Edge starts and mid-walk vertex hits are handled by exiting at t = 0
+(clamp-and-nudge, reference §5.3/§7), a vertex passed on the line's left.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ import numba
 import numpy as np
 
 from fem_skin.trimesh.barycentric import (BOUNDARY, CREASE, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE,
-    ENDS_INSIDE, EPS_BARY, EPS_LEN, INSIDE, MAX_ITERS, NONFINITE, NO_EXIT, WalkResult, advance_in_face,
+    ENDS_INSIDE, EPS_BARY, EPS_DELTA, EPS_LEN, INSIDE, MAX_ITERS, NONFINITE, NO_EXIT, WalkResult, advance_in_face,
     anchor_points, canonical_face_frame, cartesian_step_to_barycentric, chunk_count, clamp_renormalise,
     cross_edge, denoised_barycentric_step, edge_direction_2d, finite3, prepare_walk_inputs,
     vector_into_face_plane)
@@ -77,29 +79,51 @@ def local_corner(faces, g, v):
     return j
 
 
+# wedge ranks (step 0), compared before the scores: a face containing the re-projected drive, one
+# with the drive exactly along its edge (v, v+2) (it lies on that face's right, so by the left-shift
+# tie rule it belongs to the face on the edge's other side), one the drive points out of
+WEDGE_CONTAINS = 2
+WEDGE_RIGHT_EDGE = 1
+WEDGE_OUTSIDE = 0
+EPS_WEDGE_TIE = 1e-12  # scores (or edge alignments) of one rank closer than this tie: the first face wins
+
+
+@numba.njit(cache=True)
+def wedge_score(frame, drive, j, delta):
+    """(rank, score) of the wedge at local corner j of the face of ``frame`` for the re-projected drive:
+    score = min of the two other corners' barycentric rates over max|rate| (>= 0 inside, exactly 0 on
+    an edge: components of round-off size are zeroed first); rank as above. A drive normal to the
+    face is outside with score -inf."""
+    s0, s1 = vector_into_face_plane(frame, drive)
+    scale = denoised_barycentric_step(frame, s0, s1, delta)
+    if not (scale > 0.0):
+        return WEDGE_OUTSIDE, -np.inf
+    a, b = delta[(j + 1) % 3] / scale, delta[(j + 2) % 3] / scale
+    if a == 0.0 and b > 0.0:
+        return WEDGE_RIGHT_EDGE, 0.0
+    score = min(a, b)
+    return (WEDGE_CONTAINS if score >= 0.0 else WEDGE_OUTSIDE), score
+
+
 @numba.njit(cache=True)
 def choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, drive, frame, delta):
     """Step 0: among faces incident to vertex v, the one whose wedge best contains the re-projected drive.
 
-    Score = min over the two other corners of delta / max|delta| (>= 0 when the direction enters the face).
-    Returns (face, local index of v, score), or (-1, -1, -inf) when every incident face is degenerate.
+    Best by ``wedge_score``: rank first, then score. Faces are tried in the incidence order (by face
+    index); a later face of the same rank wins only by more than EPS_WEDGE_TIE, so equal scores (a
+    symmetric fan) never depend on round-off. Returns (face, local index of v, rank), or
+    (-1, -1, WEDGE_OUTSIDE) when every incident face is degenerate.
     """
-    best_f, best_j, best = -1, -1, -np.inf
+    best_f, best_j, best_rank, best = -1, -1, WEDGE_OUTSIDE, -np.inf
     for k in range(vf_ptr[v], vf_ptr[v + 1]):
         g = vf_idx[k]
         if not canonical_face_frame(X, faces, g, frame):
             continue
         j = local_corner(faces, g, v)
-        s0, s1 = vector_into_face_plane(frame, drive)
-        cartesian_step_to_barycentric(frame, s0, s1, delta)
-        scale = max(abs(delta[0]), abs(delta[1]), abs(delta[2]))
-        if scale <= 0.0:
-            score = 0.0
-        else:
-            score = min(delta[(j + 1) % 3], delta[(j + 2) % 3]) / scale
-        if score > best:
-            best, best_f, best_j = score, g, j
-    return best_f, best_j, best
+        rank, score = wedge_score(frame, drive, j, delta)
+        if best_f < 0 or rank > best_rank or (rank == best_rank and score > best + EPS_WEDGE_TIE):
+            best_f, best_j, best_rank, best = g, j, rank, score
+    return best_f, best_j, best_rank
 
 
 @numba.njit(cache=True)
@@ -107,7 +131,10 @@ def best_edge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame):
     """Step 0 fallback: the incident face and edge v -> w most aligned with the 3D drive d.
 
     Returns (face, local index of v, d . e_hat, e_hat (3,)) with e_hat the unit 3D edge direction;
-    face -1 when no incident face is usable."""
+    face -1 when no incident face is usable. Alignments within EPS_WEDGE_TIE |d| are a tie: the first
+    face (by index) wins.
+    """
+    dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     best_f, best_j, best_c = -1, -1, -np.inf
     best_e = np.zeros(3)
     for k in range(vf_ptr[v], vf_ptr[v + 1]):
@@ -119,7 +146,7 @@ def best_edge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame):
             ex, ey, ez = X[w, 0] - X[v, 0], X[w, 1] - X[v, 1], X[w, 2] - X[v, 2]
             el = np.sqrt(ex * ex + ey * ey + ez * ez)
             c = (d[0] * ex + d[1] * ey + d[2] * ez) / el
-            if c > best_c:
+            if best_f < 0 or c > best_c + EPS_WEDGE_TIE * dn:
                 best_f, best_j, best_c = g, j, c
                 best_e[0], best_e[1], best_e[2] = ex / el, ey / el, ez / el
     return best_f, best_j, best_c, best_e
@@ -156,13 +183,13 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
             vloc = i
     if nzero >= 2 and vf_ptr.shape[0] > 1:
         v = faces[f, vloc]
-        g, j, score = choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame, delta)
-        if score < 0.0:
+        g, j, rank = choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame, delta)
+        if rank == WEDGE_OUTSIDE:
             # no wedge contains the re-projected drive (the normal offset tilts it out of every
             # face: a ridge through v); like the mid-walk ridge slide, move along the incident edge
             # by the drive's component along it (the 1D projection onto that edge)
             g, j, c, e3 = best_edge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame)
-            if g >= 0 and not (c > 0.0):
+            if g >= 0 and not (c > EPS_DELTA * dn):  # no motion along any edge (to round-off)
                 return f, INSIDE, 0, 0.0
             if g >= 0:
                 for k in range(3):

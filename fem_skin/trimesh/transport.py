@@ -11,7 +11,9 @@ a straight line crosses a concave fold and may revisit faces.
 
 Vertex and edge starts, and vertex hits mid-walk, leave at t = 0 through the edge the direction
 points across and rotate around the vertex by unfolding (clamp-and-nudge, reference §7): directions
-are measured in the start face, not by the normalised vertex angle of Polthier–Schmies.
+are measured in the start face, not by the normalised vertex angle of Polthier–Schmies. A line
+exactly through a vertex passes it on its left (the tie rule of ``fem_skin.trimesh.barycentric``):
+where the vertex has an angle defect the two sides unfold differently, and round-off must not pick.
 """
 from __future__ import annotations
 

@@ -52,3 +52,19 @@ def cylinder_section(radius, arc, n_arc, n_len, length=1.0):
     chord = 2 * radius * np.sin(arc / n_arc / 2)
     Uu = np.column_stack([k * chord, U[:, 1]])  # unrolled polygon: exact intrinsic coordinates
     return X, F, Uu
+
+
+def cone_fan(n=6, height=0.4, rings=2):
+    """A non-developable vertex: an apex at (0, 0, height) ringed by n-gons of radius 1 .. rings at z = 0,
+    counter-clockwise seen from above (normals up). Its angle defect makes a walk through the apex
+    depend on the side it passes the apex on, and its symmetric fan gives exact ties between faces."""
+    ang = 2 * np.pi * np.arange(n) / n
+    X = [[0.0, 0.0, height]]
+    for r in range(1, rings + 1):
+        X += [[r * np.cos(a), r * np.sin(a), 0.0] for a in ang]
+    ring = lambda r, k: 1 + (r - 1) * n + k % n  # noqa: E731
+    F = [[0, ring(1, k), ring(1, k + 1)] for k in range(n)]
+    for r in range(1, rings):
+        for k in range(n):
+            F += [[ring(r, k), ring(r + 1, k), ring(r + 1, k + 1)], [ring(r, k), ring(r + 1, k + 1), ring(r, k + 1)]]
+    return np.array(X), np.array(F)
