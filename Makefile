@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 OUT     ?= out/demo
 MPIRUN  := mpirun --allow-run-as-root --oversubscribe
 
-.PHONY: setup demo test test-quick bench figures clean
+.PHONY: setup demo test test-quick test-simd bench figures clean
 
 setup:
 	@bash scripts/install.sh
@@ -16,6 +16,14 @@ test: setup
 
 test-quick: setup
 	FEM_SKIN_QUICK=1 $(PY) -m pytest -q -ra -m "not heavy"
+
+# The geometry tests again with numpy's SIMD kernels off (every dispatched feature this CPU has,
+# scripts/simd_features.py): a second round-off path on the same machine. CI runs it after `test`.
+GEOMETRY_TESTS := tests/trimesh tests/meshes tests/sliding/test_anchor_updates.py tests/sliding/test_skin_kernels.py
+test-simd: setup
+	@features="$$($(PY) scripts/simd_features.py)" && \
+	  export NPY_DISABLE_CPU_FEATURES="$$features" && \
+	  $(PY) scripts/simd_features.py --check && $(PY) -m pytest -q -ra $(GEOMETRY_TESTS)
 
 bench: setup
 	$(PY) -m fem_skin bench --large --out out/bench
