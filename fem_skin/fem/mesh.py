@@ -8,6 +8,7 @@ painted vertex data and attachment sets are kept in input order and mapped throu
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import logging
 from dataclasses import dataclass, field
@@ -46,6 +47,17 @@ class MeshData:
     @property
     def kind(self) -> str:
         return "tet" if self.cells.shape[1] == 4 else "membrane"
+
+    def fingerprint(self) -> str:
+        """sha256 of the points (float64) and cells (int64), with their shapes, in input order.
+        gmsh may mesh one shape differently on another machine or version; two runs meshed the
+        same exactly when their fingerprints agree (stats.json's build record holds it)."""
+        digest = hashlib.sha256()
+        for a, dtype in ((self.points, "<f8"), (self.cells, "<i8")):
+            a = np.ascontiguousarray(a, dtype=dtype)
+            digest.update(repr(a.shape).encode())
+            digest.update(a.tobytes())
+        return digest.hexdigest()
 
     def group_vertices(self, name: str) -> np.ndarray:
         """Input vertex ids of a named facet group (or of the cells of a named region)."""

@@ -82,6 +82,9 @@ class Simulation:
                                 "compile_s": compile_s},
                       "mesh": {"cells": self.comm.allreduce(self.mesh.num_cells_owned),
                                "vertices": self.comm.allreduce(self.mesh.num_dofs_owned),
+                               # which mesh exactly (gmsh may mesh a shape differently elsewhere)
+                               "sha256": self.comm.bcast(
+                                   self.mesh.data.fingerprint() if self.comm.rank == 0 else None),
                                # inverted tets of the mesh file, flipped on reading (and logged)
                                "reoriented": self.comm.bcast(
                                    getattr(self.mesh.data, "reoriented", 0) if self.comm.rank == 0 else None)},

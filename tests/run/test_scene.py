@@ -75,6 +75,31 @@ def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
         assert s["time"]["total"] >= s["time"]["assembly"] >= 0
 
 
+def test_stats_name_the_mesh_by_counts_and_a_hash_of_the_written_mesh(tmp_path):
+    """gmsh may mesh a shape differently on another machine: stats.json says which mesh a run used.
+    The hash is checked against the mesh file the run wrote (read back with h5py), and changes
+    with one vertex moved by one ulp."""
+    import hashlib
+    import h5py
+    path = _write(tmp_path, GOOD)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    mesh = json.loads((out / "stats.json").read_text())["build"]["mesh"]
+    with h5py.File(out / "t.h5", "r") as h:
+        points, cells = h["geometry"][()], h["topology"][()]
+    assert (mesh["vertices"], mesh["cells"]) == (len(points), len(cells)) == (12, 12)
+    digest = hashlib.sha256()
+    for a, dtype in ((points, "<f8"), (cells, "<i8")):
+        a = np.ascontiguousarray(a, dtype=dtype)
+        digest.update(repr(a.shape).encode())
+        digest.update(a.tobytes())
+    assert mesh["sha256"] == digest.hexdigest()
+    from fem_skin.fem.mesh import MeshData
+    moved = points.copy()
+    moved[5, 1] = np.nextafter(moved[5, 1], 2.0)
+    assert MeshData(moved, cells, np.zeros(len(cells))).fingerprint() != mesh["sha256"]
+
+
 def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, capsys):
     path = _write(tmp_path, GOOD.replace("[time]", "[solver]\nmax_iterations = 1\n[time]"))
     out = tmp_path / "out"
