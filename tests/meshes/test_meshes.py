@@ -1,5 +1,9 @@
 """Geometry checks for the gmsh test shapes (meshes.gmsh_shapes) and the procedural animated
-surfaces (meshes.procedural). Meshes are coarse so the whole file runs in well under a minute."""
+surfaces (meshes.procedural). Meshes are coarse so the whole file runs in well under a minute.
+
+gmsh may mesh one shape differently on another machine or version (issue 17: bicep at h = 0.05 gave
+1,211 vertices on one machine and 1,222 on another), so no check here holds for one mesh only:
+each is made at three nearby sizes (``NEARBY``), three different meshes of the same shape."""
 
 import math
 
@@ -25,6 +29,9 @@ def polygon_deficit(h, radius):
     return 2.0 * (h / radius) ** 2 / 6.0
 
 
+NEARBY = (0.9, 1.0, 1.1)      # mesh sizes, relative to each test's own h
+
+
 SHAPES = {
     "box": dict(lx=1.0, ly=2.0, lz=0.5, h=0.25),
     "cylinder": dict(length=1.0, radius=0.2, h=0.08),
@@ -34,9 +41,11 @@ SHAPES = {
 }
 
 
+@pytest.mark.parametrize("scale", NEARBY)
 @pytest.mark.parametrize("shape", sorted(SHAPES))
-def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape):
-    m = gmsh_shapes.load(gmsh_shapes.generate(shape, **SHAPES[shape]))
+def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape, scale):
+    params = {**SHAPES[shape], "h": scale * SHAPES[shape]["h"]}
+    m = gmsh_shapes.load(gmsh_shapes.generate(shape, **params))
     assert m.tets.shape[1] == 4 and len(m.tets) > 0
     assert m.tet_volumes().min() > 0.0
     assert np.isfinite(m.points).all()
@@ -47,8 +56,9 @@ def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape):
     assert set(np.unique(m.facet_tags)) == set(m.facet_names.values())
 
 
-def test_box_volume_and_face_areas_are_exact():
-    m = gmsh_shapes.load(gmsh_shapes.box(1.0, 2.0, 0.5, h=0.25))
+@pytest.mark.parametrize("scale", NEARBY)
+def test_box_volume_and_face_areas_are_exact(scale):
+    m = gmsh_shapes.load(gmsh_shapes.box(1.0, 2.0, 0.5, h=0.25 * scale))
     assert m.names == {"body": 1, "x0": 11, "x1": 12, "y0": 13, "y1": 14, "z0": 15, "z1": 16}
     assert m.volume() == pytest.approx(1.0, rel=1e-12)
     for name, area in {"x0": 1.0, "x1": 1.0, "y0": 0.5, "y1": 0.5, "z0": 2.0, "z1": 2.0}.items():
@@ -57,8 +67,9 @@ def test_box_volume_and_face_areas_are_exact():
     assert np.abs(x0[:, 0]).max() < 1e-12
 
 
-def test_cylinder_volume_and_caps_match_pi_r_squared():
-    L, r, h = 1.0, 0.2, 0.08
+@pytest.mark.parametrize("scale", NEARBY)
+def test_cylinder_volume_and_caps_match_pi_r_squared(scale):
+    L, r, h = 1.0, 0.2, 0.08 * scale
     m = gmsh_shapes.load(gmsh_shapes.cylinder(L, r, h))
     assert m.names == {"muscle": 1, "origin": 11, "insertion": 12, "side": 13}
     tol = polygon_deficit(h, r)
@@ -80,8 +91,9 @@ def test_sphere_volume_converges_as_h_decreases():
     assert errors[1] < 0.5 * 0.2 ** 2
 
 
-def test_sphere_polar_caps_have_spherical_cap_area():
-    R, alpha, h = 1.0, 30.0, 0.2
+@pytest.mark.parametrize("scale", NEARBY)
+def test_sphere_polar_caps_have_spherical_cap_area(scale):
+    R, alpha, h = 1.0, 30.0, 0.2 * scale
     m = gmsh_shapes.load(gmsh_shapes.sphere(R, h, cap_angle=alpha))
     assert m.names == {"body": 1, "surface": 11, "origin": 12, "insertion": 13}
     cap = 2 * math.pi * R * R * (1 - math.cos(math.radians(alpha)))
@@ -96,8 +108,9 @@ def test_sphere_polar_caps_have_spherical_cap_area():
     assert m.volume("body") == pytest.approx(4 * math.pi / 3, rel=tol)
 
 
-def test_bicep_three_regions_sum_to_total_and_match_profile_integral():
-    kw = dict(length=1.0, belly_radius=0.15, tendon_radius=0.04, tendon_length=0.15, h=0.06)
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bicep_three_regions_sum_to_total_and_match_profile_integral(scale):
+    kw = dict(length=1.0, belly_radius=0.15, tendon_radius=0.04, tendon_length=0.15, h=0.06 * scale)
     m = gmsh_shapes.load(gmsh_shapes.bicep(**kw))
     assert m.names == {"tendon_origin": 1, "belly": 2, "tendon_insertion": 3, "origin": 11,
                        "insertion": 12, "side": 13}
@@ -122,9 +135,10 @@ def test_bicep_three_regions_sum_to_total_and_match_profile_integral():
     assert m.area("origin") == pytest.approx(area_cap, rel=polygon_deficit(tendon_h, 0.04))
 
 
-def test_bipennate_sheet_and_septum_cover_midplane():
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bipennate_sheet_and_septum_cover_midplane(scale):
     L, W, H, s = 1.0, 0.4, 0.2, 0.5
-    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.08, sheet_start=s))
+    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.08 * scale, sheet_start=s))
     assert m.names == {"half_neg": 1, "half_pos": 2, "sheet": 11, "origin": 12, "insertion": 13,
                        "septum": 14, "surface": 15}
     assert m.volume("half_neg") == pytest.approx(L * W * H / 2, rel=1e-12)
@@ -161,10 +175,11 @@ def _p1_laplace(m, one, zero):
     return np.einsum("cid,ci->cd", grads, u[m.tets])
 
 
-def test_bipennate_laplace_field_from_sheet_to_sides_is_a_chevron():
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bipennate_laplace_field_from_sheet_to_sides_is_a_chevron(scale):
     L, W, H = 1.0, 0.4, 0.2
     # h resolves each half's width with about 7 elements; coarser meshes skew the mean direction.
-    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.03))
+    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.03 * scale))
     grad = _p1_laplace(m, "sheet", "origin")
     c = m.points[m.tets].mean(axis=1)
     vol = m.tet_volumes()

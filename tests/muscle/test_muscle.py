@@ -6,6 +6,9 @@ fibers has L/L0 = s = 1 − a, lateral stretch s^(−1/2) and V/V0 = 1 (volume p
 §2.4). "Free" here means roller supports on the three coordinate planes through a corner: they
 remove the rigid modes and are compatible with every homogeneous diagonal stretch, so they carry
 no reaction.
+
+Checks on gmsh meshes hold for any mesh gmsh may make of the shape (it differs between machines):
+each runs at three nearby mesh sizes (``NEARBY``).
 """
 import textwrap
 
@@ -19,6 +22,7 @@ from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
 
 E, NU = 1.0e4, 0.45
+NEARBY = (0.9, 1.0, 1.1)      # gmsh mesh sizes, relative to each test's own h
 ROLLERS = """
 [[effects.attachments]]
 where = "x[0] < 1e-9"
@@ -120,8 +124,9 @@ def test_activation_without_lateral_expansion_shrinks_volume_to_one_minus_a(tmp_
     assert abs(volume(sim) / V0 - 0.7) < 1e-8
 
 
-def test_laplace_fibers_on_box_are_exactly_axial_and_flip_with_the_ends():
-    data = generate("box", dict(lx=1.0, ly=0.3, lz=0.2, h=0.1), "test")
+@pytest.mark.parametrize("scale", NEARBY)
+def test_laplace_fibers_on_box_are_exactly_axial_and_flip_with_the_ends(scale):
+    data = generate("box", dict(lx=1.0, ly=0.3, lz=0.2, h=0.1 * scale), "test")
     mesh = SimMesh(data)
     d = fibers.laplace_fibers(mesh, "x0", "x1")
     assert np.abs(d - [1.0, 0.0, 0.0]).max() < 1e-10
@@ -129,8 +134,9 @@ def test_laplace_fibers_on_box_are_exactly_axial_and_flip_with_the_ends():
     assert np.abs(g / np.linalg.norm(g, axis=1, keepdims=True) + [1.0, 0.0, 0.0]).max() < 1e-10
 
 
-def test_bipennate_sheet_gives_a_mirror_symmetric_chevron():
-    data = generate("bipennate", dict(length=1.0, width=0.4, height=0.2, h=0.05), "test")
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bipennate_sheet_gives_a_mirror_symmetric_chevron(scale):
+    data = generate("bipennate", dict(length=1.0, width=0.4, height=0.2, h=0.05 * scale), "test")
     mesh = SimMesh(data)
     _, g = fibers.laplace_potential(mesh, "origin", "sheet")
     d = g / np.linalg.norm(g, axis=1, keepdims=True)
@@ -188,7 +194,8 @@ def test_scene_without_activation_builds_no_activation_term(tmp_path):
     assert not any(f.name in ("activation", "fiber") for f in sim.output_fields())
 
 
-def test_activation_per_region_sets_only_that_region(tmp_path):
+@pytest.mark.parametrize("scale", NEARBY)
+def test_activation_per_region_sets_only_that_region(tmp_path, scale):
     sim = Simulation(scene(tmp_path, """
         [effects.activation]
         fibers = { source = "laplace" }
@@ -196,7 +203,7 @@ def test_activation_per_region_sets_only_that_region(tmp_path):
         regions = { belly = 1.0 }
         [[effects.attachments]]
         group = "origin"
-        """, mesh='generator = "bicep"\nparams = { h = 0.05 }'))
+        """, mesh=f'generator = "bicep"\nparams = {{ h = {0.05 * scale!r} }}'))
     term = sim.effects["activation"]
     belly = sim.mesh.cell_tags == sim.mesh.names["belly"]
     from fem_skin.fem import compat
