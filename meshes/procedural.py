@@ -368,3 +368,85 @@ def raccoon_limb(n_triangles: int = 19000, nframes: int = 181, bend_deg: float =
                 n_around=n_around, n_rings=n_rings, speed=speed, spin_deg=spin_deg,
                 joint_blend=joint_blend, weights=weight)
     return AnimatedSurface(faces, frames, labels, info)
+
+
+def _rigid(R: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform: rotation R about the point ``pivot``."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = pivot - R @ pivot
+    return T
+
+
+def lbs_limb(n_triangles: int = 19000, nframes: int = 12, bend1_deg: float = 160.0,
+             bend2_deg: float = 150.0, twist_deg: float = 120.0, speed: float = 4.0,
+             spin_deg: float = 3.0, lengths=(1.2, 1.1, 0.7), radii=(0.5, 0.45, 0.4, 0.3),
+             blend: float = 0.3) -> AnimatedSurface:
+    """A linear-blend-skinned limb with two joints and a twist: the held-out hard skin scene.
+
+    An open tube along +x (thigh, shin, foot of ``lengths``, radius tapering linearly through
+    ``radii`` at the root, the two joints and the tip), about ``n_triangles`` triangles. Three
+    bones: the thigh carries the root motion; the shin turns about the knee (x = lengths[0]) by
+    bend1 about z; the foot turns about the ankle by bend2 about an axis 30 degrees off z and
+    twists by ``twist`` about its own axis. Schedules (frame u in [0, 1]): bend1 =
+    ``bend1_deg`` smoothstep(u / 0.7), bend2 = ``bend2_deg`` smoothstep((u - 0.15) / 0.75), twist
+    = ``twist_deg`` smoothstep((u - 0.1) / 0.8); frame 0 is the rest pose.
+
+    Unlike :func:`raccoon_limb` (every vertex turns rigidly), the skinning here is plain linear
+    blending: x = sum_b w_b(X) T_b X with smoothstep weights over ``blend`` on each side of a
+    joint. Blended rotations are not rotations: past 150 degrees the inner side of each bent
+    joint collapses and folds through itself, and the twist pinches the ankle (the
+    candy-wrapper), so the kinematic mesh self-intersects at both joints and its faces shear
+    and shrink there, as production LBS rigs do. On top, the whole limb translates ``speed`` mean
+    edge lengths per frame on a weaving path and yaws ``spin_deg`` per frame.
+
+    Labels: 0 thigh, 1 shin, 2 foot (the bone of largest weight). ``info``: the schedules, the
+    bind pose ``rest``, ``mean_edge``, ``weights`` (n_vertices, 3) and the joint positions.
+    """
+    L0, L1, L2 = lengths
+    knee, ankle, tip = L0, L0 + L1, L0 + L1 + L2
+    mean_r = float(np.mean(radii))
+    # near-square quads: n_around * (n_rings - 1) * 2 ~ n_triangles
+    n_around = max(8, int(round(np.sqrt(n_triangles / 2 * 2 * np.pi * mean_r / tip))))
+    n_rings = max(3, int(round(n_triangles / (2 * n_around))) + 1)
+    xs = np.linspace(0.0, tip, n_rings)
+    rs = np.interp(xs, [0.0, knee, ankle, tip], radii)
+    alpha = 2 * np.pi * np.arange(n_around) / n_around
+    rest = np.stack([np.repeat(xs, n_around), np.outer(rs, np.cos(alpha)).ravel(),
+                     np.outer(rs, np.sin(alpha)).ravel()], axis=1)
+    faces = tube_faces(n_rings, n_around)
+
+    x = rest[:, 0]
+    w_knee = smoothstep((x - knee + blend) / (2 * blend))
+    w_ankle = smoothstep((x - ankle + blend) / (2 * blend))
+    weights = np.stack([1.0 - w_knee, w_knee - w_ankle, w_ankle], axis=1)
+    labels = np.argmax(weights[faces].mean(axis=1), axis=1).astype(np.int64)
+
+    u = np.arange(nframes) / max(nframes - 1, 1)
+    bend1 = bend1_deg * np.clip(u / 0.7, 0.0, 1.0)
+    bend2 = bend2_deg * np.clip(u / 0.8, 0.0, 1.0)
+    twist = twist_deg * np.clip(u / 0.9, 0.0, 1.0)
+    ankle_axis = np.array([0.0, np.sin(np.radians(30.0)), np.cos(np.radians(30.0))])
+
+    e = unique_edges(faces)
+    mean_edge = float(np.linalg.norm(rest[e[:, 1]] - rest[e[:, 0]], axis=1).mean())
+    heading = np.radians(40.0) * np.sin(2 * np.pi * u)
+    step = np.stack([np.cos(heading), np.sin(heading), 0.4 * np.sin(3 * np.pi * u)], axis=1)
+    step *= speed * mean_edge / np.linalg.norm(step, axis=1, keepdims=True)
+    translation = np.concatenate([np.zeros((1, 3)), np.cumsum(step[1:], axis=0)])
+
+    Xh = np.concatenate([rest, np.ones((len(rest), 1))], axis=1)
+    frames = np.empty((nframes, len(rest), 3))
+    for f in range(nframes):
+        root = _rigid(rotation_matrix((0.0, 0.0, 1.0), np.radians(spin_deg) * f), np.zeros(3))
+        root[:3, 3] += translation[f]
+        shin = root @ _rigid(rotation_matrix((0.0, 0.0, 1.0), np.radians(bend1[f])), np.array([knee, 0.0, 0.0]))
+        foot = shin @ _rigid(rotation_matrix(ankle_axis, np.radians(bend2[f]))
+                             @ rotation_matrix((1.0, 0.0, 0.0), np.radians(twist[f])),
+                             np.array([ankle, 0.0, 0.0]))
+        blended = np.einsum("nb,bij->nij", weights, np.stack([root, shin, foot]))   # linear blend
+        frames[f] = np.einsum("nij,nj->ni", blended, Xh)[:, :3]
+    info = dict(bend1_deg=bend1, bend2_deg=bend2, twist_deg=twist, rest=rest, mean_edge=mean_edge,
+                weights=weights, joints=(knee, ankle), n_around=n_around, n_rings=n_rings,
+                speed=speed, spin_deg=spin_deg)
+    return AnimatedSurface(faces, frames, labels, info)

@@ -11,9 +11,9 @@ from fem_skin.config.schema import SceneError
 from fem_skin.trimesh.surface import KinematicSurface
 from fem_skin.trimesh.topology import SurfaceError
 
-SURFACE_GENERATORS = ("raccoon_limb", "folded_sheet", "bent_tube", "rigid_sheet")
+SURFACE_GENERATORS = ("raccoon_limb", "lbs_limb", "folded_sheet", "bent_tube", "rigid_sheet")
 # Cell-tag names of the rest meshes (generator face label + 1).
-REGION_NAMES = {"raccoon_limb": {"torso": 1, "leg": 2}}
+REGION_NAMES = {"raccoon_limb": {"torso": 1, "leg": 2}, "lbs_limb": {"thigh": 1, "shin": 2, "foot": 3}}
 _CACHE: dict = {}
 
 

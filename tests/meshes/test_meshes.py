@@ -358,3 +358,61 @@ def test_raccoon_limb_self_intersects_at_peak_bend_and_not_at_rest(raccoon):
     # Most crossings are the leg passing into the torso, not only the crease folding on itself.
     lab = s.labels[pairs]
     assert (lab[:, 0] != lab[:, 1]).sum() > 0.5 * len(pairs)
+
+
+@pytest.fixture(scope="module")
+def lbs():
+    return procedural.lbs_limb()
+
+
+def _axis(s, X, vertices):
+    """Unit direction of the line through the centres of the rings (vertex // n_around) of
+    ``vertices`` in the positions X: the tube's axis there."""
+    rings = np.unique(vertices // s.info["n_around"])
+    centres = np.array([X[r * s.info["n_around"]:(r + 1) * s.info["n_around"]].mean(axis=0) for r in rings])
+    return np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[2][0]
+
+
+def test_lbs_limb_size_open_tube_outward_and_its_rigid_parts_bend_by_the_schedule(lbs):
+    s = lbs
+    assert 18000 <= len(s.faces) <= 20000 and np.isfinite(s.frames).all()
+    e = np.sort(np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]]), 1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    assert (counts == 2).sum() + (counts == 1).sum() == len(counts)
+    assert (counts == 1).sum() == 2 * s.info["n_around"]          # the two open ends
+    rest = s.info["rest"]
+    n = np.cross(rest[s.faces[:, 1]] - rest[s.faces[:, 0]], rest[s.faces[:, 2]] - rest[s.faces[:, 0]])
+    radial = rest[s.faces].mean(axis=1) * [0.0, 1.0, 1.0]
+    assert (np.einsum("ij,ij->i", n, radial) > 0).all()           # outward normals
+    assert set(np.unique(s.labels)) == {0, 1, 2}
+    # the parts with one bone's full weight move rigidly; the angles between their axes are the
+    # schedule's bends (the twist turns the foot about its own axis and leaves the angle alone)
+    w = s.info["weights"]
+    parts = [np.flatnonzero(w[:, b] > 1 - 1e-12) for b in range(3)]
+    last = s.frames[-1]
+    for p in parts:
+        d0 = np.linalg.norm(rest[p[::7]][:, None] - rest[p[::7]][None], axis=2)
+        d1 = np.linalg.norm(last[p[::7]][:, None] - last[p[::7]][None], axis=2)
+        assert np.abs(d1 - d0).max() < 1e-12
+    ang = lambda a, b: np.degrees(np.arccos(abs(_axis(s, last, a) @ _axis(s, last, b))))  # noqa: E731
+    assert ang(parts[0], parts[1]) == pytest.approx(180.0 - s.info["bend1_deg"][-1], abs=1e-6)
+    assert ang(parts[1], parts[2]) == pytest.approx(180.0 - s.info["bend2_deg"][-1], abs=1e-6)
+    assert s.info["bend1_deg"][-1] >= 150 and s.info["bend2_deg"][-1] >= 150
+    assert s.info["twist_deg"][-1] >= 120
+
+
+def test_lbs_limb_collapses_and_self_intersects_at_its_joints_and_moves_fast(lbs):
+    s = lbs
+    h = s.info["mean_edge"]
+    assert np.linalg.norm(np.diff(s.frames, axis=0), axis=2).mean(axis=1).min() > 3.0 * h
+    assert len(procedural.intersecting_face_pairs(s.faces, s.frames[0])) == 0
+    pairs = procedural.intersecting_face_pairs(s.faces, s.frames[-1])
+    assert len(pairs) > 500
+    # linear blending is no rotation: faces in the joints' blend zones shrink, the rigid ones do not
+    area = lambda X: np.linalg.norm(np.cross(X[s.faces[:, 1]] - X[s.faces[:, 0]],  # noqa: E731
+                                            X[s.faces[:, 2]] - X[s.faces[:, 0]]), axis=1)
+    ratio = area(s.frames[-1]) / area(s.info["rest"])
+    blended = s.info["weights"][s.faces].max(axis=2).min(axis=1) < 1 - 1e-12
+    assert ratio[blended].min() < 0.05 and np.allclose(ratio[~blended], 1.0, atol=1e-9)
+    crossing = np.unique(pairs)
+    assert blended[crossing].mean() > 0.5          # the crossings are at the joints
