@@ -388,9 +388,10 @@ def lbs_limb(n_triangles: int = 19000, nframes: int = 12, bend1_deg: float = 160
     ``radii`` at the root, the two joints and the tip), about ``n_triangles`` triangles. Three
     bones: the thigh carries the root motion; the shin turns about the knee (x = lengths[0]) by
     bend1 about z; the foot turns about the ankle by bend2 about an axis 30 degrees off z and
-    twists by ``twist`` about its own axis. Schedules (frame u in [0, 1]): bend1 =
-    ``bend1_deg`` smoothstep(u / 0.7), bend2 = ``bend2_deg`` smoothstep((u - 0.15) / 0.75), twist
-    = ``twist_deg`` smoothstep((u - 0.1) / 0.8); frame 0 is the rest pose.
+    twists by ``twist`` about its own axis. Schedules (frame u in [0, 1]), linear ramps that start
+    at full speed (about 20 degrees a frame at 12 frames): bend1 = ``bend1_deg`` min(u / 0.7, 1),
+    bend2 = ``bend2_deg`` min(u / 0.8, 1), twist = ``twist_deg`` min(u / 0.9, 1); frame 0 is the
+    rest pose.
 
     Unlike :func:`raccoon_limb` (every vertex turns rigidly), the skinning here is plain linear
     blending: x = sum_b w_b(X) T_b X with smoothstep weights over ``blend`` on each side of a
