@@ -63,6 +63,11 @@ class Effect:
         """Step-length limits applied before the energy line search (continuous collision)."""
         return []
 
+    def solve_accuracy(self) -> float | None:
+        """A length the Newton updates must fall below before a solve may stop
+        (``Solver.require_update_below``: the skin's anchors need it), or None."""
+        return None
+
     # -- resume --------------------------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """numpy arrays and plain values the next frame reads (anchors, velocities, counters)."""

@@ -16,6 +16,8 @@ Scene keys (``[effects.skin]``)::
     relaxation = true                # false: never relax (for comparisons)
     face_anchors = true              # a spring at every face barycenter too
     max_walk_faces = 10 × faces      # edge crossings one walk may take
+    solve_accuracy = 1e-6            # the solver's update rule stops only when the next Newton
+                                     #   update is below this many rest edge lengths everywhere
 """
 from __future__ import annotations
 
@@ -29,6 +31,12 @@ from fem_skin.sliding import sources, stiffness
 from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.sliding.frame_metrics import FrameMetrics
 from fem_skin.sliding.skin import Skin
+
+# Default of ``solve_accuracy`` (in rest mean edges h): how close to its solution the solver's
+# update rule may stop the skin (Solver.require_update_below). That rule's own bound grows with
+# the distance the limb has travelled, and stopped the serial and 2-rank skins of
+# scenes/lbs_limb.toml 1.4e-3 h apart; with 1e-6 h they agree to 6e-5 h (README, "MPI runs").
+SOLVE_ACCURACY = 1e-6
 
 # The frame's anchor metrics in stats.json (``anchors``), as FrameMetrics names them.
 ANCHOR_STATS = ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "max_drive_rest",
@@ -44,7 +52,8 @@ class SkinEffect(Effect):
                         "normal_stiffness": of_type(int, float, str),
                         "tangent_stiffness": of_type(int, float, str),
                         "relax_phi": number(0, 1, lo_open=True), "relaxation": of_type(bool),
-                        "face_anchors": of_type(bool), "max_walk_faces": number(1, integer=True)})
+                        "face_anchors": of_type(bool), "max_walk_faces": number(1, integer=True),
+                        "solve_accuracy": number(0, 1, lo_open=True)})
     # Before elasticity: the skin provides the membrane reference normal that signs J.
     ORDER = 25
 
@@ -78,6 +87,10 @@ class SkinEffect(Effect):
         self._set_p1("tangent_stiffness", s.kt_map)
         self._refresh_fields()
         self.metrics = FrameMetrics()
+        self.accuracy = cfg.get("solve_accuracy", SOLVE_ACCURACY) * s.h
+
+    def solve_accuracy(self) -> float:
+        return self.accuracy
 
     def _set_p1(self, name, vals):
         self.out[name].x.array[self._q1_dofs] = vals

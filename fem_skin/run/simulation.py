@@ -76,6 +76,8 @@ class Simulation:
         for eff in self.effects.values():     # once: the run keeps this Solver (a resume too)
             for f in eff.line_search_filters():
                 self.solver.add_line_search_filter(f)
+            if eff.solve_accuracy() is not None:
+                self.solver.require_update_below(eff.solve_accuracy())
         self.build = {"effects": built,
                       "forms": {"energies": list(self.problem.energies),
                                 "python_terms": [term.name for term in self.problem.python_terms],

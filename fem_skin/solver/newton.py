@@ -61,6 +61,18 @@ fraction ≤ 0 stops the solve (DIVERGED_FILTER).
   2e-2 against the residual criterion alone; with update_rtol it is 3e-6 (117 iterations, 128);
 - ``"step"``: a relative step below stol.
 
+**Accuracy in length units** (``require_update_below(length)``; the skin asks for a fraction of
+its edge length): the update rule's bound update_rtol·‖u‖ grows with ‖u‖, and ‖u‖ grows with
+every frame a limb travels, so for a moving skin it says nothing about one vertex. With a
+requirement the update rule stops a solve only when the predicted next update is also at most
+``length`` in every dof (its largest component: max over dofs); the residual rule is unchanged.
+Measured on scenes/lbs_limb.toml (19k triangles, 12 frames, rtol 1e-7, default solver): the update
+rule stopped frames 10 and 11 at 10x the residual of the others, and the serial and 2-rank skins
+there differed by 1.4e-3 h; with 1e-6 h required, at most 6e-5 h, for 1 Newton iteration more
+over the 12 frames (raccoon: 103 instead of 99 over 36 frames). Requiring it of the residual
+rule too gives 1e-8 h but 20 % (lbs_limb) to 60 % (raccoon) more iterations. The SNES path
+(``method = "newtontr"``, PETSc line searches) keeps its own tests.
+
 **Across frames** one Solver serves a whole run (``new_frame`` before each frame); what a
 checkpoint must carry for a resumed run to compute the same is ``state()`` /
 ``restore_state()``.
@@ -137,6 +149,7 @@ class Solver:
             entries.release()
             raise self.linear.refused(e) from None
         self._force_scale = None
+        self.max_update: float | None = None     # require_update_below
 
     @property
     def linear_solver(self) -> str:
@@ -176,6 +189,13 @@ class Solver:
             raise ValueError("line-search filters need solver.method = 'newtonls' (the trust "
                              "region takes no step fractions)")
         self.filters.append(f)
+
+    def require_update_below(self, length: float) -> None:
+        """The update rule stops a solve only when the predicted next Newton update is also at
+        most ``length`` in every dof (see the module docstring); the smallest requirement holds."""
+        if not (length > 0.0 and math.isfinite(length)):
+            raise ValueError(f"require_update_below: {length!r} is not a positive length")
+        self.max_update = length if self.max_update is None else min(self.max_update, length)
 
     # -- solve ---------------------------------------------------------------------------------
     def solve(self, step=None) -> SolveStats:
@@ -259,7 +279,7 @@ class Solver:
                     and r_free <= update_rtol * r_ref):
                 # the next update, predicted from this residual and the last step's compliance
                 predicted = newton_step[0] * r_free / newton_step[1]
-                if predicted <= update_rtol * x.norm():
+                if predicted <= update_rtol * x.norm() and self._accurate(newton_step, r_free):
                     return it, True, "CONVERGED_UPDATE", residuals
             newton_step = None
             if it == opts.max_iterations:
@@ -279,7 +299,8 @@ class Solver:
             compat.fpetsc.set_bc(d, p.bcs, x)
             if projected:
                 self._n_projected += 1
-            newton_step = (d.norm(), r_free) if feasible and descent and not projected else None
+            newton_step = ((d.norm(), r_free, d.norm(PETSc.NormType.INFINITY))
+                           if feasible and descent and not projected else None)
             if not descent:
                 # Even the projected tangent gives no descent (a Python term's indefinite
                 # Hessian, or round-off): steepest descent, scaled to the Newton step's length.
@@ -313,6 +334,13 @@ class Solver:
                 residuals.append(self._free_norm(r, slice(None)))
                 return it + 1, True, "CONVERGED_SNORM_RELATIVE", residuals
         return opts.max_iterations, False, "DIVERGED_MAX_IT", residuals
+
+    def _accurate(self, newton_step, r_free: float) -> bool:
+        """``require_update_below``: the next update predicted from the last full exact step
+        (its largest component, scaled by the residual's decrease) is within the length."""
+        if self.max_update is None:
+            return True
+        return newton_step[2] * r_free / newton_step[1] <= self.max_update
 
     def _converged(self, r_free: float, r_ref: float) -> bool:
         opts = self.options

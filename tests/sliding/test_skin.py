@@ -21,6 +21,7 @@ from fem_skin.fem import compat
 from fem_skin.trimesh import raywalk
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
+from fem_skin.solver.options import LINEAR_SOLVERS
 from tests.support.paths import ROOT, SUPPORT
 
 
@@ -268,3 +269,24 @@ def test_wrong_segment_counts_anchors_moved_deep_into_the_other_segment(tmp_path
     skin.va.face[torso[5:9]] = seam_leg
     skin.va.bary[torso[5:9]] = 1 / 3
     assert skin.wrong_segment() == 5
+
+
+@pytest.mark.heavy
+@pytest.mark.parametrize("linear_solver", LINEAR_SOLVERS)
+def test_the_lbs_limb_completes_every_frame_with_every_linear_solver(linear_solver):
+    """Issue 17 §2: serial MUMPS failed a hard limb at frame 4 where auto completed it. The held-out
+    LBS limb (scenes/lbs_limb.toml, a third of its size) completes all 12 frames with every
+    linear solver a scene may name (measured at the full 19k triangles too, serial and 2 ranks),
+    with no NaN anchor."""
+    sc = load_scene(ROOT / "scenes" / "lbs_limb.toml",
+                    {"mesh": {"params": {"n_triangles": 6000}}, "solver": {"linear_solver": linear_solver},
+                     "output": {"xdmf": False, "png_frames": []}})
+    sim = Simulation(sc)
+    records = []
+    for res in sim.frames():
+        assert res.ok, res.failure
+        records.append(res.record)
+    assert len(records) == 12
+    assert all(r["converged"] and r["anchors"]["nan"] == 0 for r in records)
+    assert sum(r["anchors"]["crease_stops"] for r in records) > 0     # the joints fold
+

@@ -210,6 +210,39 @@ def test_the_update_criterion_stops_within_its_tolerance_of_the_closed_form():
     assert stats[-1].stop == "update" and stats[-1].iterations == 3
 
 
+@pytest.mark.parametrize("travel", [0.0, 1e3, 1e5])
+def test_a_length_requirement_keeps_the_update_criterion_where_the_body_travels(travel):
+    """The update criterion's bound, update_rtol·‖u‖, grows with the distance the body has
+    travelled: the stretched box carried ``travel`` along x stops its load steps 3e-5 off the
+    closed form at 1e3, against 1.5e-9 at rest. With ``require_update_below(1e-7)`` (what the
+    skin asks for, in its edge lengths) the box stops at the same iterate wherever it is."""
+    mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
+    errors = {}
+    for required in (None, 1e-7):
+        p = Problem(mesh)
+        p.add_elasticity([Material("snh", 1.0, 0.45)])
+        X, tol = mesh.X, 1e-9
+        left, right = fem.Constant(mesh.msh, 0.0), fem.Constant(mesh.msh, 0.0)
+        p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] < tol), left)
+        p.add_dirichlet_component(0, np.flatnonzero(X[:, 0] > LENGTH - tol), right)
+        p.add_dirichlet_component(1, np.flatnonzero(X[:, 1] < tol), 0.0)
+        p.add_dirichlet_component(2, np.flatnonzero(X[:, 2] < tol), 0.0)
+        p.compile(projected_newton="adaptive")
+        solver = Solver(p, SolverOptions(rtol=1e-14, atol=0.0, update_rtol=1e-6, linear_solver="mumps"))
+        if required is not None:
+            solver.require_update_below(required)
+        for k in range(1, LOAD_STEPS + 1):
+            left.value = travel * k / LOAD_STEPS
+            right.value = left.value + LENGTH * (STRETCH - 1) * k / LOAD_STEPS
+            assert solver.solve(k).stop == "update"
+        errors[required] = np.abs(p.u_blocks - _exact_stretch(mesh) - [travel, 0.0, 0.0]).max()
+    assert errors[1e-7] <= 1e-8
+    if travel >= 1e3:
+        assert errors[None] > 1e-6                  # what the bound relative to ‖u‖ lets through
+    with pytest.raises(ValueError, match="not a positive length"):
+        solver.require_update_below(0.0)
+
+
 def test_at_a_degenerate_minimum_the_update_criterion_holds_where_the_residual_does_not():
     """E = (u − 1)⁴/4 from u = 0: Newton converges only linearly (error ×2/3 per step) and the
     residual (u − 1)³ falls far faster than the error, so ‖R‖ ≤ 1e-6 of the load stops 1e-2 off.

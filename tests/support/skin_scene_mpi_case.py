@@ -1,9 +1,13 @@
 """Run a skin scene and save, per frame, the energy, the walk counts and every anchor in input
-order (rank 0): vertex anchors by input vertex, face anchors by input cell. Used by
-tests/sliding/test_skin_mpi.py under ``mpirun -n 1`` and ``-n 2``.
+order (rank 0): vertex anchors by input vertex, face anchors by input cell, as (face, bary) and
+as points on that frame's kinematic surface. Used by tests/sliding/test_skin_mpi.py under
+``mpirun -n 1`` and ``-n 2``.
 
     python skin_scene_mpi_case.py OUT.npz raccoon N_TRIANGLES FRAMES
     python skin_scene_mpi_case.py OUT.npz folded N FRAMES
+    python skin_scene_mpi_case.py OUT.npz lbs N_TRIANGLES FRAMES [LINEAR_SOLVER]
+
+``lbs`` is scenes/lbs_limb.toml as it is (its default solver) unless LINEAR_SOLVER is given.
 """
 import sys
 import tempfile
@@ -15,8 +19,10 @@ from mpi4py import MPI
 from fem_skin.io.output import gather_input_order
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
+from fem_skin.trimesh.barycentric import anchor_points
 
 RACCOON = Path(__file__).resolve().parents[2] / "scenes" / "raccoon.toml"
+LBS_LIMB = Path(__file__).resolve().parents[2] / "scenes" / "lbs_limb.toml"
 # A sheet that starts flat and still, sagging under gravity, then folds: at frame 0 every skin
 # point's offset is normal to the surface (its tangential part is round-off), and the fold line
 # is a grid line whose vertices touch faces of both leaves. Tight tolerances: the solves agree
@@ -63,8 +69,13 @@ def gather_cells(mesh, values):
     return out
 
 
-def load(kind, size, frames, comm):
+def load(kind, size, frames, comm, linear_solver=None):
     output = {"xdmf": False, "png_frames": []}
+    if kind == "lbs":
+        over = {"mesh": {"params": {"n_triangles": size}}, "time": {"frames": frames}, "output": output}
+        if linear_solver:
+            over["solver"] = {"linear_solver": linear_solver}
+        return load_scene(LBS_LIMB, over)
     if kind == "raccoon":
         # A direct linear solve: the default GMRES + block-Jacobi ILU follows the partition, so
         # the runs then agree only to the Newton tolerance (bary 3e-7 at rtol 1e-7, measured);
@@ -78,12 +89,13 @@ def load(kind, size, frames, comm):
     return load_scene(d / "folded.toml", {"output": output})
 
 
-def main(out, kind, size, frames):
+def main(out, kind, size, frames, linear_solver=None):
     comm = MPI.COMM_WORLD
-    sim = Simulation(load(kind, size, frames, comm), comm)
+    sim = Simulation(load(kind, size, frames, comm, linear_solver), comm)
     skin = sim.effects["skin"].skin
-    rec = {k: [] for k in ("energy", "faces_crossed", "crease_stops", "relaxed_vertices",
-                           "va_face", "va_bary", "fa_face", "fa_bary")}
+    rec = {k: [] for k in ("energy", "faces_crossed", "crease_stops", "relaxed_vertices", "h",
+                           "va_face", "va_bary", "fa_face", "fa_bary", "va_point", "fa_point", "u",
+                           "newton_iterations", "relax_v")}
     for res in sim.frames():
         assert res.ok, res.failure
         rec["energy"].append(res.record["energy"])
@@ -94,9 +106,17 @@ def main(out, kind, size, frames):
         rec["va_bary"].append(gather_input_order(sim.mesh, skin.va.bary))
         rec["fa_face"].append(gather_cells(sim.mesh, skin.fa.face.astype(float)))
         rec["fa_bary"].append(gather_cells(sim.mesh, skin.fa.bary))
+        rec["va_point"].append(gather_input_order(sim.mesh, anchor_points(skin.Kt, skin.faces, skin.va.face,
+                                                                          skin.va.bary)))
+        rec["fa_point"].append(gather_cells(sim.mesh, anchor_points(skin.Kt, skin.faces, skin.fa.face,
+                                                                    skin.fa.bary)))
+        rec["h"].append(skin.h)
+        rec["u"].append(gather_input_order(sim.mesh, sim.problem.u_blocks))
+        rec["relax_v"].append(gather_input_order(sim.mesh, skin.relax_v))
+        rec["newton_iterations"].append(res.record["newton_iterations"])
     if comm.rank == 0:
         np.savez(out, **{k: np.asarray(v) for k, v in rec.items()})
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))
+    main(sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), *sys.argv[5:6])
