@@ -15,8 +15,8 @@ import pytest
 
 from fem_skin.trimesh import raywalk as rw
 from fem_skin.trimesh import transport as tw
-from fem_skin.trimesh.topology import face_neighbors
-from tests.support.surfaces import cylinder_section, fold, grid, unfolded_coords
+from fem_skin.trimesh.topology import face_neighbors, vertex_face_incidence
+from tests.support.surfaces import cone_fan, cylinder_section, fold, grid, locate_on_grid, unfolded_coords
 
 TRIALS = 12
 ULPS = 4
@@ -149,7 +149,6 @@ def test_drive_ending_exactly_on_a_crease_takes_the_same_decision_under_ulp_jitt
     walker, kwargs = WALKS[walk_name]
     X, F, U = folded(180.0 - opening_deg)
     starts = np.array([[-0.5, 0.33], [-0.25, 0.5], [-0.375, 0.25], [-0.125, 0.125 / 7 * 8]])
-    from tests.support.surfaces import locate_on_grid
     f0, b0 = locate_on_grid(U, F, starts)
     for overshoot, stop in ((0.0, rw.INSIDE), (0.3, rw.CREASE)):
         d = np.column_stack([-starts[:, 0] + overshoot, np.zeros(4), np.zeros(4)])
@@ -179,7 +178,6 @@ def test_cylinder_starts_on_generators_take_the_same_decision_under_ulp_jitter(w
 
 def surface_point(X, F, p2):
     """(face, bary, 3D point) of the point of the fan above the horizontal position p2."""
-    from tests.support.surfaces import locate_on_grid
     f, b = locate_on_grid(X[:, :2], F, [p2])
     return f[0], b[0], b[0] @ X[F[f[0]]]
 
@@ -189,7 +187,6 @@ def test_cone_apex_ties_take_the_same_decision_under_ulp_jitter(walk_name):
     """Starts on the apex with drives along the edges (two faces contain each such drive equally, by
     symmetry) and between them, and lines through the apex: passing it on one side or the other
     differs by the angle defect, so only a fixed tie rule gives one answer."""
-    from tests.support.surfaces import cone_fan
     walker, kwargs = WALKS[walk_name]
     X, F = cone_fan()
     apex_faces, apex_bary = vertex_starts(F, 0)
@@ -234,7 +231,6 @@ def test_a_vertex_start_along_an_edge_ends_in_the_face_on_the_edges_left(walk_na
 def test_ridge_fallback_edge_ties_take_the_first_face_under_ulp_jitter():
     """Step 0's fallback slides along the incident edge most aligned with the drive; a drive bisecting
     two edges is equally aligned with both, and the first incident face must win on every machine."""
-    from fem_skin.trimesh.topology import vertex_face_incidence
     X, F, U = grid(10, 10)
     v = 5 * 11 + 5
     ptr, idx = vertex_face_incidence(F, len(X))
@@ -285,10 +281,8 @@ def test_lines_through_vertices_of_an_irregular_mesh_pass_them_on_their_left(wal
             fs, bs = vertex_starts(F, a)
             s = X[a, :2]
         else:                                               # from a face interior on the line a -> b
-            from tests.support.surfaces import locate_on_grid
             s = X[a, :2] - rng.uniform(0.01, 0.05) * u
-            fl, bl = locate_on_grid(X[:, :2], F, [s])
-            fs, bs = fl, bl
+            fs, bs = locate_on_grid(X[:, :2], F, [s])
         dd = np.r_[X[b, :2] + over * u - s, 0.0]
         f0 += list(fs)
         b0 += list(bs)
