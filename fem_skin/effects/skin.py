@@ -16,8 +16,8 @@ Scene keys (``[effects.skin]``)::
     relaxation = true                # false: never relax (for comparisons)
     face_anchors = true              # a spring at every face barycenter too
     max_walk_faces = 10 × faces      # edge crossings one walk may take
-    solve_accuracy = 1e-6            # the solver's update rule stops only when the next Newton
-                                     #   update is below this many rest edge lengths everywhere
+    solve_accuracy = 1e-4            # a solve stops only when its next Newton update is below
+                                     #   this many rest edge lengths at every vertex
 """
 from __future__ import annotations
 
@@ -32,11 +32,12 @@ from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.sliding.frame_metrics import FrameMetrics
 from fem_skin.sliding.skin import Skin
 
-# Default of ``solve_accuracy`` (in rest mean edges h): how close to its solution the solver's
-# update rule may stop the skin (Solver.require_update_below). That rule's own bound grows with
-# the distance the limb has travelled, and stopped the serial and 2-rank skins of
-# scenes/lbs_limb.toml 1.4e-3 h apart; with 1e-6 h they agree to 6e-5 h (README, "MPI runs").
-SOLVE_ACCURACY = 1e-6
+# Default of ``solve_accuracy`` (in rest mean edges h): how close to its solution a solve must
+# bring every skin vertex before it stops (Solver.require_update_below). The anchors follow the
+# skin's tangential position, its softest direction; the load-relative rules alone stopped the
+# serial and 2-rank skins of scenes/lbs_limb.toml 1.4e-3 h apart, with 1e-4 h they agree to 7e-7 h
+# for about 15 % more Newton iterations (README, "Serial and MPI skins").
+SOLVE_ACCURACY = 1e-4
 
 # The frame's anchor metrics in stats.json (``anchors``), as FrameMetrics names them.
 ANCHOR_STATS = ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "max_drive_rest",

@@ -62,16 +62,22 @@ fraction ≤ 0 stops the solve (DIVERGED_FILTER).
 - ``"step"``: a relative step below stol.
 
 **Accuracy in length units** (``require_update_below(length)``; the skin asks for a fraction of
-its edge length): the update rule's bound update_rtol·‖u‖ grows with ‖u‖, and ‖u‖ grows with
-every frame a limb travels, so for a moving skin it says nothing about one vertex. With a
-requirement the update rule stops a solve only when the predicted next update is also at most
-``length`` in every dof (its largest component: max over dofs); the residual rule is unchanged.
-Measured on scenes/lbs_limb.toml (19k triangles, 12 frames, rtol 1e-7, default solver): the update
-rule stopped frames 10 and 11 at 10x the residual of the others, and the serial and 2-rank skins
-there differed by 1.4e-3 h; with 1e-6 h required, at most 6e-5 h, for 1 Newton iteration more
-over the 12 frames (raccoon: 103 instead of 99 over 36 frames). Requiring it of the residual
-rule too gives 1e-8 h but 20 % (lbs_limb) to 60 % (raccoon) more iterations. The SNES path
-(``method = "newtontr"``, PETSc line searches) keeps its own tests.
+its edge length). A residual of rtol·R_ref leaves an error of about rtol·R_ref/k in a mode of
+stiffness k, large where the skin is soft (relaxed normal springs, a crumpled membrane), and the
+update rule's bound update_rtol·‖u‖ grows with every frame a limb travels; neither says how far
+one vertex is from its solution, which is what the skin's anchors follow. With a requirement, a
+solve stops by either rule only once the largest component of the next update predicted from the
+last full exact step (as for ``"update"``, max over dofs) is at most ``length``; the residual rule
+stops as before when there is no such step (the last one was shortened or projected), when the
+prediction no longer shrinks by STALLED an iteration (a floor above the length), or after
+ACCURACY_WAIT iterations of waiting. Measured on
+scenes/lbs_limb.toml (19k triangles, 12 frames, rtol 1e-7, default solver; serial against 2
+ranks, every frame): without it the update rule stopped frames 10 and 11 at 10× the others'
+residual and the skins 1.4e-3 h apart; gating only that rule, 6e-5 to 4.2e-4 h apart (frame 11,
+residual rule, varying with the partition); both rules at 1e-4 h, 7e-7 h, for 72 Newton
+iterations instead of 63 (raccoon: 114 instead of 99 over 36 frames; 1e-6 h cost 161, its frames
+28–29 converging only linearly). The SNES path (``method = "newtontr"``, PETSc line searches)
+keeps its own tests.
 
 **Across frames** one Solver serves a whole run (``new_frame`` before each frame); what a
 checkpoint must carry for a resumed run to compute the same is ``state()`` /
@@ -104,6 +110,12 @@ NEAR_INCOMPRESSIBLE = 0.499
 # iterate the "update" criterion stops at (bench box error 1.551e-9; 1.543e-9 at 1e-8, LU 1.544e-9).
 EW_FIRST, EW_GAMMA, EW_MAX = 1e-10, 1e-4, 1e-8
 KSP_RTOL_FLOOR = 1e-12
+# require_update_below holds the residual rule back only while each iteration shrinks the longest
+# predicted update below STALLED of the last one, and for ACCURACY_WAIT iterations at most: a
+# round-off floor above the length, or slow convergence, must not turn a solve the residual rule
+# accepts into DIVERGED_MAX_IT
+STALLED = 0.9
+ACCURACY_WAIT = 8
 
 LineSearchFilter = Callable[[np.ndarray, np.ndarray], float]   # (u, du) -> admissible fraction
 
@@ -191,8 +203,8 @@ class Solver:
         self.filters.append(f)
 
     def require_update_below(self, length: float) -> None:
-        """The update rule stops a solve only when the predicted next Newton update is also at
-        most ``length`` in every dof (see the module docstring); the smallest requirement holds."""
+        """Stop a solve only when the predicted next Newton update is at most ``length`` in every
+        dof (see the module docstring); the smallest requirement holds."""
         if not (length > 0.0 and math.isfinite(length)):
             raise ValueError(f"require_update_below: {length!r} is not a positive length")
         self.max_update = length if self.max_update is None else min(self.max_update, length)
@@ -260,7 +272,8 @@ class Solver:
         residuals, r_ref = [], None
         self._free_history = []
         e = e0
-        newton_step = None          # (‖δ‖, ‖R_free‖ before it) of a full exact feasible step
+        newton_step = None          # (‖δ‖, ‖R_free‖ before it, max|δ|) of a full exact feasible step
+        held = []                   # the longest predicted updates require_update_below held back
         update_rtol = opts.update_rtol if opts.update_rtol is not None else 10.0 * opts.rtol
         for it in range(opts.max_iterations + 1):
             feasible = self._bc_gap(x) <= self._bc_tol
@@ -274,12 +287,20 @@ class Solver:
                 r_ref = max(r_ref, r_free)
             self._free_history.append(r_free)
             if feasible and self._converged(r_free, r_ref):
-                return it, True, "CONVERGED", residuals
+                # require_update_below holds the residual rule back while the predicted largest
+                # update exceeds the length and still shrinks (not at a round-off floor), for
+                # at most ACCURACY_WAIT iterations
+                longest = self._predicted_longest_update(newton_step, r_free)
+                if (longest is None or longest <= self.max_update or len(held) >= ACCURACY_WAIT
+                        or (held and longest > STALLED * held[-1])):
+                    return it, True, "CONVERGED", residuals
+                held.append(longest)
             if (feasible and newton_step is not None and r_free < newton_step[1]
                     and r_free <= update_rtol * r_ref):
                 # the next update, predicted from this residual and the last step's compliance
                 predicted = newton_step[0] * r_free / newton_step[1]
-                if predicted <= update_rtol * x.norm() and self._accurate(newton_step, r_free):
+                longest = self._predicted_longest_update(newton_step, r_free)
+                if predicted <= update_rtol * x.norm() and (longest is None or longest <= self.max_update):
                     return it, True, "CONVERGED_UPDATE", residuals
             newton_step = None
             if it == opts.max_iterations:
@@ -335,12 +356,13 @@ class Solver:
                 return it + 1, True, "CONVERGED_SNORM_RELATIVE", residuals
         return opts.max_iterations, False, "DIVERGED_MAX_IT", residuals
 
-    def _accurate(self, newton_step, r_free: float) -> bool:
-        """``require_update_below``: the next update predicted from the last full exact step
-        (its largest component, scaled by the residual's decrease) is within the length."""
-        if self.max_update is None:
-            return True
-        return newton_step[2] * r_free / newton_step[1] <= self.max_update
+    def _predicted_longest_update(self, newton_step, r_free: float) -> float | None:
+        """The largest component of the next update, predicted from the last full exact step
+        (scaled by the residual's decrease), where ``require_update_below`` asks for it; None
+        without a requirement or without such a step."""
+        if self.max_update is None or newton_step is None:
+            return None
+        return newton_step[2] * r_free / newton_step[1]
 
     def _converged(self, r_free: float, r_ref: float) -> bool:
         opts = self.options

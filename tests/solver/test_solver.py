@@ -243,6 +243,28 @@ def test_a_length_requirement_keeps_the_update_criterion_where_the_body_travels(
         solver.require_update_below(0.0)
 
 
+def test_a_length_requirement_holds_the_residual_rule_back_until_the_state_is_that_close():
+    """E = (u − 1)⁴/4: the residual rule at rtol 1e-6 stops 1e-2 off (below). With
+    ``require_update_below(1e-4)`` the same rule waits until the predicted next update is that
+    small, and the state is then within a few of it of u = 1. A length below what the iterations
+    reach stops after ACCURACY_WAIT more iterations, converged, not DIVERGED_MAX_IT."""
+    from fem_skin.solver.newton import ACCURACY_WAIT
+    quartic = (lambda s: (s - 2) ** 4 / 4, lambda s: (s - 2) ** 3, lambda s: 3 * (s - 2) ** 2)
+    runs = {}
+    for length in (None, 1e-4, 1e-300):
+        p, a, _ = one_dof_problem(lambda a, b: ScalarTerm(*quartic, a))
+        solver = Solver(p, SolverOptions(atol=0.0, rtol=1e-6, update_rtol=1e-6, max_iterations=80))
+        if length is not None:
+            solver.require_update_below(length)
+        st = solver.solve("quartic")
+        runs[length] = (st, abs(p.u_blocks[a, 0] - 1.0))
+    assert runs[None][1] > 1e-3 and runs[None][0].stop == "residual"
+    st, err = runs[1e-4]
+    assert st.stop == "residual" and err <= 5e-4
+    st, err = runs[1e-300]
+    assert st.converged and st.iterations == runs[None][0].iterations + ACCURACY_WAIT
+
+
 def test_at_a_degenerate_minimum_the_update_criterion_holds_where_the_residual_does_not():
     """E = (u − 1)⁴/4 from u = 0: Newton converges only linearly (error ×2/3 per step) and the
     residual (u − 1)³ falls far faster than the error, so ‖R‖ ≤ 1e-6 of the load stops 1e-2 off.
