@@ -73,6 +73,11 @@ class Effect:
         bones; the protocol is in fem_skin.solver.newton, "Prescribed motions")."""
         return []
 
+    def solve_accuracy(self) -> float | None:
+        """A length the Newton updates must fall below before a solve may stop
+        (``Solver.require_update_below``: the skin's anchors need it), or None."""
+        return None
+
     # -- resume --------------------------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """numpy arrays and plain values the next frame reads (anchors, velocities, counters)."""

@@ -17,6 +17,8 @@ Scene keys (``[effects.skin]``)::
     relaxation = true                # false: never relax (for comparisons)
     face_anchors = true              # a spring at every face barycenter too
     max_walk_faces = 10 × faces      # edge crossings one walk may take
+    solve_accuracy = 1e-4            # a solve stops only when its next Newton update is below
+                                     #   this many rest edge lengths at every vertex
 """
 from __future__ import annotations
 
@@ -30,6 +32,13 @@ from fem_skin.sliding import sources, stiffness
 from fem_skin.sliding.anchor_updates import UPDATERS
 from fem_skin.sliding.frame_metrics import FrameMetrics
 from fem_skin.sliding.skin import Skin
+
+# Default of ``solve_accuracy`` (in rest mean edges h): how close to its solution a solve must
+# bring every skin vertex before it stops (Solver.require_update_below). The anchors follow the
+# skin's tangential position, its softest direction; the load-relative rules alone stopped the
+# serial and 2-rank skins of scenes/lbs_limb.toml 1.4e-3 h apart, with 1e-4 h they agree to 7e-7 h
+# for about 15 % more Newton iterations (README, "Serial and MPI skins").
+SOLVE_ACCURACY = 1e-4
 
 # The frame's anchor metrics in stats.json (``anchors``), as FrameMetrics names them.
 ANCHOR_STATS = ("max_jump", "max_jump_rest", "max_jump_3d", "max_drive", "max_drive_rest",
@@ -45,7 +54,8 @@ class SkinEffect(Effect):
                         "normal_stiffness": of_type(int, float, str),
                         "tangent_stiffness": of_type(int, float, str),
                         "relax_phi": number(0, 1, lo_open=True), "relaxation": of_type(bool),
-                        "face_anchors": of_type(bool), "max_walk_faces": number(1, integer=True)})
+                        "face_anchors": of_type(bool), "max_walk_faces": number(1, integer=True),
+                        "solve_accuracy": number(0, 1, lo_open=True)})
     # Before elasticity: the skin provides the membrane reference normal that signs J.
     ORDER = 25
 
@@ -82,6 +92,10 @@ class SkinEffect(Effect):
         self._set_p1("tangent_stiffness", s.kt_map)
         self._refresh_fields()
         self.metrics = FrameMetrics()
+        self.accuracy = cfg.get("solve_accuracy", SOLVE_ACCURACY) * s.h
+
+    def solve_accuracy(self) -> float:
+        return self.accuracy
 
     def _set_p1(self, name, vals):
         self.out[name].x.array[self._q1_dofs] = vals

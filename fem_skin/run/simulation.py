@@ -87,6 +87,8 @@ class Simulation:
                     self.solver.add_line_search_filter(f)
                 for m in eff.prescribed_motions():
                     self.solver.add_prescribed_motion(m)
+                if eff.solve_accuracy() is not None:
+                    self.solver.require_update_below(eff.solve_accuracy())
         except ValueError as e:         # a solver method that cannot take them
             raise SceneError(f"{sc.path}: {e}") from None
         self.build = {"effects": built,
@@ -95,6 +97,9 @@ class Simulation:
                                 "compile_s": compile_s},
                       "mesh": {"cells": self.comm.allreduce(self.mesh.num_cells_owned),
                                "vertices": self.comm.allreduce(self.mesh.num_dofs_owned),
+                               # which mesh exactly (gmsh may mesh a shape differently elsewhere)
+                               "sha256": self.comm.bcast(
+                                   self.mesh.data.fingerprint() if self.comm.rank == 0 else None),
                                # inverted tets of the mesh file, flipped on reading (and logged)
                                "reoriented": self.comm.bcast(
                                    getattr(self.mesh.data, "reoriented", 0) if self.comm.rank == 0 else None)},

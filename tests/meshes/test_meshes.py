@@ -1,5 +1,9 @@
 """Geometry checks for the gmsh test shapes (meshes.gmsh_shapes) and the procedural animated
-surfaces (meshes.procedural). Meshes are coarse so the whole file runs in well under a minute."""
+surfaces (meshes.procedural). Meshes are coarse so the whole file runs in well under a minute.
+
+gmsh may mesh one shape differently on another machine or version (issue 17: bicep at h = 0.05 gave
+1,211 vertices on one machine and 1,222 on another), so no check here holds for one mesh only:
+each is made at three nearby sizes (``NEARBY``), three different meshes of the same shape."""
 
 import math
 
@@ -25,6 +29,9 @@ def polygon_deficit(h, radius):
     return 2.0 * (h / radius) ** 2 / 6.0
 
 
+NEARBY = (0.9, 1.0, 1.1)      # mesh sizes, relative to each test's own h
+
+
 SHAPES = {
     "box": dict(lx=1.0, ly=2.0, lz=0.5, h=0.25),
     "cylinder": dict(length=1.0, radius=0.2, h=0.08),
@@ -34,9 +41,11 @@ SHAPES = {
 }
 
 
+@pytest.mark.parametrize("scale", NEARBY)
 @pytest.mark.parametrize("shape", sorted(SHAPES))
-def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape):
-    m = gmsh_shapes.load(gmsh_shapes.generate(shape, **SHAPES[shape]))
+def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape, scale):
+    params = {**SHAPES[shape], "h": scale * SHAPES[shape]["h"]}
+    m = gmsh_shapes.load(gmsh_shapes.generate(shape, **params))
     assert m.tets.shape[1] == 4 and len(m.tets) > 0
     assert m.tet_volumes().min() > 0.0
     assert np.isfinite(m.points).all()
@@ -47,8 +56,9 @@ def test_all_tets_positively_oriented_and_facets_are_tet_faces(shape):
     assert set(np.unique(m.facet_tags)) == set(m.facet_names.values())
 
 
-def test_box_volume_and_face_areas_are_exact():
-    m = gmsh_shapes.load(gmsh_shapes.box(1.0, 2.0, 0.5, h=0.25))
+@pytest.mark.parametrize("scale", NEARBY)
+def test_box_volume_and_face_areas_are_exact(scale):
+    m = gmsh_shapes.load(gmsh_shapes.box(1.0, 2.0, 0.5, h=0.25 * scale))
     assert m.names == {"body": 1, "x0": 11, "x1": 12, "y0": 13, "y1": 14, "z0": 15, "z1": 16}
     assert m.volume() == pytest.approx(1.0, rel=1e-12)
     for name, area in {"x0": 1.0, "x1": 1.0, "y0": 0.5, "y1": 0.5, "z0": 2.0, "z1": 2.0}.items():
@@ -57,8 +67,9 @@ def test_box_volume_and_face_areas_are_exact():
     assert np.abs(x0[:, 0]).max() < 1e-12
 
 
-def test_cylinder_volume_and_caps_match_pi_r_squared():
-    L, r, h = 1.0, 0.2, 0.08
+@pytest.mark.parametrize("scale", NEARBY)
+def test_cylinder_volume_and_caps_match_pi_r_squared(scale):
+    L, r, h = 1.0, 0.2, 0.08 * scale
     m = gmsh_shapes.load(gmsh_shapes.cylinder(L, r, h))
     assert m.names == {"muscle": 1, "origin": 11, "insertion": 12, "side": 13}
     tol = polygon_deficit(h, r)
@@ -80,8 +91,9 @@ def test_sphere_volume_converges_as_h_decreases():
     assert errors[1] < 0.5 * 0.2 ** 2
 
 
-def test_sphere_polar_caps_have_spherical_cap_area():
-    R, alpha, h = 1.0, 30.0, 0.2
+@pytest.mark.parametrize("scale", NEARBY)
+def test_sphere_polar_caps_have_spherical_cap_area(scale):
+    R, alpha, h = 1.0, 30.0, 0.2 * scale
     m = gmsh_shapes.load(gmsh_shapes.sphere(R, h, cap_angle=alpha))
     assert m.names == {"body": 1, "surface": 11, "origin": 12, "insertion": 13}
     cap = 2 * math.pi * R * R * (1 - math.cos(math.radians(alpha)))
@@ -96,8 +108,9 @@ def test_sphere_polar_caps_have_spherical_cap_area():
     assert m.volume("body") == pytest.approx(4 * math.pi / 3, rel=tol)
 
 
-def test_bicep_three_regions_sum_to_total_and_match_profile_integral():
-    kw = dict(length=1.0, belly_radius=0.15, tendon_radius=0.04, tendon_length=0.15, h=0.06)
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bicep_three_regions_sum_to_total_and_match_profile_integral(scale):
+    kw = dict(length=1.0, belly_radius=0.15, tendon_radius=0.04, tendon_length=0.15, h=0.06 * scale)
     m = gmsh_shapes.load(gmsh_shapes.bicep(**kw))
     assert m.names == {"tendon_origin": 1, "belly": 2, "tendon_insertion": 3, "origin": 11,
                        "insertion": 12, "side": 13}
@@ -122,9 +135,10 @@ def test_bicep_three_regions_sum_to_total_and_match_profile_integral():
     assert m.area("origin") == pytest.approx(area_cap, rel=polygon_deficit(tendon_h, 0.04))
 
 
-def test_bipennate_sheet_and_septum_cover_midplane():
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bipennate_sheet_and_septum_cover_midplane(scale):
     L, W, H, s = 1.0, 0.4, 0.2, 0.5
-    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.08, sheet_start=s))
+    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.08 * scale, sheet_start=s))
     assert m.names == {"half_neg": 1, "half_pos": 2, "sheet": 11, "origin": 12, "insertion": 13,
                        "septum": 14, "surface": 15}
     assert m.volume("half_neg") == pytest.approx(L * W * H / 2, rel=1e-12)
@@ -161,10 +175,11 @@ def _p1_laplace(m, one, zero):
     return np.einsum("cid,ci->cd", grads, u[m.tets])
 
 
-def test_bipennate_laplace_field_from_sheet_to_sides_is_a_chevron():
+@pytest.mark.parametrize("scale", NEARBY)
+def test_bipennate_laplace_field_from_sheet_to_sides_is_a_chevron(scale):
     L, W, H = 1.0, 0.4, 0.2
     # h resolves each half's width with about 7 elements; coarser meshes skew the mean direction.
-    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.03))
+    m = gmsh_shapes.load(gmsh_shapes.bipennate(L, W, H, h=0.03 * scale))
     grad = _p1_laplace(m, "sheet", "origin")
     c = m.points[m.tets].mean(axis=1)
     vol = m.tet_volumes()
@@ -343,3 +358,61 @@ def test_raccoon_limb_self_intersects_at_peak_bend_and_not_at_rest(raccoon):
     # Most crossings are the leg passing into the torso, not only the crease folding on itself.
     lab = s.labels[pairs]
     assert (lab[:, 0] != lab[:, 1]).sum() > 0.5 * len(pairs)
+
+
+@pytest.fixture(scope="module")
+def lbs():
+    return procedural.lbs_limb()
+
+
+def _axis(s, X, vertices):
+    """Unit direction of the line through the centres of the rings (vertex // n_around) of
+    ``vertices`` in the positions X: the tube's axis there."""
+    rings = np.unique(vertices // s.info["n_around"])
+    centres = np.array([X[r * s.info["n_around"]:(r + 1) * s.info["n_around"]].mean(axis=0) for r in rings])
+    return np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[2][0]
+
+
+def test_lbs_limb_size_open_tube_outward_and_its_rigid_parts_bend_by_the_schedule(lbs):
+    s = lbs
+    assert 18000 <= len(s.faces) <= 20000 and np.isfinite(s.frames).all()
+    e = np.sort(np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]]), 1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    assert (counts == 2).sum() + (counts == 1).sum() == len(counts)
+    assert (counts == 1).sum() == 2 * s.info["n_around"]          # the two open ends
+    rest = s.info["rest"]
+    n = np.cross(rest[s.faces[:, 1]] - rest[s.faces[:, 0]], rest[s.faces[:, 2]] - rest[s.faces[:, 0]])
+    radial = rest[s.faces].mean(axis=1) * [0.0, 1.0, 1.0]
+    assert (np.einsum("ij,ij->i", n, radial) > 0).all()           # outward normals
+    assert set(np.unique(s.labels)) == {0, 1, 2}
+    # the parts with one bone's full weight move rigidly; the angles between their axes are the
+    # schedule's bends (the twist turns the foot about its own axis and leaves the angle alone)
+    w = s.info["weights"]
+    parts = [np.flatnonzero(w[:, b] > 1 - 1e-12) for b in range(3)]
+    last = s.frames[-1]
+    for p in parts:
+        d0 = np.linalg.norm(rest[p[::7]][:, None] - rest[p[::7]][None], axis=2)
+        d1 = np.linalg.norm(last[p[::7]][:, None] - last[p[::7]][None], axis=2)
+        assert np.abs(d1 - d0).max() < 1e-12
+    ang = lambda a, b: np.degrees(np.arccos(abs(_axis(s, last, a) @ _axis(s, last, b))))  # noqa: E731
+    assert ang(parts[0], parts[1]) == pytest.approx(180.0 - s.info["bend1_deg"][-1], abs=1e-6)
+    assert ang(parts[1], parts[2]) == pytest.approx(180.0 - s.info["bend2_deg"][-1], abs=1e-6)
+    assert s.info["bend1_deg"][-1] >= 150 and s.info["bend2_deg"][-1] >= 150
+    assert s.info["twist_deg"][-1] >= 120
+
+
+def test_lbs_limb_collapses_and_self_intersects_at_its_joints_and_moves_fast(lbs):
+    s = lbs
+    h = s.info["mean_edge"]
+    assert np.linalg.norm(np.diff(s.frames, axis=0), axis=2).mean(axis=1).min() > 3.0 * h
+    assert len(procedural.intersecting_face_pairs(s.faces, s.frames[0])) == 0
+    pairs = procedural.intersecting_face_pairs(s.faces, s.frames[-1])
+    assert len(pairs) > 500
+    # linear blending is no rotation: faces in the joints' blend zones shrink, the rigid ones do not
+    area = lambda X: np.linalg.norm(np.cross(X[s.faces[:, 1]] - X[s.faces[:, 0]],  # noqa: E731
+                                            X[s.faces[:, 2]] - X[s.faces[:, 0]]), axis=1)
+    ratio = area(s.frames[-1]) / area(s.info["rest"])
+    blended = s.info["weights"][s.faces].max(axis=2).min(axis=1) < 1 - 1e-12
+    assert ratio[blended].min() < 0.05 and np.allclose(ratio[~blended], 1.0, atol=1e-9)
+    crossing = np.unique(pairs)
+    assert blended[crossing].mean() > 0.5          # the crossings are at the joints
