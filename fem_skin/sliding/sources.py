@@ -44,13 +44,13 @@ def _generator_function(name: str):
 def _size(name: str, v: dict) -> tuple[float, float, float]:
     """(triangles, vertices, frames) a generator makes with the parameters ``v`` (defaults in)."""
     frames = len(v["angles"]) if v.get("angles") is not None else v.get("nframes", 1)
-    if name == "raccoon_limb":
+    if "n_triangles" in v:                     # raccoon_limb, lbs_limb
         tris = v["n_triangles"]
     elif name == "folded_sheet":
         tris = 4 * v["n"] ** 2
     elif name == "bent_tube":
         tris = 2 * v["n_around"] * v["n_along"]
-    else:
+    else:                                      # grids of n = [nx, ny] cells (rigid_sheet)
         tris = 2 * v["n"][0] * v["n"][1]
     return tris, tris / 2 + 2, frames
 

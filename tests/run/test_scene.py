@@ -9,6 +9,7 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.paths import ROOT
 
 GOOD = """
 name = "t"
@@ -127,3 +128,15 @@ def test_only_named_effects_are_built(tmp_path):
     dyn = GOOD.replace("[time]", "[time]\nmode = \"dynamic\"\ndt = 0.01") + "[effects.inertia]\n[effects.gravity]\n"
     sim = Simulation(load_scene(_write(tmp_path, dyn, "dyn.toml")))
     assert set(sim.problem.energies) == {"elasticity", "inertia", "gravity"}
+
+
+@pytest.mark.parametrize("path", sorted(p.name for p in (ROOT / "scenes").glob("*.toml")))
+def test_every_shipped_scene_builds_its_mesh(path):
+    """Each scene of scenes/ reads and its mesh is made (the generators' size checks included);
+    the USD example needs the file its script writes first."""
+    import tomllib
+    from fem_skin.io.meshing import mesh_from_scene
+    usd = tomllib.loads((ROOT / "scenes" / path).read_text()).get("mesh", {}).get("usd")
+    if usd is not None and not (ROOT / "scenes" / usd).exists():
+        pytest.skip("scenes/make_raccoon_usd.py writes this scene's USD file")
+    assert len(mesh_from_scene(load_scene(ROOT / "scenes" / path)).cells) > 0
