@@ -7,7 +7,6 @@ its energy, relaxation frees an inverted triangle, two ranks reproduce one.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -22,6 +21,7 @@ from fem_skin.trimesh import raywalk
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
 from fem_skin.solver.options import LINEAR_SOLVERS
+from tests.support.mpi import child_env
 from tests.support.paths import ROOT, SUPPORT
 
 
@@ -231,9 +231,9 @@ def test_skin_two_ranks_equal_serial(tmp_path):
         out = tmp_path / f"r{n}.npz"
         cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(n), sys.executable, "-m",
                "mpi4py", str(script), str(out)]
-        # a clean environment: this process's own MPI singleton must not leak into mpirun
-        env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PMI_"))}
-        subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300, env=env)
+        # child_env: this process's own MPI singleton must not leak into mpirun, and the ranks
+        # import this checkout (the case imports tests.support)
+        subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300, env=child_env())
         outs.append(np.load(out))
     a, b = outs
     assert np.abs(a["u"] - b["u"]).max() < 1e-9 * max(np.abs(a["u"]).max(), 1e-300)
