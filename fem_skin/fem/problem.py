@@ -55,6 +55,14 @@ class Timers:
 
 
 class Problem:
+    """Energies, Dirichlet conditions and Python-layer terms on one mesh, compiled once.
+
+    Build it (``add_elasticity``, ``add_dirichlet`` / ``add_dirichlet_component`` with floats or
+    ``fem.Constant`` values, ``add_python_term``), ``compile()``, then hand it to one
+    ``fem_skin.solver.newton.Solver`` for the whole run. Between solves change only the boundary
+    values (the Constants) and loads; never move the constrained dofs of the state yourself: the
+    solver's first Newton step carries each boundary increment into the body."""
+
     def __init__(self, mesh: SimMesh, quadrature_degree: int = 2):
         self.mesh = mesh
         self.comm = mesh.comm
@@ -195,14 +203,6 @@ class Problem:
         bc = fem.dirichletbc(value, dofs, self.V.sub(component))
         self.bcs.append(bc)
         return bc
-
-    def apply_bcs_to_state(self):
-        """Move constrained dofs to their prescribed values. Not needed before a solve (the
-        solver carries boundary increments through its linearised first step); kept for callers
-        that want a feasible state without solving."""
-        x = compat.petsc_vec(self.u)
-        fpetsc.set_bc(x, self.bcs)
-        self.u.x.scatter_forward()
 
     # -- compile -------------------------------------------------------------------------------
     def compile(self, projected_newton: bool | str = False):

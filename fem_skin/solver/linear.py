@@ -10,6 +10,17 @@ symbolic factorisation / preconditioner structure between iterations and frames.
 indefinite on a PSD matrix: DIVERGED_INDEFINITE_PC in a large compression), the solver switches
 to MUMPS LDLᵀ for good (``LinearSolver.switch_to_direct``).
 
+**Reused AMG hierarchy** (``cg-gamg`` with our own KSP): GAMG's set-up (the Galerkin products of
+every level, the smoothers' eigenvalue estimates) costs as much as the CG iterations on a tet
+box, and the tangent of the next Newton iteration or load step is close to the last one. So the
+hierarchy is set up once and kept (``KSPSetReusePreconditioner``) while CG needs at most
+REUSE_GROWTH times the iterations it took right after the last set-up (plus REUSE_SLACK); past
+that the next solve sets it up again from its matrix, and a solve that fails with a kept
+hierarchy is repeated at once with a fresh one. CG still solves the current tangent to the same
+tolerance, so the Newton iterates are those of a fresh set-up to that tolerance (bench box: the
+same 4 + 3 + 3 iterations). ``new_frame`` starts each frame with a new KSP, so a resumed run
+computes what the straight run did.
+
 **Options database.** A Solver's options live in PETSc's global database under a prefix of its
 own (``OptionEntries``) only until its KSP (and SNES) have read them.
 """
@@ -44,6 +55,9 @@ KSP_OPTIONS = {
     "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "sub_pc_type": "ilu",
                   "sub_pc_factor_levels": 1, "ksp_rtol": 1e-10, "ksp_pc_side": "right"},
 }
+# Kept AMG hierarchy (see the module docstring): set up again once CG needs more than
+# REUSE_GROWTH × (its iterations right after the last set-up) + REUSE_SLACK.
+REUSE_GROWTH, REUSE_SLACK = 1.5, 4
 DIRECT_FALLBACK = "mumps-cholesky"      # what "auto" switches CG to on an indefinite tangent
 # CG's reasons for an indefinite operator or preconditioner (a PSD tangent's CG fails so only
 # when the preconditioner is indefinite).
@@ -113,6 +127,10 @@ class LinearSolver:
         self.ksp: PETSc.KSP | None = None
         self.krylov = False             # our Newton sets the KSP's rtol per solve
         self._own = False
+        self.reuse = False              # keep the AMG hierarchy across solves (cg-gamg, own KSP)
+        self.iterations = 0             # Krylov iterations of the last solve (all its tries)
+        self.setups = 0                 # preconditioner set-ups so far
+        self._setup_iterations: int | None = None   # CG iterations right after the last set-up
         entries.insert(self.options())
 
     def options(self) -> dict:
@@ -135,6 +153,9 @@ class LinearSolver:
         # Krylov solvers get Eisenstat-Walker tolerances unless the scene fixes ksp_rtol.
         self.krylov = (ksp.getType() != "preonly" and "ksp_rtol" not in self.petsc_options
                        and self._own)
+        self.reuse = (self._own and ksp.getPC().getType() == "gamg"
+                      and "ksp_reuse_preconditioner" not in self.petsc_options)
+        self._setup_iterations = None
 
     def _new_ksp(self) -> PETSc.KSP:
         ksp = PETSc.KSP().create(self.problem.comm)
@@ -160,13 +181,34 @@ class LinearSolver:
         (r is left as it was)."""
         r.scale(-1.0)
         try:
-            self.ksp.solve(r, d)
-            ok = self.ksp.getConvergedReason() > 0
-        except PETSc.Error:
-            ok = False
+            fresh = not self.reuse or self._setup_iterations is None or self._stale()
+            ok = self._solve_once(r, d, fresh)
+            self.iterations = self.ksp.getIterationNumber()
+            if not ok and not fresh:
+                # the kept hierarchy no longer fits the tangent: set it up again and repeat
+                fresh = True
+                ok = self._solve_once(r, d, fresh)
+                self.iterations += self.ksp.getIterationNumber()
+            if fresh:
+                self._setup_iterations = self.ksp.getIterationNumber() if ok else None
         finally:
             r.scale(-1.0)
         return ok
+
+    def _solve_once(self, r: PETSc.Vec, d: PETSc.Vec, fresh: bool) -> bool:
+        """One KSP solve, its preconditioner set up from the current matrix (``fresh``) or kept."""
+        if self.reuse:
+            self.ksp.getPC().setReusePreconditioner(not fresh)
+        self.setups += fresh
+        try:
+            self.ksp.solve(r, d)
+            return self.ksp.getConvergedReason() > 0
+        except PETSc.Error:
+            return False
+
+    def _stale(self) -> bool:
+        """The kept hierarchy needed too many more CG iterations than right after its set-up."""
+        return self.iterations > REUSE_GROWTH * self._setup_iterations + REUSE_SLACK
 
     def failure(self) -> str:
         """The linear solver and PETSc's name of why its last solve stopped."""
@@ -194,7 +236,8 @@ class LinearSolver:
         pc.setType("cholesky")
         pc.setFactorSolverType("mumps")
         self.ksp.setOperators(self.problem.A)
-        self.krylov = False
+        self.krylov = self.reuse = False
+        self.ksp.getPC().setReusePreconditioner(False)
         return True
 
     # -- across frames ---------------------------------------------------------------------------
@@ -211,6 +254,7 @@ class LinearSolver:
         self.entries.insert(self.options())
         self.ksp.destroy()
         self.ksp = self._new_ksp()
+        self._setup_iterations = None
 
     def use(self, name: str) -> None:
         """Continue with linear solver ``name`` (a resumed run whose "auto" choice had switched

@@ -169,9 +169,22 @@ class SolveStats:
     projected_iterations: int = 0       # iterations whose tangent had projected element Hessians
     line_search_cuts: int = 0           # step halvings over the solve
     stop: str = ""                      # the criterion that ended it: residual, update, step
+    linear_iterations: int = 0          # Krylov iterations over the solve (1 per factorised solve)
+    preconditioner_setups: int = 0      # preconditioner / factorisation set-ups over the solve
 
 
 class Solver:
+    """Newton on a compiled ``Problem``; keep one for a whole run (its matrix, KSP, kept AMG
+    hierarchy and force scale serve every solve)::
+
+        solver = Solver(problem)
+        for k in range(1, steps + 1):
+            end.value = k * pull / steps      # a fem.Constant the problem's Dirichlet BC reads
+            stats = solver.solve(step=k)      # from the state as it is
+
+    ``solve`` takes the state to equilibrium under the current boundary values and carries the
+    boundary increment itself (module docstring); moving constrained dofs first only costs
+    iterations."""
     _count = 0
 
     def __init__(self, problem: Problem, options: SolverOptions | None = None):
@@ -260,7 +273,8 @@ class Solver:
         p.timers.reset()
         t0 = time.perf_counter()
         self._t_linear = 0.0
-        self._n_projected = self._n_cuts = self._n_expanded = 0
+        self._n_projected = self._n_cuts = self._n_expanded = self._n_krylov = 0
+        setups = self.linear.setups
         u_vec = compat.petsc_vec(p.u)
         backup = u_vec.copy()
         p.refresh_fields()
@@ -289,7 +303,8 @@ class Solver:
         stats = SolveStats(it, ok, reason, residuals[-1] if residuals else float("nan"), energy,
                            list(residuals), p.timers.assembly, self._t_linear, p.timers.springs,
                            time.perf_counter() - t0, self.linear.name, self.linear.reason,
-                           self._n_projected, self._n_cuts, STOPS.get(reason, ""))
+                           self._n_projected, self._n_cuts, STOPS.get(reason, ""),
+                           self._n_krylov, self.linear.setups - setups)
         if not ok:
             for m in self.motions:
                 m.restore()
@@ -537,6 +552,7 @@ class Solver:
         t0 = time.perf_counter()
         ok = self.linear.solve(rhs, d)
         self._t_linear += time.perf_counter() - t0
+        self._n_krylov += self.linear.iterations
         if rhs is not r:
             rhs.destroy()
         ok = ok and math.isfinite(d.norm())

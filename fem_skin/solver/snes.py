@@ -1,8 +1,11 @@
 """The PETSc SNES path of a Solver: ``method = "newtontr"`` (trust region) and ``newtonls`` with
 PETSc's own line searches (``bt``, ``l2``, ``cp``).
 
-SNES starts from the boundary values applied to the state (``Problem.apply_bcs_to_state``), not
+SNES starts from the boundary values applied to the state (``start_on_boundary_values``), not
 from the boundary increment carried by the linearised step as our Newton does (newton.py).
+Moving the constrained dofs alone crushes the outer element layer, which costs Newton iterations
+(the README's example: 21 instead of 6), so the Problem offers no such call: only this path, and
+tests that start feasible on purpose, use it.
 Line-search filters shorten PETSc's step in its pre-check (``newtonls`` only: the trust region
 takes no step fractions). The tangent is projected while the residual is above 10⁻³ of its
 first value under ``projected_newton = "adaptive"``, always under ``true``.
@@ -19,6 +22,14 @@ from fem_skin.fem import compat
 from fem_skin.fem.problem import Problem
 from fem_skin.solver.linear import OptionEntries
 from fem_skin.solver.options import SolverOptions
+
+
+def start_on_boundary_values(problem: Problem) -> None:
+    """Move the constrained dofs of the problem's state onto their prescribed values (the rest
+    of the body stays where it is)."""
+    x = compat.petsc_vec(problem.u)
+    compat.fpetsc.set_bc(x, problem.bcs)
+    problem.u.x.scatter_forward()
 
 
 class PetscSnes:
@@ -87,7 +98,7 @@ class PetscSnes:
         """(iterations, converged, PETSc's reason, residual history); the state is the solution
         when converged."""
         p = self.problem
-        p.apply_bcs_to_state()
+        start_on_boundary_values(p)
         self.residuals = []
         self.n_projected = 0
         x = compat.petsc_vec(p.u).copy()

@@ -1,19 +1,24 @@
 """Benchmarks: what fem_skin's solves cost against plain FEniCSx (JSON + PNG; never tests).
 
 1. **Tet bench.** The SNH box (E = 1, ν = 0.45, grid_box n×n/2×n/2 on 2×1×1, roller supports)
-   stretched to 1.5× in 3 load steps, solved in one process by ``studies.bench.plain_dolfinx`` (dolfinx
-   NonlinearProblem + NewtonSolver defaults, PETSc LU) and by fem_skin's ``Problem`` + ``Solver``
-   with its defaults, on the same mesh. Newton iterations, solve seconds, and the lateral-stretch
-   error against the closed form for each. 8,748 tets by default; 69,984 more with ``--large``.
+   stretched to 1.5× in 3 load steps, solved in one process on the same mesh by
+   ``studies.bench.plain_dolfinx`` (dolfinx NonlinearProblem + NewtonSolver at rtol 1e-9) with each
+   of its three linear solvers (PETSc's default LU, MUMPS, CG + GAMG with the rigid-body
+   near-nullspace) and by fem_skin's ``Problem`` + ``Solver`` with its defaults. Newton (and
+   Krylov) iterations, solve seconds, the lateral-stretch error against the closed form and the
+   load average before and after each row; fem_skin's speed-up is against the fastest plain row
+   of the same run. 8,748 tets by default; 69,984 more with ``--large``.
 2. **Skin bench.** The raccoon limb scene at about 5k and 19k triangles (and 80k with
    ``--large``), 8 frames each through ``fem-skin run`` (what a user runs, output included):
    seconds per frame and their split (assembly, linear solve, springs, anchor update, other
    hooks, I/O) and the growth exponent of the frame time fitted over the sizes.
 3. **Ranks.** fem_skin's solve of the largest tet box and 8 frames of the raccoon scene, each
    under ``mpirun -n 1`` and ``-n 2`` (one thread per rank: NUMBA/OpenBLAS/OpenMP pinned to 1,
-   so the ranks do not fight over the 2 cores), and the speed-up.
+   so the ranks do not fight over the 2 cores), the speed-up, the load before and after each
+   row (a 2-rank row at load > QUIET_LOAD is marked not meaningful) and the energies' difference
+   from the 1-rank run (printed; they must agree to ENERGY_AGREEMENT).
 
-    fem-skin bench --out DIR [--large]      python -m studies.bench.bench --out DIR [--large] [--no-skin]
+    fem-skin bench --out DIR [--large]      python -m studies.bench.bench --out DIR [--large] [--no-skin] [--repeat N]
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from fem_skin.fem.mesh import SimMesh, grid_box
-from studies.bench.plain_dolfinx import solve_snh_stretch
+from studies.bench.plain_dolfinx import PLAIN_LABELS, PLAIN_LINEAR, solve_snh_stretch
 from fem_skin.fem.problem import Material, Problem
 from fem_skin.solver.newton import Solver
 from fem_skin.solver.options import SolverError, SolverOptions
@@ -83,16 +88,19 @@ def _lateral_error(mesh: SimMesh, U: np.ndarray) -> float:
 def _fem_skin_run(mesh, **options) -> dict:
     p, end = _fem_skin_box(mesh)
     solver = Solver(p, SolverOptions(**options))
-    rec = dict(solver="fem_skin", options=options, iterations=[], assembly=0.0, linear_solve=0.0)
+    rec = dict(solver="fem_skin", options=options, iterations=[], linear_iterations=[],
+               preconditioner_setups=0, assembly=0.0, linear_solve=0.0)
     t0 = time.perf_counter()
     try:
         for k in range(1, LOAD_STEPS + 1):
             end.value = LENGTH * (STRETCH - 1) * k / LOAD_STEPS
             st = solver.solve(f"load step {k}")
             rec["iterations"].append(st.iterations)
+            rec["linear_iterations"].append(st.linear_iterations)
+            rec["preconditioner_setups"] += st.preconditioner_setups
             rec["assembly"] += st.time_assembly
             rec["linear_solve"] += st.time_linear_solve
-        rec.update(converged=True, error=_lateral_error(mesh, p.u_blocks))
+        rec.update(converged=True, error=_lateral_error(mesh, p.u_blocks), energy=st.energy)
     except SolverError as e:
         rec.update(converged=False, failure=e.reason)
     rec.update(total=time.perf_counter() - t0, linear_solver=solver.linear_solver,
@@ -100,26 +108,48 @@ def _fem_skin_run(mesh, **options) -> dict:
     return rec
 
 
-def tet_bench(sizes) -> list[dict]:
+def _plain_run(mesh, linear: str) -> dict:
+    rec = dict(solver=PLAIN_LABELS[linear], plain=linear)
+    try:
+        plain = solve_snh_stretch(mesh, E, NU, LENGTH, STRETCH, LOAD_STEPS, linear)
+        rec.update(converged=True, iterations=plain["iterations"], total=plain["total"],
+                   error=_lateral_error(mesh, plain["u"]))
+    except RuntimeError as e:
+        rec.update(converged=False, failure=str(e))
+    return rec
+
+
+def _with_load(run, repeat: int = 1) -> dict:
+    """The fastest of ``repeat`` runs of ``run()``, with the 1-minute load average before and
+    after them (a timing at load > 0.5 on this 2-core machine is inflated by other work)."""
+    before = os.getloadavg()[0]
+    rows = [run() for _ in range(max(repeat, 1))]
+    ok = [r for r in rows if r.get("converged")]
+    row = min(ok, key=lambda r: r["total"]) if ok else rows[0]
+    if len(rows) > 1:
+        row["runs_s"] = [r.get("total") for r in rows]
+    row.update(load_before=before, load_after=os.getloadavg()[0])
+    return row
+
+
+def tet_bench(sizes, repeat: int = 1) -> list[dict]:
+    """Per size: the three plain rows and fem_skin's defaults, back to back in this process;
+    fem_skin's speed-up is against the fastest converged plain row of the same run."""
     rows = []
     for n in sizes:
         mesh = SimMesh(grid_box(n, (LENGTH, 1.0, 1.0)))
         cells = mesh.comm.allreduce(mesh.num_cells_owned)
-        runs = []
-        try:
-            plain = solve_snh_stretch(mesh, E, NU, LENGTH, STRETCH, LOAD_STEPS)
-            runs.append(dict(solver="plain dolfinx (NewtonSolver + LU)", converged=True,
-                             iterations=plain["iterations"], total=plain["total"],
-                             error=_lateral_error(mesh, plain["u"])))
-        except RuntimeError as e:
-            runs.append(dict(solver="plain dolfinx (NewtonSolver + LU)", converged=False,
-                             failure=str(e)))
-        runs.append(_fem_skin_run(mesh))
-        base = runs[0].get("total")
+        runs = [_with_load(lambda linear=linear: _plain_run(mesh, linear), repeat)
+                for linear in PLAIN_LINEAR]
+        runs.append(_with_load(lambda: _fem_skin_run(mesh), repeat))
+        plain = [r for r in runs if "plain" in r and r.get("converged")]
+        best = min(plain, key=lambda r: r["total"]) if plain else None
         for r in runs:
             r["cells"] = cells
-            if r.get("converged") and base:
-                r["speedup_vs_plain"] = base / r["total"]
+            if best is not None:
+                r["fastest_plain"] = best["solver"]
+                if r.get("converged"):
+                    r["speedup_vs_fastest_plain"] = best["total"] / r["total"]
             if mesh.comm.rank == 0:
                 print(json.dumps({k: v for k, v in r.items() if k != "linear_solver_reason"}))
         rows.extend(runs)
@@ -175,6 +205,7 @@ def _raccoon_run(out: Path, frames: int, extra: list, ranks: int | None = None) 
             row["frame_s"] = float(np.mean([f["time"]["total"] for f in fr]))
             row["split_s"] = {k: float(np.mean([f["time"].get(k, 0.0) for f in fr])) for k in SPLIT}
             row["newton_iterations"] = [f.get("newton_iterations") for f in fr]
+            row["energies"] = [f.get("energy") for f in fr]
             row["linear_solver"] = fr[-1].get("solver", {}).get("linear_solver")
     if not row["ok"]:
         row["failure"] = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
@@ -195,39 +226,71 @@ def _env(ranks: int | None) -> dict:
 
 
 # -- ranks ------------------------------------------------------------------------------------------
+# A 2-rank timing taken at a 1-minute load average above this is not meaningful on 2 cores (a
+# rank waiting in a collective waits for the scheduler) and is not quoted.
+QUIET_LOAD = 0.5
+# MPI and serial energies must agree to this (relative to the serial energy's magnitude, at least 1).
+ENERGY_AGREEMENT = 1e-8
+
+
 def rank_bench(tet_size, frames=SKIN_FRAMES, skin: bool = True) -> list[dict]:
-    """1 vs 2 ranks: fem_skin's solve of the tet box ``tet_size`` and the raccoon scene."""
+    """1 vs 2 ranks: fem_skin's solve of the tet box ``tet_size`` and the raccoon scene, each row
+    with the load before and after it, the energies against the 1-rank row's."""
     rows = []
     for ranks in RANKS:
         cmd = [sys.executable, "-m", "studies.bench.bench", "--tet-run", ",".join(map(str, tet_size))]
+        before = os.getloadavg()[0]
         proc = subprocess.run(_mpi(cmd, ranks), cwd=ROOT, capture_output=True, text=True,
                               env=_env(ranks))
         line = next((ln for ln in proc.stdout.splitlines() if ln.startswith(TET_RUN_TAG)), None)
-        row = dict(case=f"tet box {'x'.join(map(str, tet_size))}", ranks=ranks)
+        row = dict(case=f"tet box {'x'.join(map(str, tet_size))}", ranks=ranks,
+                   load_before=before, load_after=os.getloadavg()[0])
         if proc.returncode == 0 and line:
             rec = json.loads(line[len(TET_RUN_TAG):])
             row.update(ok=bool(rec.get("converged")), time_s=rec["total"], cells=rec["cells"],
                        iterations=rec["iterations"], error=rec.get("error"),
-                       linear_solver=rec["linear_solver"])
+                       energies=[rec.get("energy")], linear_solver=rec["linear_solver"])
         else:
             row.update(ok=False, failure=(proc.stderr.strip().splitlines() or ["(no message)"])[-1])
         rows.append(row)
         print(json.dumps(row))
     if skin:
         for ranks in RANKS:
+            before = os.getloadavg()[0]
             with tempfile.TemporaryDirectory() as tmp:
                 rec = _raccoon_run(Path(tmp) / "run", frames, [], ranks)
             row = dict(case="raccoon scene", ranks=ranks, ok=rec["ok"], frames=frames,
-                       time_s=rec.get("frame_s"), **{k: rec[k] for k in
-                                                     ("split_s", "newton_iterations", "failure")
-                                                     if k in rec})
+                       time_s=rec.get("frame_s"), load_before=before,
+                       load_after=os.getloadavg()[0],
+                       **{k: rec[k] for k in ("split_s", "newton_iterations", "energies", "failure")
+                          if k in rec})
             rows.append(row)
             print(json.dumps(row))
     for r in rows:
         one = next((o for o in rows if o["case"] == r["case"] and o["ranks"] == 1), None)
         if r.get("ok") and one and one.get("ok") and r.get("time_s"):
             r["speedup_vs_1_rank"] = one["time_s"] / r["time_s"]
+        if r["ranks"] > 1:
+            loaded = max(r["load_before"], r["load_after"]) > QUIET_LOAD
+            r["meaningful"] = not loaded
+            if loaded:
+                r["note"] = (f"not meaningful: load average {max(r['load_before'], r['load_after']):.2f}"
+                             f" > {QUIET_LOAD} on {os.cpu_count()} cores")
+            diff = _energy_difference(one, r) if one else None
+            if diff is not None:
+                r["energy_difference_vs_1_rank"] = diff
+                r["energies_agree"] = diff <= ENERGY_AGREEMENT
+                print(f"{r['case']}: {r['ranks']} ranks vs 1, energies differ by {diff:.3e} "
+                      f"(relative; must be <= {ENERGY_AGREEMENT:g})")
     return rows
+
+
+def _energy_difference(one: dict, other: dict) -> float | None:
+    """max over frames |E_n − E_1| / max(|E_1|, 1) of two rows' energies (None if missing)."""
+    a, b = one.get("energies"), other.get("energies")
+    if not a or not b or len(a) != len(b) or any(v is None for v in a + b):
+        return None
+    return max(abs(x - y) / max(abs(x), 1.0) for x, y in zip(a, b))
 
 
 TET_RUN_TAG = "TET_RUN "
@@ -254,14 +317,14 @@ def _triangles(run_dir: Path, n_requested: int) -> int:
 
 
 # -- driver -----------------------------------------------------------------------------------------
-def run(out_dir: str | Path, large: bool = False, skin: bool = True) -> dict:
+def run(out_dir: str | Path, large: bool = False, skin: bool = True, repeat: int = 1) -> dict:
     out = Path(out_dir)
     comm = MPI.COMM_WORLD
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     load_start = os.getloadavg()
     sizes = TET_SIZES + (TET_SIZES_LARGE if large else [])
-    tets = tet_bench(sizes)
+    tets = tet_bench(sizes, repeat)
     serial = comm.rank == 0 and comm.size == 1   # the subprocess benches start their own ranks
     skins = skin_bench(SKIN_TRIANGLES + (SKIN_TRIANGLES_LARGE if large else [])) \
         if skin and serial else []
@@ -285,7 +348,9 @@ def _plot(out, tets, skins, ranks):
         ok = [r for r in sel if r.get("converged")]
         line, = a.loglog([r["cells"] for r in ok], [r["total"] for r in ok], "o-", label=solver)
         for r in ok:
-            a.annotate(f"{sum(r['iterations'])} it, err {r['error']:.4e}", (r["cells"], r["total"]),
+            sp = r.get("speedup_vs_fastest_plain")
+            a.annotate(f"{sum(r['iterations'])} it, err {r['error']:.2e}"
+                       + (f", {sp:.2f}x" if sp and "plain" not in r else ""), (r["cells"], r["total"]),
                        fontsize=7, textcoords="offset points", xytext=(4, -10))
         bad = [r for r in sel if not r.get("converged")]
         if bad:
@@ -293,7 +358,9 @@ def _plot(out, tets, skins, ranks):
                      color=line.get_color(), ms=10, label=f"{solver}: FAILED")
     a.set_xlabel("tetrahedra")
     a.set_ylabel("t = Newton solve time, 3 load steps [s]")
-    a.set_title("SNH box to 1.5x (err: lateral stretch vs closed form)", fontsize=9)
+    loads = [v for r in tets for v in (r.get("load_before"), r.get("load_after")) if v is not None]
+    a.set_title("SNH box to 1.5x (err: lateral stretch vs closed form; x: vs fastest plain)"
+                + (f"\nload {min(loads):.1f}-{max(loads):.1f}" if loads else ""), fontsize=9)
     a.grid(True, which="both", alpha=.3)
     a.legend(fontsize=7)
     ok = [r for r in skins if r.get("frame_s")]
@@ -323,6 +390,8 @@ def _plot(out, tets, skins, ranks):
         for xi, r, v in zip(xs, sel, vals):
             tag = "FAILED" if not r.get("ok") else (
                 f"{r['speedup_vs_1_rank']:.2f}x" if n > 1 and "speedup_vs_1_rank" in r else f"{v:.2f} s")
+            if r.get("meaningful") is False:
+                tag += f"\nload {max(r['load_before'], r['load_after']):.1f}:\nnot meaningful"
             c.annotate(tag, (xi, v), ha="center", va="bottom", fontsize=8)
     c.set_xticks(np.arange(len(cases)), cases, fontsize=8)
     c.set_ylabel("t = tet box: solve s; raccoon: s per frame")
@@ -338,9 +407,10 @@ if __name__ == "__main__":
     ap.add_argument("--out", default="out/bench")
     ap.add_argument("--large", action="store_true", help="add the 70k-tet box and 80k-triangle skin")
     ap.add_argument("--no-skin", action="store_true", help="tet bench only")
+    ap.add_argument("--repeat", type=int, default=1, help="tet rows: the fastest of N runs each")
     ap.add_argument("--tet-run", metavar="NX,NY,NZ", help=argparse.SUPPRESS)   # rank_bench's child
     args = ap.parse_args()
     if args.tet_run:
         tet_run([int(v) for v in args.tet_run.split(",")])
     else:
-        run(args.out, large=args.large, skin=not args.no_skin)
+        run(args.out, large=args.large, skin=not args.no_skin, repeat=args.repeat)

@@ -133,12 +133,13 @@ def test_every_solver_variant_reaches_the_closed_form(method, linear_solver, pro
     tangents all converge to the same SNH uniaxial state."""
     from fem_skin.solver.newton import Solver
     from fem_skin.solver.options import SolverOptions
+    from fem_skin.solver.snes import start_on_boundary_values
     from tests.support.elastic import make_problem, roller_bcs
     s = 1.35
     p = make_problem("snh", "tet", n=(3, 2, 2))
     roller_bcs(p, "tet", s - 1)
     p.compile(projected_newton=projected)
-    p.apply_bcs_to_state()
+    start_on_boundary_values(p)   # a feasible start, as SNES takes
     Solver(p, SolverOptions(method=method, linear_solver=linear_solver, projected_newton=projected,
                             rtol=1e-11, atol=1e-12, max_iterations=80)).solve(0)
     X, U = p.mesh.X, p.u_blocks

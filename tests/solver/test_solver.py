@@ -18,6 +18,7 @@ from studies.bench.plain_dolfinx import solve_snh_stretch
 from fem_skin.fem.problem import Material, Problem
 from fem_skin.solver.newton import Solver
 from fem_skin.solver.options import SolverError, SolverOptions
+from fem_skin.solver.snes import start_on_boundary_values
 
 TET = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
 
@@ -359,7 +360,7 @@ def test_auto_switches_to_the_factorisation_when_cg_breaks_down_on_a_projected_t
         p.add_dirichlet(np.flatnonzero(X[:, 2] < 1e-9), np.zeros(3))
         p.add_dirichlet_component(2, np.flatnonzero(X[:, 2] > 1 - 1e-9), -squeeze)
         p.compile(projected_newton=True)
-        p.apply_bcs_to_state()
+        start_on_boundary_values(p)   # a feasible start, as SNES takes
         solver = Solver(p, SolverOptions(linear_solver=linear, projected_newton=True,
                                          petsc_options=extra))
         st = solver.solve(step=0)

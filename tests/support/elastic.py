@@ -14,6 +14,7 @@ from fem_skin.fem.mesh import SimMesh, grid_box, grid_sheet
 from fem_skin.fem.problem import Material, Problem
 from fem_skin.solver.newton import Solver
 from fem_skin.solver.options import SolverOptions
+from fem_skin.solver.snes import start_on_boundary_values
 from oracles import closed_forms
 from oracles.closed_forms import lame  # noqa: F401  (re-exported for the tests)
 from forms import models
@@ -61,7 +62,7 @@ def solve_uniaxial(model, kind, s, E=1.0, nu=0.3, extra=None, projected_newton=T
     p = make_problem(model, kind, E, nu, extra)
     roller_bcs(p, kind, s - 1)
     p.compile(projected_newton=projected_newton)
-    p.apply_bcs_to_state()
+    start_on_boundary_values(p)   # a feasible start, as SNES takes
     Solver(p, SolverOptions(rtol=1e-12, atol=1e-13, projected_newton=projected_newton)).solve(0)
     X, U = p.mesh.X, p.u_blocks
     own = slice(0, p.mesh.num_dofs_owned)
