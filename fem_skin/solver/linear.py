@@ -184,8 +184,10 @@ class LinearSolver:
             fresh = not self.reuse or self._setup_iterations is None or self._stale()
             ok = self._solve_once(r, d, fresh)
             self.iterations = self.ksp.getIterationNumber()
-            if not ok and not fresh:
+            if (not ok and not fresh and self.ksp.getConvergedReason()
+                    != PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT):
                 # the kept hierarchy no longer fits the tangent: set it up again and repeat
+                # (an indefinite matrix is the matrix's doing: switch_to_direct's case)
                 fresh = True
                 ok = self._solve_once(r, d, fresh)
                 self.iterations += self.ksp.getIterationNumber()
