@@ -284,7 +284,10 @@ class Problem:
         self.timers.springs += time.perf_counter() - t0
         return self.comm.allreduce(e, op=MPI.SUM)
 
-    def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec):
+    def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec, lifting: bool = True):
+        """b = R(u) with the Dirichlet rows x − g (negated) and the lifting −J·(g − x) on the
+        others. ``lifting=False``: the caller knows x is exactly on g, where the lifting adds
+        exact zeros, so its element tangents on the boundary cells are not computed."""
         t0 = time.perf_counter()
         with b.localForm() as bl:
             bl.set(0.0)
@@ -296,7 +299,8 @@ class Problem:
                 for term in self.python_terms:
                     term.add_residual(self, self.u_blocks, arr)
         t2 = time.perf_counter()
-        fpetsc.apply_lifting(b, [self.J_c], [self.bcs], [x], -1.0)
+        if lifting:
+            fpetsc.apply_lifting(b, [self.J_c], [self.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fpetsc.set_bc(b, self.bcs, x, -1.0)
         self.timers.assembly += (t1 - t0) + (time.perf_counter() - t2)

@@ -637,7 +637,8 @@ class Solver:
 
     # -- helpers -------------------------------------------------------------------------------
     def _assemble_residual(self, x):
-        self.problem.assemble_residual(x, self.problem.b)
+        """The residual at x; the lifting only while x is off g (on g it is exactly zero)."""
+        self.problem.assemble_residual(x, self.problem.b, lifting=self._bc_gap(x) > 0.0)
 
     def _free_norm(self, r, rows=None) -> float:
         """‖R‖ over unconstrained dofs (all dofs with ``rows=slice(None)``), scaled so that tiny

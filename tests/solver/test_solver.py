@@ -13,6 +13,7 @@ import ufl
 from dolfinx import fem
 
 from studies.bench.bench import LENGTH, LOAD_STEPS, STRETCH, _fem_skin_box, _lateral_error
+from fem_skin.fem import compat
 from fem_skin.fem.mesh import MeshData, SimMesh, grid_box
 from studies.bench.plain_dolfinx import solve_snh_stretch
 from fem_skin.fem.problem import Material, Problem
@@ -82,9 +83,9 @@ def energies_during(solver):
     p, seen = solver.problem, []
     orig = p.assemble_residual
 
-    def spy(x, b):
+    def spy(x, b, lifting=True):
         seen.append(p.energy())
-        orig(x, b)
+        orig(x, b, lifting)
     p.assemble_residual = spy
     return seen
 
@@ -370,3 +371,32 @@ def test_auto_switches_to_the_factorisation_when_cg_breaks_down_on_a_projected_t
     assert st.linear_solver == "mumps-cholesky"
     assert "DIVERGED_INDEFINITE_PC on a projected tangent" in results[0][0].linear_solver_reason
     assert np.abs(u - u_ref).max() <= 1e-8 * np.abs(u_ref).max()
+
+
+def test_the_residual_skips_the_lifting_only_where_it_is_exactly_zero(monkeypatch):
+    """Lever "assemble only what changed": on g the lifting adds exact zeros, so the solver
+    skips it there; the residual histories and the solution are bit for bit those of lifting
+    at every assembly, and off g the lifting is still applied (the boundary increment)."""
+    mesh = SimMesh(grid_box((6, 3, 3), (LENGTH, 1.0, 1.0)))
+    p, stats = _stretch_box(mesh)
+    calls = []
+    original = Problem.assemble_residual
+
+    def always_lift(self, x, b, lifting=True):
+        calls.append(lifting)
+        return original(self, x, b, True)
+
+    monkeypatch.setattr(Problem, "assemble_residual", always_lift)
+    p_ref, stats_ref = _stretch_box(mesh)
+    assert [s.residuals for s in stats] == [s.residuals for s in stats_ref]
+    assert np.array_equal(p.u.x.array, p_ref.u.x.array)
+    assert True in calls and False in calls           # lifted off g, skipped on g
+    # off g the lifting matters: without it the residual is another vector
+    p2, end2 = _fem_skin_box(mesh)
+    end2.value = 0.1
+    x = compat.petsc_vec(p2.u)
+    with_lifting, without = p2.b.duplicate(), p2.b.duplicate()
+    original(p2, x, with_lifting, True)
+    original(p2, x, without, False)
+    with_lifting.axpy(-1.0, without)
+    assert with_lifting.norm() > 1e-3 * without.norm()
