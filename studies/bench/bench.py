@@ -113,35 +113,46 @@ def _plain_run(mesh, linear: str) -> dict:
     try:
         plain = solve_snh_stretch(mesh, E, NU, LENGTH, STRETCH, LOAD_STEPS, linear)
         rec.update(converged=True, iterations=plain["iterations"], total=plain["total"],
-                   error=_lateral_error(mesh, plain["u"]))
+                   linear_iterations=plain["linear_iterations"],
+                   error=_lateral_error(mesh, plain["u"]), energy=plain["energy"])
     except RuntimeError as e:
         rec.update(converged=False, failure=str(e))
     return rec
 
 
-def _with_load(run, repeat: int = 1) -> dict:
-    """The fastest of ``repeat`` runs of ``run()``, with the 1-minute load average before and
-    after them (a timing at load > 0.5 on this 2-core machine is inflated by other work)."""
-    before = os.getloadavg()[0]
-    rows = [run() for _ in range(max(repeat, 1))]
-    ok = [r for r in rows if r.get("converged")]
-    row = min(ok, key=lambda r: r["total"]) if ok else rows[0]
-    if len(rows) > 1:
-        row["runs_s"] = [r.get("total") for r in rows]
-    row.update(load_before=before, load_after=os.getloadavg()[0])
+def _fastest(runs: list[dict]) -> dict:
+    """The fastest converged run of one row (all runs' seconds and loads kept in it)."""
+    ok = [r for r in runs if r.get("converged")]
+    row = dict(min(ok, key=lambda r: r["total"]) if ok else runs[0])
+    row.update(load_before=runs[0]["load_before"], load_after=runs[-1]["load_after"])
+    if len(runs) > 1:
+        row["runs_s"] = [r.get("total") for r in runs]
+        row["runs_load"] = [(r["load_before"], r["load_after"]) for r in runs]
     return row
 
 
+def _loaded(run) -> dict:
+    """``run()``'s record with the 1-minute load average before and after it (a timing at load
+    > 0.5 on this 2-core machine is inflated by other work)."""
+    before = os.getloadavg()[0]
+    rec = run()
+    rec.update(load_before=before, load_after=os.getloadavg()[0])
+    return rec
+
+
 def tet_bench(sizes, repeat: int = 1) -> list[dict]:
-    """Per size: the three plain rows and fem_skin's defaults, back to back in this process;
-    fem_skin's speed-up is against the fastest converged plain row of the same run."""
+    """Per size: the three plain rows and fem_skin's defaults, back to back in this process,
+    ``repeat`` rounds of all four in turn (A B C D A B C D …, so a drift in the machine's speed
+    hits every row alike), each row's fastest round kept; fem_skin's speed-up is against the
+    fastest converged plain row of the same run."""
     rows = []
     for n in sizes:
         mesh = SimMesh(grid_box(n, (LENGTH, 1.0, 1.0)))
         cells = mesh.comm.allreduce(mesh.num_cells_owned)
-        runs = [_with_load(lambda linear=linear: _plain_run(mesh, linear), repeat)
-                for linear in PLAIN_LINEAR]
-        runs.append(_with_load(lambda: _fem_skin_run(mesh), repeat))
+        configs = [lambda linear=linear: _plain_run(mesh, linear) for linear in PLAIN_LINEAR]
+        configs.append(lambda: _fem_skin_run(mesh))
+        rounds = [[_loaded(c) for c in configs] for _ in range(max(repeat, 1))]
+        runs = [_fastest([rnd[i] for rnd in rounds]) for i in range(len(configs))]
         plain = [r for r in runs if "plain" in r and r.get("converged")]
         best = min(plain, key=lambda r: r["total"]) if plain else None
         for r in runs:

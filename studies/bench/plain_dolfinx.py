@@ -44,16 +44,20 @@ PLAIN_LABELS = {"lu": "plain dolfinx, PETSc default LU", "mumps": "plain dolfinx
                 "cg-gamg": "plain dolfinx, CG + GAMG + near-nullspace"}
 
 
-def snh_residual(u: fem.Function, E: float, nu: float):
-    """The residual form of the SNH energy (forms/snh.py's reparameterisation) in plain UFL."""
-    v = ufl.TestFunction(u.function_space)
+def snh_energy(u: fem.Function, E: float, nu: float):
+    """The SNH energy (forms/snh.py's reparameterisation) in plain UFL."""
     mu, lam = lame(E, nu, 3)
     lam = lam + mu
     F = ufl.Identity(3) + ufl.grad(u)
     J = ufl.det(F)
     psi = mu / 2 * (ufl.tr(F.T * F) - 3) + lam / 2 * (J - 1 - mu / lam) ** 2
     # ufl.dx as a user writes it: UFL estimates degree 0 for this P1 integrand (one point, exact).
-    return ufl.derivative(psi * ufl.dx, u, v)
+    return psi * ufl.dx
+
+
+def snh_residual(u: fem.Function, E: float, nu: float):
+    """Its residual form by ``ufl.derivative``."""
+    return ufl.derivative(snh_energy(u, E, nu), u, ufl.TestFunction(u.function_space))
 
 
 def component_bc(V, component: int, blocks: np.ndarray, value):
@@ -104,14 +108,23 @@ def solve_snh_stretch(mesh: SimMesh, E: float, nu: float, length: float, stretch
            component_bc(V, 0, np.flatnonzero(X[:, 0] > length - tol), end),
            component_bc(V, 1, np.flatnonzero(X[:, 1] < tol), zero),
            component_bc(V, 2, np.flatnonzero(X[:, 2] < tol), zero)]
-    solver = newton_solver(mesh, u, snh_residual(u, E, nu), bcs, linear)
-    iterations = []
+    residual = snh_residual(u, E, nu)
+    solver = newton_solver(mesh, u, residual, bcs, linear)
+    ksp = solver.krylov_solver
+    ksp.setConvergenceHistory(length=100000, reset=False)   # Krylov iterations, all solves
+    iterations, linear_iterations = [], []
     t0 = time.perf_counter()
     for k in range(1, load_steps + 1):
         end.value = length * (stretch - 1) * k / load_steps
+        before = len(ksp.getConvergenceHistory())
         n, converged = solver.solve(u)
         if not converged:
             raise RuntimeError(f"plain dolfinx Newton did not converge at load step {k}")
         iterations.append(int(n))
+        # each Krylov solve records its iterations + 1 residual norms (preonly: none; 1 each)
+        recorded = len(ksp.getConvergenceHistory()) - before
+        linear_iterations.append(recorded - int(n) if recorded else int(n))
+    total = time.perf_counter() - t0
     return {"u": u.x.array.reshape(-1, 3).copy(), "iterations": iterations,
-            "total": time.perf_counter() - t0}
+            "linear_iterations": linear_iterations, "total": total,
+            "energy": mesh.comm.allreduce(fem.assemble_scalar(fem.form(snh_energy(u, E, nu))))}
