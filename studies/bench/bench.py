@@ -277,6 +277,12 @@ def rank_bench(tet_size, frames=SKIN_FRAMES, skin: bool = True) -> list[dict]:
                           if k in rec})
             rows.append(row)
             print(json.dumps(row))
+    return compare_ranks(rows)
+
+
+def compare_ranks(rows: list[dict]) -> list[dict]:
+    """Each row against its case's 1-rank row: the speed-up, whether a multi-rank timing is
+    meaningful (load ≤ QUIET_LOAD before and after it) and the energies' difference (printed)."""
     for r in rows:
         one = next((o for o in rows if o["case"] == r["case"] and o["ranks"] == 1), None)
         if r.get("ok") and one and one.get("ok") and r.get("time_s"):
