@@ -32,8 +32,10 @@ test-simd: setup
 	  export NPY_DISABLE_CPU_FEATURES="$$features" && \
 	  $(PY) scripts/simd_features.py --check && $(PY) -m pytest -q -ra $(GEOMETRY_TESTS)
 
+# The tet rows BENCH_REPEAT rounds in turn, each row's fastest kept (README "Benchmarks").
+BENCH_REPEAT ?= 2
 bench: setup
-	$(PY) -m fem_skin bench --large --out out/bench
+	$(PY) -m fem_skin bench --large --repeat $(BENCH_REPEAT) --out out/bench
 
 # Every figure the README quotes, from the command that makes it, into $(FIGURES): each study of
 # studies/registry.py on its ranks into $(FIGURES)/NAME, the bench and the demo; then copied to
@@ -46,7 +48,7 @@ figures: setup
 	  echo "$$run -m fem_skin study $$name --out $(FIGURES)/$$name"; \
 	  $$run -m fem_skin study $$name --out $(FIGURES)/$$name; \
 	done
-	$(PY) -m fem_skin bench --large --out $(FIGURES)/bench
+	$(PY) -m fem_skin bench --large --repeat $(BENCH_REPEAT) --out $(FIGURES)/bench
 	$(PY) -m fem_skin demo --out $(FIGURES)/demo
 	$(PY) -m studies.figures $(FIGURES)
 

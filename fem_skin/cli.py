@@ -4,7 +4,7 @@
     fem-skin export DIR --usd OUT.usd
     fem-skin demo --out DIR
     fem-skin study NAME --out DIR
-    fem-skin bench --out DIR [--large] [--no-skin]
+    fem-skin bench --out DIR [--large] [--no-skin] [--repeat N]
     fem-skin models
 
 Every command runs under ``mpirun -n N`` (the mesh is distributed; studies spread their cases).
@@ -176,7 +176,7 @@ def cmd_study(args):
 
 def cmd_bench(args):
     from studies.bench import bench
-    bench.run(args.out, large=args.large, skin=not args.no_skin)
+    bench.run(args.out, large=args.large, skin=not args.no_skin, repeat=args.repeat)
 
 
 def cmd_models(args):
@@ -301,8 +301,10 @@ def _main(argv):
     b = sub.add_parser("bench", help="timing benchmarks (JSON), separate from the tests")
     b.add_argument("--out", default="out/bench")
     b.add_argument("--large", action="store_true",
-                   help="add the 69,984-tet box and the 80k-triangle skin (not in `make bench`)")
+                   help="add the 69,984-tet box and the 80k-triangle skin (in `make bench`)")
     b.add_argument("--no-skin", action="store_true", help="the tet box only")
+    b.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="tet rows: N rounds of every row in turn, each row's fastest kept")
     b.set_defaults(func=cmd_bench)
     m = sub.add_parser("models", help="list the constitutive models and their sources")
     m.set_defaults(func=cmd_models)

@@ -5,7 +5,7 @@ current boundary values, loads and anchors; callers never move constrained dofs 
 This module holds our Newton: its tangent, line search, convergence tests and the forcing of
 iterative linear solves. Elsewhere in ``fem_skin.solver``: the options and their lists of choices
 (``options.py``), the linear-solver policy (``linear.py``: which KSP, its PETSc options, the
-switch to a factorisation), the PETSc SNES path (``snes.py``: ``method = "newtontr"`` and the
+kept AMG hierarchy, the switch to a factorisation), the PETSc SNES path (``snes.py``: ``method = "newtontr"`` and the
 line searches bt, l2, cp, from the boundary values applied to the state, no filters with the
 trust region).
 
