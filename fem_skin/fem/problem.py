@@ -55,6 +55,14 @@ class Timers:
 
 
 class Problem:
+    """Energies, Dirichlet conditions and Python-layer terms on one mesh, compiled once.
+
+    Build it (``add_elasticity``, ``add_dirichlet`` / ``add_dirichlet_component`` with floats or
+    ``fem.Constant`` values, ``add_python_term``), ``compile()``, then hand it to one
+    ``fem_skin.solver.newton.Solver`` for the whole run. Between solves change only the boundary
+    values (the Constants) and loads; never move the constrained dofs of the state yourself: the
+    solver's first Newton step carries each boundary increment into the body."""
+
     def __init__(self, mesh: SimMesh, quadrature_degree: int = 2):
         self.mesh = mesh
         self.comm = mesh.comm
@@ -196,14 +204,6 @@ class Problem:
         self.bcs.append(bc)
         return bc
 
-    def apply_bcs_to_state(self):
-        """Move constrained dofs to their prescribed values. Not needed before a solve (the
-        solver carries boundary increments through its linearised first step); kept for callers
-        that want a feasible state without solving."""
-        x = compat.petsc_vec(self.u)
-        fpetsc.set_bc(x, self.bcs)
-        self.u.x.scatter_forward()
-
     # -- compile -------------------------------------------------------------------------------
     def compile(self, projected_newton: bool | str = False):
         """Residual and the exact Jacobian by ufl.derivative, compiled once. The elastic tangent
@@ -284,7 +284,10 @@ class Problem:
         self.timers.springs += time.perf_counter() - t0
         return self.comm.allreduce(e, op=MPI.SUM)
 
-    def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec):
+    def assemble_residual(self, x: PETSc.Vec, b: PETSc.Vec, lifting: bool = True):
+        """b = R(u) with the Dirichlet rows x − g (negated) and the lifting −J·(g − x) on the
+        others. ``lifting=False``: the caller knows x is exactly on g, where the lifting adds
+        exact zeros, so its element tangents on the boundary cells are not computed."""
         t0 = time.perf_counter()
         with b.localForm() as bl:
             bl.set(0.0)
@@ -296,7 +299,8 @@ class Problem:
                 for term in self.python_terms:
                     term.add_residual(self, self.u_blocks, arr)
         t2 = time.perf_counter()
-        fpetsc.apply_lifting(b, [self.J_c], [self.bcs], [x], -1.0)
+        if lifting:
+            fpetsc.apply_lifting(b, [self.J_c], [self.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fpetsc.set_bc(b, self.bcs, x, -1.0)
         self.timers.assembly += (t1 - t0) + (time.perf_counter() - t2)
