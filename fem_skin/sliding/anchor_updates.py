@@ -25,7 +25,9 @@ class UpdateResult:
 
 
 class AnchorUpdater(Protocol):
-    """Built once per skin with the kinematic topology; called once per solve for all anchors."""
+    """Built once per skin with the kinematic topology; called once per solve for all anchors.
+    A walk also has ``walker`` (a ``fem_skin.trimesh.barycentric.AnchorWalker``): the same
+    walk done in place, which ``fem_skin.sliding.anchors.follow`` uses."""
     name: str
 
     def __init__(self, faces: np.ndarray, neighbors: np.ndarray, n_vertices: int, cfg: dict): ...
@@ -51,6 +53,7 @@ class RayWalkUpdater:
         self.max_faces = cfg.get("max_walk_faces", raywalk.DEFAULT_FACE_BUDGET_PER_FACE * len(faces))
         # The topology is fixed: the vertex–face table is built once, not per call.
         self.incidence = raywalk.vertex_face_incidence(faces, n_vertices)
+        self.walker = raywalk.anchor_walker(faces, neighbors, self.incidence, max_faces=self.max_faces)
         # Set-up, not frame time: compile the walk and start its thread pool now.
         self.walk(np.zeros((n_vertices, 3)), faces, neighbors, np.zeros(1, np.int64),
                   np.full((1, 3), 1 / 3), np.zeros((1, 3)), incidence=self.incidence)
@@ -90,6 +93,7 @@ class TransportUpdater:
         self.trace = transport.trace
         self.faces, self.neighbors = faces, neighbors
         self.max_faces = cfg.get("max_walk_faces", raywalk.DEFAULT_FACE_BUDGET_PER_FACE * len(faces))
+        self.walker = transport.anchor_walker(faces, neighbors, max_faces=self.max_faces)
         # Set-up, not frame time: compile the trace and start its thread pool now.
         self.trace(np.zeros((n_vertices, 3)), faces, neighbors, np.zeros(1, np.int64),
                    np.full((1, 3), 1 / 3), np.zeros((1, 3)))

@@ -38,7 +38,13 @@ def follow(updater: AnchorUpdater, X: np.ndarray, anchors, points, targets, norm
     whose update failed (non-finite barycentrics) keep their old place. Anchors whose skin point
     did not move along the surface (tangential drive at most STILL_DRIVE h: round-off, not
     motion) keep their place and are not passed to the updater (``moving``). Returns per set
-    its part of the result and its count of owned failed updates."""
+    its part of the result and its count of owned failed updates.
+
+    A walk (an updater with a ``walker``) does all of it in one parallel pass per set, in place,
+    into buffers it keeps (``walk_in_place``): the same anchors as the updater call below."""
+    if getattr(updater, "walker", None) is not None:
+        return [walk_in_place(updater.walker, X, a, p, t, n, STILL_DRIVE * h, slot)
+                for slot, (a, p, t, n) in enumerate(zip(anchors, points, targets, normals))]
     sizes = [len(a.face) for a in anchors]
     face = np.concatenate([a.face for a in anchors])
     bary = np.concatenate([a.bary for a in anchors])
@@ -62,6 +68,21 @@ def follow(updater: AnchorUpdater, X: np.ndarray, anchors, points, targets, norm
             a.face[ok], a.bary[ok] = part.face[ok], part.bary[ok]
         out.append((part, int(np.count_nonzero(~ok & a.owned))))
     return out
+
+
+def walk_in_place(walker, X, a: Anchors, points, targets, normals, still: float,
+                  slot: int) -> tuple[UpdateResult, int]:
+    """``follow`` of one anchor set by a walk, in place: (its result, owned failed updates). The
+    drive, the still test, the walk and the write-back of the anchors whose walk ended finite are
+    one pass of ``walker``; the result's arrays are the walker's buffers of ``slot`` (the set's
+    place in ``follow``), valid until its next call for that slot."""
+    if not (a.face.dtype == np.int64 and a.face.flags.c_contiguous):
+        a.face = np.ascontiguousarray(a.face, np.int64)
+    if not (a.bary.dtype == np.float64 and a.bary.flags.c_contiguous):
+        a.bary = np.ascontiguousarray(a.bary, np.float64)
+    r, failed = walker.follow(X, a.face, a.bary, points, targets, normals, still, slot)
+    return (UpdateResult(r.face, r.bary, r.stop, r.faces_crossed, r.length),
+            int(np.count_nonzero(failed & a.owned)))
 
 
 def moving(drive: np.ndarray, normal: np.ndarray, h: float) -> np.ndarray:

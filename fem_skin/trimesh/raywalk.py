@@ -57,10 +57,9 @@ import numba
 import numpy as np
 
 from fem_skin.trimesh.barycentric import (BOUNDARY, CREASE, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE,
-    ENDS_INSIDE, EPS_BARY, EPS_DELTA, EPS_LEN, INSIDE, MAX_ITERS, NONFINITE, NO_EXIT, WalkResult, advance_in_face,
-    anchor_points, canonical_face_frame, cartesian_step_to_barycentric, chunk_count, clamp_renormalise,
-    cross_edge, denoised_barycentric_step, edge_direction_2d, finite3, prepare_walk_inputs,
-    vector_into_face_plane)
+    ENDS_INSIDE, EPS_BARY, EPS_DELTA, EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, NONFINITE, AnchorWalker, WalkResult,
+    advance_in_face, anchor_points, canonical_face_frame, cartesian_step_to_barycentric, cross_edge,
+    denoised_barycentric_step, edge_direction_2d, prepare_walk_inputs, vector_into_face_plane, walk_copies)
 from fem_skin.trimesh.topology import vertex_face_incidence
 
 # --- tolerances of the walk's own stop rules (all relative, dimensionless; the shared ones are
@@ -181,7 +180,9 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
             nzero += 1
         else:
             vloc = i
+    fresh = True          # frame holds face f's frame (the start face's, computed above)
     if nzero >= 2 and vf_ptr.shape[0] > 1:
+        fresh = False     # the wedge search overwrites it
         v = faces[f, vloc]
         g, j, rank = choose_wedge_at_vertex(X, faces, vf_ptr, vf_idx, v, d, frame, delta)
         if rank == WEDGE_OUTSIDE:
@@ -206,9 +207,10 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
     crossed = 0
     length = 0.0
     while True:
-        # step 2: frame
-        if not canonical_face_frame(X, faces, f, frame):
+        # step 2: frame (the start face's is already there on the first step)
+        if not fresh and not canonical_face_frame(X, faces, f, frame):
             return f, DEGENERATE, crossed, length
+        fresh = False
         # step 3: 2D step
         if preserve_length:
             p0, p1 = vector_into_face_plane(frame, dhat)
@@ -283,38 +285,11 @@ def walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, m
             return f, MAX_ITERS, crossed, length
 
 
-@numba.njit(cache=True, parallel=True)
-def _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, preserve_length,
-              max_faces, n_chunks, out_face, out_bary, out_stop, out_crossed, out_length):
-    # Anchors are split into contiguous chunks walked in parallel; each chunk owns its visited
-    # marks (stamp[f] == a + 1 during walk a), so the face-repeat (crease) rule never sees another
-    # thread's marks and the result is the same for any thread count.
-    n = start_face.shape[0]
-    per = (n + n_chunks - 1) // n_chunks
-    for c in numba.prange(n_chunks):
-        stamp = np.zeros(faces.shape[0], dtype=np.int64)
-        frame = np.empty(9)
-        delta = np.empty(3)
-        beta = np.empty(3)
-        dhat = np.empty(3)
-        drem = np.empty(3)
-        utan = np.empty(3)
-        tdelta = np.empty(3)
-        for a in range(c * per, min(n, (c + 1) * per)):
-            for i in range(3):
-                beta[i] = start_bary[a, i]
-            if not (finite3(beta) and finite3(disp[a])):
-                f, stop, crossed, length = start_face[a], NONFINITE, 0, 0.0
-            else:
-                clamp_renormalise(beta)
-                f, stop, crossed, length = walk_one(X, faces, neighbors, vf_ptr, vf_idx, start_face[a], beta,
-                                                    disp[a], preserve_length, max_faces, stamp, a + 1,
-                                                    frame, delta, dhat, drem, utan, tdelta)
-            out_face[a] = f
-            out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
-            out_stop[a] = stop
-            out_crossed[a] = crossed
-            out_length[a] = length
+@numba.njit(cache=True)
+def _walk_step(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, max_faces, stamp, tag, w):
+    """``walk_one`` in the shape ``barycentric.walk_anchors`` drives (w: its scratch row)."""
+    return walk_one(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length, max_faces, stamp, tag,
+                    w[0:9], w[15:18], w[18:21], w[21:24], w[24:27], w[27:30])
 
 
 def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_length: bool = True,
@@ -330,7 +305,6 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
     """
     X, faces, neighbors, start_face, start_bary, disp = prepare_walk_inputs(
         X, faces, neighbors, start_face, start_bary, displacement)
-    n = len(start_face)
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
     at_vertex = np.count_nonzero(start_bary <= EPS_BARY, axis=1) >= 2
@@ -340,16 +314,16 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
         vf_ptr, vf_idx = vertex_face_incidence(faces, len(X))
     else:  # step 0 is only needed for vertex starts; skip building the incidence otherwise
         vf_ptr, vf_idx = np.zeros(1, np.int64), np.zeros(0, np.int64)
-    out_face = np.empty(n, np.int64)
-    out_bary = np.empty((n, 3))
-    out_stop = np.empty(n, np.int8)
-    out_crossed = np.empty(n, np.int64)
-    out_length = np.empty(n)
-    if n:
-        n_chunks = chunk_count(n)
-        _walk_all(X, faces, neighbors, vf_ptr, vf_idx, start_face, start_bary, disp, bool(preserve_length),
-                  int(max_faces), n_chunks, out_face, out_bary, out_stop, out_crossed, out_length)
-    return WalkResult(out_face, out_bary, out_stop, out_crossed, out_length)
+    return walk_copies(_walk_step, X, faces, neighbors, vf_ptr, vf_idx, bool(preserve_length), max_faces,
+                       start_face, start_bary, disp)
+
+
+def anchor_walker(faces, neighbors, incidence, *, preserve_length: bool = True,
+                  max_faces: int | None = None) -> AnchorWalker:
+    """The walk of ``walk`` for anchor sets walked in place once per solve (``AnchorWalker.follow``)."""
+    if max_faces is None:
+        max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
+    return AnchorWalker(_walk_step, faces, neighbors, incidence, bool(preserve_length), max_faces)
 
 
 def walk_to(X, faces, neighbors, start_face, start_bary, targets, **kwargs) -> WalkResult:

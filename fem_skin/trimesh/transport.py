@@ -21,10 +21,10 @@ import numba
 import numpy as np
 
 from fem_skin.trimesh.barycentric import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, ENDS_INSIDE,
-                                          EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, NONFINITE, WalkResult,
-                                          advance_in_face, canonical_face_frame, chunk_count,
-                                          clamp_renormalise, cross_edge, denoised_barycentric_step, finite3,
-                                          prepare_walk_inputs, vector_into_face_plane)
+                                          EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, AnchorWalker, WalkResult,
+                                          advance_in_face, canonical_face_frame, cross_edge,
+                                          denoised_barycentric_step, prepare_walk_inputs,
+                                          vector_into_face_plane, walk_copies)
 
 
 @numba.njit(cache=True)
@@ -102,32 +102,15 @@ def trace_one(X, faces, neighbors, f, beta, d, max_faces, frame, delta, u, e, n_
             return f, MAX_ITERS, crossed, length
 
 
-@numba.njit(cache=True, parallel=True)
-def _trace_all(X, faces, neighbors, start_face, start_bary, disp, max_faces, n_chunks,
-               out_face, out_bary, out_stop, out_crossed, out_length):
-    n = start_face.shape[0]
-    per = (n + n_chunks - 1) // n_chunks
-    for c in numba.prange(n_chunks):
-        frame = np.empty(9)
-        delta = np.empty(3)
-        beta = np.empty(3)
-        u = np.empty(3)
-        e = np.empty(3)
-        n_prev = np.empty(3)
-        for a in range(c * per, min(n, (c + 1) * per)):
-            for i in range(3):
-                beta[i] = start_bary[a, i]
-            if not (finite3(beta) and finite3(disp[a])):
-                f, stop, crossed, length = start_face[a], NONFINITE, 0, 0.0
-            else:
-                clamp_renormalise(beta)
-                f, stop, crossed, length = trace_one(X, faces, neighbors, start_face[a], beta, disp[a],
-                                                     max_faces, frame, delta, u, e, n_prev)
-            out_face[a] = f
-            out_bary[a, 0], out_bary[a, 1], out_bary[a, 2] = beta[0], beta[1], beta[2]
-            out_stop[a] = stop
-            out_crossed[a] = crossed
-            out_length[a] = length
+@numba.njit(cache=True)
+def _trace_step(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, flag, max_faces, stamp, tag, w):
+    """``trace_one`` in the shape ``barycentric.walk_anchors`` drives (w: its scratch row; the
+    incidence, flag and stamps are the ray walk's and unused here)."""
+    return trace_one(X, faces, neighbors, f, beta, d, max_faces, w[0:9], w[15:18], w[18:21], w[21:24],
+                     w[24:27])
+
+
+NO_INCIDENCE = (np.zeros(1, np.int64), np.zeros(0, np.int64))
 
 
 def trace(X, faces, neighbors, start_face, start_bary, displacement, *,
@@ -138,10 +121,12 @@ def trace(X, faces, neighbors, start_face, start_bary, displacement, *,
         X, faces, neighbors, start_face, start_bary, displacement)
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
-    n = len(start_face)
-    res = WalkResult(np.empty(n, np.int64), np.empty((n, 3)), np.empty(n, np.int8), np.empty(n, np.int64),
-                     np.empty(n))
-    if n:
-        _trace_all(X, faces, neighbors, start_face, start_bary, disp, int(max_faces), chunk_count(n),
-                   res.face, res.bary, res.stop, res.faces_crossed, res.length)
-    return res
+    return walk_copies(_trace_step, X, faces, neighbors, *NO_INCIDENCE, False, max_faces, start_face,
+                       start_bary, disp)
+
+
+def anchor_walker(faces, neighbors, *, max_faces: int | None = None) -> AnchorWalker:
+    """The trace of ``trace`` for anchor sets walked in place once per solve (``AnchorWalker.follow``)."""
+    if max_faces is None:
+        max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
+    return AnchorWalker(_trace_step, faces, neighbors, NO_INCIDENCE, False, max_faces)
