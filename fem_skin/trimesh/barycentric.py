@@ -267,94 +267,97 @@ def chunk_count(n: int) -> int:
     return max(1, min(numba.get_num_threads(), n // MIN_CHUNK))
 
 
-# --- the one driver of both walks ---------------------------------------------------------------------------
-# Scratch per chunk of ``walk_anchors``: a face frame (9), the walked barycentrics (3), the drive (3) and
-# six 3-vectors for the walk's own work arrays (``raywalk._walk_step``, ``transport._trace_step``).
+# --- what both walk drivers do per anchor ------------------------------------------------------------------
+# The drivers (``raywalk._walk_all``, ``transport._trace_all``) are a chunk loop each around the same two
+# steps, ``start_anchor`` and ``end_anchor``, with their own walk between. One driver taking the walk as a
+# numba function does not cache in numba 0.56 (measured): as an argument, the function sits in the cache
+# index's key and a later process fails to save the index ("underlying object has vanished"); as a
+# closure constant, every process misses the cache and compiles the parallel driver again (30 s loaded).
+# Scratch per chunk: a face frame (9), the walked barycentrics (3), the drive (3) and six 3-vectors for
+# the walk's own work arrays (``raywalk._walk_step``, ``transport._trace_step``).
 WORK = 33
+WALK = 0              # start_anchor: walk this anchor
+STILL = 1             # its drive is round-off along the surface: not walked, not renormalised
+NOT_FINITE = 2        # its barycentrics or its drive are not finite
 
 
-@numba.njit(cache=True, parallel=True)
-def walk_anchors(one, X, faces, neighbors, vf_ptr, vf_idx, flag, max_faces, face, bary, points, targets,
-                 normals, still, n_chunks, stamps, tag0, work, out_stop, out_crossed, out_length, failed):
-    """Walk every anchor (face[a], bary[a]) by its drive, IN PLACE, with the per-anchor walk ``one``
-    (``raywalk._walk_step`` or ``transport._trace_step``; ``flag``, ``max_faces`` are its options).
-
-    The drive is targets[a] − points[a], or targets[a] itself when ``points`` has no rows. With
-    ``normals`` (rows), an anchor whose drive has a tangential part of norm at most ``still`` is not
-    walked (round-off, not motion: ``fem_skin.sliding.anchors.moving``) and reports stop INSIDE, no
-    faces, no length. With ``normals`` the anchor is written back only where the walk's barycentrics
-    are finite (``failed[a]`` otherwise: the caller keeps the old anchor); without, always.
-
-    Anchors are split into ``n_chunks`` contiguous chunks walked in parallel. Chunk c marks the faces
-    walk a visits with the tag ``tag0 + a + 1`` in its own row ``stamps[c]`` (face-repeat, the crease
-    rule), so the rows need no clearing between calls as long as each call's ``tag0`` is past the last
-    call's tags, and no anchor ever sees another's marks: the result is the same for any thread count.
-    ``work`` (n_chunks, WORK): scratch, so a call allocates nothing."""
-    n = face.shape[0]
+@numba.njit(cache=True)
+def chunk_bounds(c, n, n_chunks):
+    """The anchors of chunk c of n_chunks contiguous chunks of n."""
     per = (n + n_chunks - 1) // n_chunks
-    with_points = points.shape[0] > 0
-    in_place = normals.shape[0] > 0
-    for c in numba.prange(n_chunks):
-        stamp = stamps[c]
-        w = work[c]
-        beta = w[9:12]
-        d = w[12:15]
-        for a in range(c * per, min(n, (c + 1) * per)):
-            for k in range(3):
-                d[k] = targets[a, k] - points[a, k] if with_points else targets[a, k]
-            failed[a] = False
-            if in_place:
-                dn = d[0] * normals[a, 0] + d[1] * normals[a, 1] + d[2] * normals[a, 2]
-                t0 = d[0] - dn * normals[a, 0]
-                t1 = d[1] - dn * normals[a, 1]
-                t2 = d[2] - dn * normals[a, 2]
-                if np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) <= still:
-                    out_stop[a], out_crossed[a], out_length[a] = INSIDE, 0, 0.0
-                    continue
-            for i in range(3):
-                beta[i] = bary[a, i]
-            if not (finite3(beta) and finite3(d)):
-                f, stop, crossed, length = face[a], NONFINITE, 0, 0.0
-            else:
-                clamp_renormalise(beta)
-                f, stop, crossed, length = one(X, faces, neighbors, vf_ptr, vf_idx, face[a], beta, d, flag,
-                                               max_faces, stamp, tag0 + a + 1, w)
-            out_stop[a] = stop
-            out_crossed[a] = crossed
-            out_length[a] = length
-            if in_place and not finite3(beta):
-                failed[a] = True
-                continue
-            face[a] = f
-            bary[a, 0], bary[a, 1], bary[a, 2] = beta[0], beta[1], beta[2]
+    return c * per, min(n, (c + 1) * per)
+
+
+@numba.njit(cache=True)
+def start_anchor(a, bary, points, targets, normals, still, out_stop, out_crossed, out_length, failed, w):
+    """Anchor a's drive into w[12:15] (targets[a] − points[a], or targets[a] when ``points`` has no
+    rows) and its barycentrics into w[9:12], clamped and renormalised when it is walked. With
+    ``normals`` (rows): an anchor whose drive has a tangential part of norm at most ``still`` is not
+    walked (round-off, not motion: ``fem_skin.sliding.anchors.moving``) and gets stop INSIDE, no
+    faces, no length. Returns WALK, STILL or NOT_FINITE (stop NONFINITE and ``failed`` written)."""
+    d, beta = w[12:15], w[9:12]
+    for k in range(3):
+        d[k] = targets[a, k] - points[a, k] if points.shape[0] > 0 else targets[a, k]
+    failed[a] = False
+    if normals.shape[0] > 0:
+        dn = d[0] * normals[a, 0] + d[1] * normals[a, 1] + d[2] * normals[a, 2]
+        t0 = d[0] - dn * normals[a, 0]
+        t1 = d[1] - dn * normals[a, 1]
+        t2 = d[2] - dn * normals[a, 2]
+        if np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) <= still:
+            out_stop[a], out_crossed[a], out_length[a] = INSIDE, 0, 0.0
+            return STILL
+    for i in range(3):
+        beta[i] = bary[a, i]
+    if not (finite3(beta) and finite3(d)):
+        out_stop[a], out_crossed[a], out_length[a] = NONFINITE, 0, 0.0
+        failed[a] = not finite3(beta)     # a finite anchor with a non-finite drive stays, not failed
+        return NOT_FINITE
+    clamp_renormalise(beta)
+    return WALK
+
+
+@numba.njit(cache=True)
+def end_anchor(a, walked, face, bary, in_place, out_stop, out_crossed, out_length, failed, w):
+    """Anchor a's walk ended as ``walked`` = (face, stop, faces crossed, length) with the barycentrics
+    in w[9:12]: its stop, crossings and length, and the anchor written back (in place: only where the
+    barycentrics are finite, else ``failed[a]`` and the caller keeps the old anchor)."""
+    f, stop, crossed, length = walked
+    beta = w[9:12]
+    out_stop[a], out_crossed[a], out_length[a] = stop, crossed, length
+    if in_place and not finite3(beta):
+        failed[a] = True
+        return
+    face[a] = f
+    bary[a, 0], bary[a, 1], bary[a, 2] = beta[0], beta[1], beta[2]
 
 
 NO_ROWS = np.zeros((0, 3))
 
 
-def walk_copies(one, X, faces, neighbors, vf_ptr, vf_idx, flag, max_faces, start_face, start_bary,
+def walk_copies(driver, X, faces, neighbors, vf_ptr, vf_idx, flag, max_faces, start_face, start_bary,
                 disp) -> WalkResult:
-    """``walk_anchors`` on copies of the (prepared) start anchors by the drives ``disp``: what the
-    walks' array entry points (``raywalk.walk``, ``transport.trace``) return."""
+    """The walk ``driver`` (``raywalk._walk_all``, ``transport._trace_all``) on copies of the (prepared)
+    start anchors by the drives ``disp``: what the walks' array entry points (``raywalk.walk``,
+    ``transport.trace``) return."""
     n = len(start_face)
     res = WalkResult(start_face.copy(), start_bary.copy(), np.empty(n, np.int8), np.empty(n, np.int64),
                      np.empty(n))
     if n:
         chunks = chunk_count(n)
-        walk_anchors(one, X, faces, neighbors, vf_ptr, vf_idx, flag, int(max_faces), res.face, res.bary,
-                     NO_ROWS, disp, NO_ROWS, 0.0, chunks, np.zeros((chunks, len(faces)), np.int64), 0,
-                     np.empty((chunks, WORK)), res.stop, res.faces_crossed, res.length,
-                     np.empty(n, np.bool_))
+        driver(X, faces, neighbors, vf_ptr, vf_idx, flag, int(max_faces), res.face, res.bary, NO_ROWS, disp,
+               NO_ROWS, 0.0, chunks, np.zeros((chunks, len(faces)), np.int64), 0, np.empty((chunks, WORK)),
+               res.stop, res.faces_crossed, res.length, np.empty(n, np.bool_))
     return res
 
 
 class AnchorWalker:
-    """One walk (``one`` with its options) of a fixed topology, called once per solve for anchor sets of
+    """One walk (its ``driver`` with its options) of a fixed topology, called once per solve for anchor sets of
     fixed sizes, in place: the stamps, scratch and per-anchor outputs are allocated once, not per call
     (``follow``)."""
 
-    def __init__(self, one, faces, neighbors, incidence, flag, max_faces):
-        self.one, self.flag, self.max_faces = one, flag, int(max_faces)
+    def __init__(self, driver, faces, neighbors, incidence, flag, max_faces):
+        self.driver, self.flag, self.max_faces = driver, flag, int(max_faces)
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.neighbors = np.ascontiguousarray(neighbors, np.int64)
         self.vf_ptr, self.vf_idx = incidence
@@ -375,7 +378,7 @@ class AnchorWalker:
         stop, crossed, length, failed = self._out[slot]
         if n:
             chunks = min(chunk_count(n), len(self.stamps))
-            walk_anchors(self.one, np.ascontiguousarray(X, np.float64), self.faces, self.neighbors, self.vf_ptr,
+            self.driver(np.ascontiguousarray(X, np.float64), self.faces, self.neighbors, self.vf_ptr,
                          self.vf_idx, self.flag, self.max_faces, face, bary, np.ascontiguousarray(points),
                          np.ascontiguousarray(targets), np.ascontiguousarray(normals), float(still), chunks,
                          self.stamps, self.tag0, self.work, stop, crossed, length, failed)

@@ -57,9 +57,10 @@ import numba
 import numpy as np
 
 from fem_skin.trimesh.barycentric import (BOUNDARY, CREASE, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE,
-    ENDS_INSIDE, EPS_BARY, EPS_DELTA, EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, NONFINITE, AnchorWalker, WalkResult,
-    advance_in_face, anchor_points, canonical_face_frame, cartesian_step_to_barycentric, cross_edge,
-    denoised_barycentric_step, edge_direction_2d, prepare_walk_inputs, vector_into_face_plane, walk_copies)
+    ENDS_INSIDE, EPS_BARY, EPS_DELTA, EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, NONFINITE, WALK, AnchorWalker,
+    WalkResult, advance_in_face, anchor_points, canonical_face_frame, cartesian_step_to_barycentric,
+    chunk_bounds, cross_edge, denoised_barycentric_step, edge_direction_2d, end_anchor, prepare_walk_inputs,
+    start_anchor, vector_into_face_plane, walk_copies)
 from fem_skin.trimesh.topology import vertex_face_incidence
 
 # --- tolerances of the walk's own stop rules (all relative, dimensionless; the shared ones are
@@ -292,6 +293,27 @@ def _walk_step(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, preserve_length,
                     w[0:9], w[15:18], w[18:21], w[21:24], w[24:27], w[27:30])
 
 
+@numba.njit(cache=True, parallel=True)
+def _walk_all(X, faces, neighbors, vf_ptr, vf_idx, flag, max_faces, face, bary, points, targets, normals, still,
+             n_chunks, stamps, tag0, work, out_stop, out_crossed, out_length, failed):
+    """Walk every anchor (face[a], bary[a]) by its drive (the ray walk, ``walk_one``), in place (the
+    arguments: see ``fem_skin.trimesh.barycentric.start_anchor``; without ``normals`` rows every anchor
+    is written back, as the array entry point ``walk`` returns them). Anchors are split into
+    ``n_chunks`` contiguous chunks walked in parallel. Chunk c marks the faces walk a visits with the
+    tag ``tag0 + a + 1`` in its own row ``stamps[c]`` (face-repeat, the crease rule), so the rows need
+    no clearing between calls as long as each call's ``tag0`` is past the last call's tags, and no
+    anchor ever sees another's marks: the result is the same for any thread count; ``work`` (n_chunks,
+    WORK) is the chunks' scratch, so a call allocates nothing."""
+    in_place = normals.shape[0] > 0
+    for c in numba.prange(n_chunks):
+        for a in range(*chunk_bounds(c, face.shape[0], n_chunks)):
+            if start_anchor(a, bary, points, targets, normals, still, out_stop, out_crossed, out_length, failed,
+                            work[c]) == WALK:
+                end_anchor(a, _walk_step(X, faces, neighbors, vf_ptr, vf_idx, face[a], work[c, 9:12], work[c, 12:15],
+                                     flag, max_faces, stamps[c], tag0 + a + 1, work[c]),
+                           face, bary, in_place, out_stop, out_crossed, out_length, failed, work[c])
+
+
 def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_length: bool = True,
          max_faces: int | None = None, incidence: tuple[np.ndarray, np.ndarray] | None = None
          ) -> WalkResult:
@@ -314,7 +336,7 @@ def walk(X, faces, neighbors, start_face, start_bary, displacement, *, preserve_
         vf_ptr, vf_idx = vertex_face_incidence(faces, len(X))
     else:  # step 0 is only needed for vertex starts; skip building the incidence otherwise
         vf_ptr, vf_idx = np.zeros(1, np.int64), np.zeros(0, np.int64)
-    return walk_copies(_walk_step, X, faces, neighbors, vf_ptr, vf_idx, bool(preserve_length), max_faces,
+    return walk_copies(_walk_all, X, faces, neighbors, vf_ptr, vf_idx, bool(preserve_length), max_faces,
                        start_face, start_bary, disp)
 
 
@@ -323,7 +345,7 @@ def anchor_walker(faces, neighbors, incidence, *, preserve_length: bool = True,
     """The walk of ``walk`` for anchor sets walked in place once per solve (``AnchorWalker.follow``)."""
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
-    return AnchorWalker(_walk_step, faces, neighbors, incidence, bool(preserve_length), max_faces)
+    return AnchorWalker(_walk_all, faces, neighbors, incidence, bool(preserve_length), max_faces)
 
 
 def walk_to(X, faces, neighbors, start_face, start_bary, targets, **kwargs) -> WalkResult:

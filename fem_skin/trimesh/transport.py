@@ -21,10 +21,10 @@ import numba
 import numpy as np
 
 from fem_skin.trimesh.barycentric import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, ENDS_INSIDE,
-                                          EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, AnchorWalker, WalkResult,
-                                          advance_in_face, canonical_face_frame, cross_edge,
-                                          denoised_barycentric_step, prepare_walk_inputs,
-                                          vector_into_face_plane, walk_copies)
+                                          EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, WALK, AnchorWalker, WalkResult,
+                                          advance_in_face, canonical_face_frame, chunk_bounds, cross_edge,
+                                          denoised_barycentric_step, end_anchor, prepare_walk_inputs,
+                                          start_anchor, vector_into_face_plane, walk_copies)
 
 
 @numba.njit(cache=True)
@@ -113,6 +113,25 @@ def _trace_step(X, faces, neighbors, vf_ptr, vf_idx, f, beta, d, flag, max_faces
 NO_INCIDENCE = (np.zeros(1, np.int64), np.zeros(0, np.int64))
 
 
+@numba.njit(cache=True, parallel=True)
+def _trace_all(X, faces, neighbors, vf_ptr, vf_idx, flag, max_faces, face, bary, points, targets, normals, still,
+              n_chunks, stamps, tag0, work, out_stop, out_crossed, out_length, failed):
+    """Walk every anchor (face[a], bary[a]) by its drive (the transport trace, ``trace_one``), in place
+    (the arguments: see ``fem_skin.trimesh.barycentric.start_anchor``; without ``normals`` rows every
+    anchor is written back, as the array entry point ``trace`` returns them). Anchors are split into
+    ``n_chunks`` contiguous chunks walked in parallel (each anchor on its own: the result is the same
+    for any thread count); ``work`` (n_chunks, WORK) is the chunks' scratch, so a call allocates
+    nothing."""
+    in_place = normals.shape[0] > 0
+    for c in numba.prange(n_chunks):
+        for a in range(*chunk_bounds(c, face.shape[0], n_chunks)):
+            if start_anchor(a, bary, points, targets, normals, still, out_stop, out_crossed, out_length, failed,
+                            work[c]) == WALK:
+                end_anchor(a, _trace_step(X, faces, neighbors, vf_ptr, vf_idx, face[a], work[c, 9:12], work[c, 12:15],
+                                     flag, max_faces, stamps[c], tag0 + a + 1, work[c]),
+                           face, bary, in_place, out_stop, out_crossed, out_length, failed, work[c])
+
+
 def trace(X, faces, neighbors, start_face, start_bary, displacement, *,
           max_faces: int | None = None) -> WalkResult:
     """Trace every anchor (start_face[a], start_bary[a]) along the straight line given by the
@@ -121,7 +140,7 @@ def trace(X, faces, neighbors, start_face, start_bary, displacement, *,
         X, faces, neighbors, start_face, start_bary, displacement)
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
-    return walk_copies(_trace_step, X, faces, neighbors, *NO_INCIDENCE, False, max_faces, start_face,
+    return walk_copies(_trace_all, X, faces, neighbors, *NO_INCIDENCE, False, max_faces, start_face,
                        start_bary, disp)
 
 
@@ -129,4 +148,4 @@ def anchor_walker(faces, neighbors, *, max_faces: int | None = None) -> AnchorWa
     """The trace of ``trace`` for anchor sets walked in place once per solve (``AnchorWalker.follow``)."""
     if max_faces is None:
         max_faces = DEFAULT_FACE_BUDGET_PER_FACE * len(faces)
-    return AnchorWalker(_trace_step, faces, neighbors, NO_INCIDENCE, False, max_faces)
+    return AnchorWalker(_trace_all, faces, neighbors, NO_INCIDENCE, False, max_faces)
