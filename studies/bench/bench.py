@@ -5,7 +5,7 @@
    NonlinearProblem + NewtonSolver defaults, PETSc LU) and by fem_skin's ``Problem`` + ``Solver``
    with its defaults, on the same mesh. Newton iterations, solve seconds, and the lateral-stretch
    error against the closed form for each. 8,748 tets by default; 69,984 more with ``--large``.
-2. **Skin bench.** The raccoon limb scene at about 5k and 19k triangles (and 80k with
+2. **Skin bench.** The raccoon limb scene at about 5k and 19k triangles (and 80k and 320k with
    ``--large``), 8 frames each through ``fem-skin run`` (what a user runs, output included):
    seconds per frame and their split (assembly, linear solve, springs, anchor update, other
    hooks, I/O) and the growth exponent of the frame time fitted over the sizes.
@@ -44,7 +44,7 @@ E, NU, LENGTH, STRETCH, LOAD_STEPS = 1.0, 0.45, 2.0, 1.5, 3
 TET_SIZES = [(18, 9, 9)]
 TET_SIZES_LARGE = [(36, 18, 18)]
 SKIN_TRIANGLES = [5000, 19000]
-SKIN_TRIANGLES_LARGE = [80000]
+SKIN_TRIANGLES_LARGE = [80000, 320000]   # film-scale skins have 1e5-1e6 triangles (issue 18)
 SKIN_FRAMES = 8
 RANKS = (1, 2)
 RACCOON = SCENES / "raccoon.toml"
@@ -336,7 +336,7 @@ def _plot(out, tets, skins, ranks):
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/bench")
-    ap.add_argument("--large", action="store_true", help="add the 70k-tet box and 80k-triangle skin")
+    ap.add_argument("--large", action="store_true", help="add the 70k-tet box and the 80k- and 320k-triangle skins")
     ap.add_argument("--no-skin", action="store_true", help="tet bench only")
     ap.add_argument("--tet-run", metavar="NX,NY,NZ", help=argparse.SUPPRESS)   # rank_bench's child
     args = ap.parse_args()
