@@ -42,11 +42,12 @@ KSP_OPTIONS = {
     # 0.113 at 19k triangles and 1.03 against 1.55 s at 80k (ILU(2) no better, ILU(3), RCM
     # ordering, BiCGStab, GAMG, BoomerAMG and MUMPS LU all slower: 2026-12-18, quiet machine).
     # Issue 18 (studies/bench/skin_precond.py, the raccoon's first tangent, rtol 1e-8): no candidate
-    # has size-independent iterations. 5k / 19k / 80k triangles: ILU(1) 17 / 39 / 108; BoomerAMG on
-    # the tangent rotated into per-vertex (t1, t2, n) frames 20 / 28 / 55 (CG 18 / 26 / 46); GAMG
-    # rotated with the rigid modes 21 / 34 / 66; GAMG + ILU smoothing (bs 3) 11 / 23 / 197; ASM(1)
-    # 27 / 63; unrotated BoomerAMG 172 at 5k; unrotated GAMG with the rigid modes fails (singular
-    # coarse blocks) or, Jacobi-smoothed, 92 at 5k. ILU(1) stayed the cheapest per solve at 80k.
+    # has size-independent iterations. 5k / 19k / 80k / 320k triangles: ILU(1) 17 / 39 / 108 / 273;
+    # BoomerAMG on the tangent rotated into per-vertex (t1, t2, n) frames 20 / 28 / 55 / 108 (CG
+    # 18 / 26 / 46); GAMG rotated with the rigid modes 21 / 34 / 66 / 131; GAMG + ILU smoothing (bs 3)
+    # 11 / 23 / 197; ASM(1) 27 / 63; unrotated BoomerAMG 172 at 5k; unrotated GAMG with the rigid
+    # modes fails (singular coarse blocks) or, Jacobi-smoothed, 92 at 5k. ILU(1) stayed the cheapest
+    # per solve at 80k and 320k (19 s against 37 s rotated GAMG and 59 s BoomerAMG, load 6-8).
     "gmres-ilu": {"ksp_type": "gmres", "pc_type": "bjacobi", "sub_pc_type": "ilu",
                   "sub_pc_factor_levels": 1, "ksp_rtol": 1e-10, "ksp_pc_side": "right"},
 }
