@@ -20,6 +20,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+from fem_skin.run.hold import hold
 from fem_skin.run.interrupt import Interrupted
 
 
@@ -257,6 +258,7 @@ def _warnings_to_stderr() -> logging.Handler:
 
 
 def _main(argv):
+    hold("start", _rank())        # tests only (fem_skin.run.hold): before any heavy import
     # An empty PETSC_DIR (left by some shells' profiles) makes petsc4py look for PETSc in the
     # working folder; unset it before anything imports PETSc (here, not at import time).
     if os.environ.get("PETSC_DIR", "x").strip() == "":

@@ -19,6 +19,7 @@ import numpy as np
 
 from fem_skin.io.provenance import code_commit
 from fem_skin.io.run_folder import ResumeError, RunFolder, field_layout, gather_field, scene_hash
+from fem_skin.run.hold import hold
 from fem_skin.run.interrupt import Interrupted
 from fem_skin.run.renders import FrameRenders
 from fem_skin.config.schema import SceneError
@@ -144,6 +145,7 @@ class DurableRun:
                     bar.update(1)
                     if on_frame is not None:
                         on_frame(res)
+                    hold(f"frame-{res.frame}", comm.rank)     # tests only (fem_skin.run.hold)
                     bar.set_postfix(newton=res.record["newton_iterations"], res=f"{res.record['residual']:.1e}")
             renders.finish()            # every kept frame on one colour range and one set of axes
             for eff in sim.effects.values():

@@ -11,71 +11,20 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import meshio
 import numpy as np
 import pytest
+from tests.support.held_run import HeldRun
 from tests.support.paths import ROOT
+from tests.support.scenes import FAILS_AT_3, SWINGING_BOX, edited, make_scene
 
 RACCOON = ROOT / "scenes" / "raccoon.toml"
 # A small raccoon skin (about 400 triangles) sliding on its kinematic surface for 12 frames.
 SKIN_SET = ["mesh.params.n_triangles=400", "mesh.params.nframes=12", "time.frames=12",
             "output.png_frames=[]"]
-
-# A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
-BOX = """
-name = "box"
-[mesh]
-generator = "grid_box"
-params = { n = [6, 3, 3] }
-[[materials]]
-model = "snh"
-youngs_modulus = 200.0
-poisson_ratio = 0.3
-density = 2.0
-[time]
-mode = "dynamic"
-frames = 60
-dt = 0.05
-substeps = 2
-[effects.elasticity]
-[effects.inertia]
-[effects.gravity]
-g = [0.0, 0.0, -9.81]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-displacement = ["0.0", "0.0", "0.2 * sin(3 * t)"]
-[output]
-png_frames = []
-"""
-
-# Static stretch whose load jumps at frame 3 (t = 0.8): frames 0-2 converge in 3 Newton
-# iterations, frame 3 needs more than the 4 allowed.
-FAILS_AT_3 = """
-name = "fail"
-[mesh]
-generator = "grid_box"
-params = { n = [3, 2, 2] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[solver]
-max_iterations = 4
-[time]
-frames = 5
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.05 * t + 1.5 * (t > 0.7)"]
-"""
-
 
 def _env():
     # a clean environment: this process's own MPI singleton must not leak into the children
@@ -98,26 +47,16 @@ def _stats(out):
     return json.loads((Path(out) / "stats.json").read_text())
 
 
-def _start_and_signal(scene, out, extra, after_frames, sig, ranks=None):
-    """Start a run, wait until stats.json reports ``after_frames`` completed frames, send ``sig``."""
-    # A shell without job control starts background jobs with SIGINT ignored, and Python keeps
-    # an ignored SIGINT ignored: restore the default so the test sends what a terminal sends.
-    proc = subprocess.Popen(_cmd(scene, out, *extra, ranks=ranks), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env(), cwd=Path(out).parent,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    stats = Path(out) / "stats.json"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        try:
-            if json.loads(stats.read_text())["frames_completed"] >= after_frames:
-                break
-        except (FileNotFoundError, json.JSONDecodeError):
-            pass                 # not written yet (os.replace: never half a file)
-        time.sleep(0.005)
-    assert proc.poll() is None, f"the run ended before frame {after_frames}: {proc.communicate()}"
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=300)
-    return proc.returncode, err
+def _held(scene, out, extra, point, ranks=None) -> HeldRun:
+    """A run of ``scene`` into ``out`` held at ``point`` (``start``, ``frame-N``) on every rank."""
+    return HeldRun(_cmd(scene, out, *extra, ranks=ranks), point, Path(out).parent / f"{Path(out).name}-hold",
+                   env=_env(), cwd=Path(out).parent, ranks=ranks or 1).wait()
+
+
+def _start_and_signal(scene, out, extra, frame, sig, ranks=None):
+    """Start a run, send ``sig`` while every rank is held after frame ``frame`` (frames
+    completed: ``frame`` + 1, whatever the machine's speed); its exit code and stderr."""
+    return _held(scene, out, extra, f"frame-{frame}", ranks).signal(sig)
 
 
 def _read_index(out, name):
@@ -163,8 +102,7 @@ def _no_leftovers(out):
 def box(tmp_path_factory):
     """The box scene and its uninterrupted run."""
     d = tmp_path_factory.mktemp("box")
-    scene = d / "box.toml"
-    scene.write_text(BOX)
+    scene = make_scene(d, SWINGING_BOX, "box")
     r = _run(scene, d / "straight")
     assert r.returncode == 0, r.stderr
     return scene, d / "straight"
@@ -172,13 +110,13 @@ def box(tmp_path_factory):
 
 def test_sigkill_at_a_random_frame_keeps_every_completed_frame_and_resume_repeats_the_run(box, tmp_path):
     scene, straight = box
-    k = random.randint(2, 20)
+    k = random.randint(1, 20)
     out = tmp_path / "killed"
     rc, _ = _start_and_signal(scene, out, [], k, signal.SIGKILL)
     assert rc == -signal.SIGKILL
     stats = _stats(out)
     n = stats["frames_completed"]
-    assert k <= n < 60 and stats["status"] == "running", (k, n)
+    assert n == k + 1 and stats["status"] == "running", (k, n)
     assert [r["frame"] for r in stats["frames"]] == list(range(n))
     # the manifest is written ahead: whatever the kill left, the run's record names it (a file
     # cut short by the kill, under NAME.tmp, by NAME)
@@ -222,14 +160,14 @@ def test_resume_refuses_a_changed_scene_and_a_completed_run_has_nothing_to_do(bo
 def test_interrupt_records_the_failure_exits_with_one_line_and_resumes(box, tmp_path, sig, code):
     scene, straight = box
     out = tmp_path / "interrupted"
-    rc, err = _start_and_signal(scene, out, [], 3, sig)
+    rc, err = _start_and_signal(scene, out, [], 2, sig)
     assert rc == code, err
     assert "Traceback" not in err
     lines = [ln for ln in err.splitlines() if ln.startswith("fem-skin:")]
     assert len(lines) == 1 and f"interrupted ({signal.Signals(sig).name})" in lines[0], err
     stats = _stats(out)
     n = stats["frames_completed"]
-    assert stats["status"] == "interrupted" and n >= 3
+    assert stats["status"] == "interrupted" and n == 3
     assert stats["failure"]["reason"] == "INTERRUPTED" and stats["failure"]["frame"] == n
     assert signal.Signals(sig).name in stats["failure"]["message"]
     assert len(_read_index(out, "box")) == n
@@ -240,8 +178,7 @@ def test_interrupt_records_the_failure_exits_with_one_line_and_resumes(box, tmp_
 
 
 def test_failure_at_frame_3_keeps_frames_0_to_2(tmp_path):
-    scene = tmp_path / "fail.toml"
-    scene.write_text(FAILS_AT_3)
+    scene = make_scene(tmp_path, FAILS_AT_3, "fail")
     out = tmp_path / "out"
     r = _run(scene, out)
     assert r.returncode == 2
@@ -302,13 +239,12 @@ def test_skin_sigkill_and_resume_repeat_the_run(tmp_path):
     straight, out = tmp_path / "straight", tmp_path / "killed"
     r = _run(RACCOON, straight, *[a for s in SKIN_SET for a in ("--set", s)])
     assert r.returncode == 0, r.stderr
-    k = random.randint(2, 8)
+    k = random.randint(1, 8)
     extra = [a for s in SKIN_SET for a in ("--set", s)]
     rc, _ = _start_and_signal(RACCOON, out, extra, k, signal.SIGKILL)
     assert rc == -signal.SIGKILL
     n = _stats(out)["frames_completed"]
-    assert k <= n and len(_read_index(out, "raccoon")) == n
-    assert n < 12, "the run finished before the kill landed"
+    assert n == k + 1 and len(_read_index(out, "raccoon")) == n
     r = _run(RACCOON, out, "--resume", *extra)
     assert r.returncode == 0, r.stderr
     _assert_frames_equal(out, straight, range(12))
@@ -329,13 +265,12 @@ def test_two_ranks_sigterm_and_resume_on_two_or_one_rank(box, tmp_path):
     short = []
     straight, out = tmp_path / "straight", tmp_path / "stopped"
     assert _run(scene, straight, *short, ranks=2).returncode == 0
-    _start_and_signal(scene, out, short, 3, signal.SIGTERM, ranks=2)
+    _start_and_signal(scene, out, short, 2, signal.SIGTERM, ranks=2)
     stats = _stats(out)
     n = stats["frames_completed"]
     # mpirun forwards SIGTERM to every rank and kills them 1 s later; rank 1 keeps computing
-    # until rank 0, which may be waiting for it in a collective call, has recorded the interrupt
-    # (before, the record was missing in about 1 run in 4)
-    assert stats["ranks"] == 2 and stats["status"] == "interrupted" and 3 <= n < 60
+    # (here: stays held) until rank 0 has recorded the interrupt
+    assert stats["ranks"] == 2 and stats["status"] == "interrupted" and n == 3
     assert (out / "checkpoint" / f"{n - 1:04d}.npz").exists()
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
@@ -380,33 +315,62 @@ def test_a_kept_solver_after_new_frame_computes_what_a_new_solver_computes():
 
 # -- issue 17: every way a run ends leaves a final status, exit 0, 2, 130 or 143, one line --------
 
-def _importing_petsc(pid) -> bool:
-    """Whether process ``pid`` has mapped PETSc's library: importing dolfinx is under way, a second
-    of Python imports still ahead of it (/proc/PID/maps)."""
-    try:
-        return "libpetsc" in Path(f"/proc/{pid}/maps").read_text()
-    except (FileNotFoundError, ProcessLookupError):
-        return False
-
-
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_while_starting_up_is_one_line_and_its_exit_code(box, tmp_path, sig, code):
-    """Sent while the command line imports dolfinx, before any scene is read (0.3 s into a run
-    SIGTERM gave -15 and no message, SIGINT a KeyboardInterrupt traceback)."""
+    """Sent while the command line is held at its start (its handlers installed, dolfinx not yet
+    imported, no scene read): 0.3 s into a run SIGTERM gave -15 and no message, SIGINT a
+    KeyboardInterrupt traceback."""
     scene, _ = box
-    proc = subprocess.Popen(_cmd(scene, tmp_path / "out"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 60
-    while not _importing_petsc(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.001)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == code, err
+    rc, err = _held(scene, tmp_path / "out", [], "start").signal(sig)
+    assert rc == code, err
     assert "Traceback" not in err
     assert err.strip() == (f"fem-skin: interrupted ({signal.Signals(sig).name}); completed frames are "
                            f"kept (--resume continues)")
     assert not (tmp_path / "out").exists()        # it never got to the folder
+
+
+def test_a_signal_inside_an_import_counts_as_the_signal():
+    """A signal while a C extension initialises reaches Python as 'ImportError: initialization
+    failed' raised from our Interrupted (or from a KeyboardInterrupt): the command line sees the
+    signal in the chain."""
+    from fem_skin.cli import _signal_in
+    from fem_skin.run.interrupt import Interrupted
+    for cause, name in [(Interrupted("SIGTERM"), "SIGTERM"), (KeyboardInterrupt(), "SIGINT")]:
+        try:
+            try:
+                raise cause
+            except BaseException as e:
+                raise ImportError("initialization failed") from e
+        except ImportError as e:
+            assert _signal_in(e) == name
+    assert _signal_in(ImportError("no module")) is None
+
+
+def test_a_held_run_released_goes_on_to_the_uninterrupted_result(box, tmp_path):
+    """The hold (fem_skin.run.hold) only waits: released, the run ends as the straight run."""
+    scene, straight = box
+    out = tmp_path / "held"
+    held = _held(scene, out, ["--set", "time.frames=6"], "frame-2")
+    assert _stats(out)["frames_completed"] == 3 and _stats(out)["status"] == "running"
+    held.release()
+    rc, err = held.finish()
+    assert rc == 0, err
+    assert _stats(out)["status"] == "complete" and not list((tmp_path / "held-hold").iterdir())
+    _assert_frames_equal(out, straight, range(6))
+
+
+def test_the_hold_is_read_from_the_environment_only(box, tmp_path):
+    """A run without FEM_SKIN_TEST_HOLD, or with it naming another point, never waits (a scene
+    cannot name it: the scene's keys are checked, and this is no key)."""
+    from fem_skin.run.hold import ENV
+    scene, _ = box
+    env = {**_env(), ENV: f"frame-99@{tmp_path}"}
+    r = subprocess.run(_cmd(scene, tmp_path / "out", "--set", "time.frames=2"), capture_output=True,
+                       text=True, timeout=600, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    bad = make_scene(tmp_path, edited(SWINGING_BOX, {"hold": "frame-0@" + str(tmp_path)}), "bad")
+    r = _run(bad, tmp_path / "bad")
+    assert r.returncode == 2 and "'hold'" in r.stderr, r.stderr
 
 
 def test_a_signal_while_drawing_the_pngs_is_recorded_and_the_resume_draws_them(tmp_path, capsys,
@@ -415,8 +379,7 @@ def test_a_signal_while_drawing_the_pngs_is_recorded_and_the_resume_draws_them(t
     status 'running' before): interrupted, after the last frame; --resume completes the run."""
     from fem_skin.cli import main
     from fem_skin.io import png
-    scene = tmp_path / "box.toml"
-    scene.write_text(BOX.replace("frames = 60", "frames = 4").replace("png_frames = []", "png_frames = [0, 1, 2, 3]"))
+    scene = make_scene(tmp_path, edited(SWINGING_BOX, {"time.frames": 4, "output.png_frames": [0, 1, 2, 3]}), "box")
     out = tmp_path / "out"
     drawn = []
     real = png.render_png
@@ -446,14 +409,11 @@ def test_an_input_error_found_while_running_is_recorded(tmp_path):
     """A target that is 0 up to t = 0.6 and overflows at frame 3 (t = 0.8: exp(1e5)): status
     failed, reason INPUT_ERROR, the key named, frames 0 to 2 kept (it left 'running' and no
     failure before)."""
-    scene = tmp_path / "over.toml"
-    scene.write_text(FAILS_AT_3.replace("max_iterations = 4", "max_iterations = 20").replace(
-        '"0.05 * t + 1.5 * (t > 0.7)"', '"0.05 * t"') + """
-[[effects.constraints]]
-where = "x[2] > 1 - 1e-9"
-stiffness = 1.0
-displacement = ["0.0", "0.0", "1e-3 * x[2] * exp(1e6 * (t - 0.7))"]
-""")
+    scene = make_scene(tmp_path, edited(FAILS_AT_3, {
+        "solver.max_iterations": 20, "effects.attachments[1].displacement": ["0.05 * t"],
+        "effects.constraints": [{"where": "x[2] > 1 - 1e-9", "stiffness": 1.0,
+                                 "displacement": ["0.0", "0.0", "1e-3 * x[2] * exp(1e6 * (t - 0.7))"]}]}),
+        "over")
     out = tmp_path / "out"
     r = _run(scene, out)
     assert r.returncode == 2, r.stderr
@@ -470,9 +430,8 @@ def test_a_full_disk_is_recorded_with_no_leftover_and_no_ignored_exception(box, 
     stats.json fits, the first checkpoint does not. Before: status running, failure null,
     'Exception ignored in ZipFile.__del__' and checkpoint/png/*.tmp.npz left."""
     import resource
-    scene = tmp_path / "big.toml"
-    scene.write_text(BOX.replace("n = [6, 3, 3]", "n = [12, 6, 6]").replace("frames = 60", "frames = 3")
-                     .replace("png_frames = []", "png_frames = [0]\nxdmf = false"))
+    scene = make_scene(tmp_path, edited(SWINGING_BOX, {"mesh.params.n": [12, 6, 6], "time.frames": 3,
+                                                       "output": {"png_frames": [0], "xdmf": False}}), "big")
     warm = _run(scene, tmp_path / "warm")           # forms compiled and cached without the limit
     assert warm.returncode == 0, warm.stderr
 
@@ -495,22 +454,66 @@ def test_a_full_disk_is_recorded_with_no_leftover_and_no_ignored_exception(box, 
     assert _stats(out)["status"] == "complete"
 
 
+# Open MPI's mpirun (4.1), measured: a rank's non-zero exit becomes mpirun's exit status (the first
+# rank to exit non-zero), and "-q" drops mpirun's own banner about it. SIGINT or SIGTERM sent to
+# mpirun reaches every rank as SIGTERM (its ranks sit in process groups of their own, so a
+# terminal's Ctrl-C reaches mpirun only), SIGKILL follows 1 s later, and mpirun exits 1 whatever
+# the ranks return; it cannot be told to forward SIGINT or SIGTERM as they are
+# (ess_base_forward_signals refuses both).
+def _lines(err):
+    return [ln for ln in err.splitlines() if ln.startswith("fem-skin:")]
+
+
 @pytest.mark.mpi
 @pytest.mark.heavy
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_two_ranks_interrupted_through_mpirun_record_it_with_one_line(box, tmp_path, sig):
-    """Ctrl-C or kill on mpirun: Open MPI sends SIGTERM to every rank (for SIGINT too) and exits 1
-    itself, whatever the ranks return; the record and the one line (rank 0 only) say SIGTERM and
-    why (before: one line per rank, and sometimes no record)."""
+    """Ctrl-C or kill on mpirun: every rank gets SIGTERM; rank 0 records the interrupt and prints
+    the one line, saying SIGTERM and that it may have been a SIGINT to mpirun (before: one line per
+    rank, and sometimes no record). mpirun's exit status is its own (1 with Open MPI 4.1)."""
     scene, _ = box
     out = tmp_path / "out"
-    rc, err = _start_and_signal(scene, out, [], 3, sig, ranks=2)
-    assert rc == 1 and "Traceback" not in err
-    lines = [ln for ln in err.splitlines() if ln.startswith("fem-skin:")]
-    assert lines == ["fem-skin: interrupted (SIGTERM); completed frames are kept (--resume continues)"], err
+    rc, err = _start_and_signal(scene, out, [], 2, sig, ranks=2)
+    assert rc != 0 and "Traceback" not in err
+    assert _lines(err) == ["fem-skin: interrupted (SIGTERM); completed frames are kept (--resume continues)"], err
     stats = _stats(out)
     assert stats["status"] == "interrupted" and stats["failure"]["reason"] == "INTERRUPTED"
+    assert stats["frames_completed"] == 3 and stats["failure"]["frame"] == 3
     assert "mpirun passes SIGINT and SIGTERM to the ranks as SIGTERM" in stats["failure"]["message"]
+
+
+@pytest.mark.mpi
+@pytest.mark.heavy
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_two_ranks_signalled_themselves_exit_through_mpirun_with_the_signals_code(box, tmp_path, sig, code):
+    """A signal sent to the ranks (a batch system that signals every task, kill on their pids):
+    mpirun exits with rank 0's 130 / 143, the record and the one line name the signal itself."""
+    scene, _ = box
+    out = tmp_path / "out"
+    held = _held(scene, out, [], "frame-1", ranks=2)
+    rc, err = held.signal(sig, pids=held.rank_pids())
+    assert rc == code and "Traceback" not in err, err
+    name = signal.Signals(sig).name
+    assert _lines(err) == [f"fem-skin: interrupted ({name}); completed frames are kept (--resume continues)"], err
+    stats = _stats(out)
+    assert stats["status"] == "interrupted" and stats["frames_completed"] == 2
+    assert f"interrupted by {name} during frame 2" in stats["failure"]["message"]
+
+
+@pytest.mark.mpi
+def test_two_ranks_failed_solve_exits_2_through_mpirun_with_one_line(tmp_path):
+    """A solve that fails on every rank: mpirun exits 2 (the ranks' code), one line from rank 0,
+    and with mpirun -q nothing else."""
+    scene = make_scene(tmp_path, FAILS_AT_3, "fail")
+    out = tmp_path / "out"
+    cmd = _cmd(scene, out, ranks=2)
+    cmd.insert(cmd.index("-n"), "-q")
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=_env(), cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and _lines(r.stderr)[0].startswith("fem-skin: error: ")
+    assert "did not converge" in r.stderr and "Traceback" not in r.stderr
+    stats = _stats(out)
+    assert stats["status"] == "failed" and stats["frames_completed"] == 3 and stats["ranks"] == 2
 
 
 @pytest.mark.mpi
