@@ -32,13 +32,13 @@ class Anchors:
 
 
 def follow(updater: AnchorUpdater, X: np.ndarray, anchors, points, targets, normals,
-           h: float) -> list[tuple[UpdateResult, int]]:
+           h: float) -> list[UpdateResult]:
     """Every anchor set of ``anchors`` (each with its anchor ``points`` and ``normals`` on the
     surface positions X and its skin points ``targets``) in one updater call, in place. Anchors
     whose update failed (non-finite barycentrics) keep their old place. Anchors whose skin point
     did not move along the surface (tangential drive at most STILL_DRIVE h: round-off, not
     motion) keep their place and are not passed to the updater (``moving``). Returns per set
-    its part of the result and its count of owned failed updates."""
+    its part of the result (non-finite barycentrics where the update failed)."""
     sizes = [len(a.face) for a in anchors]
     face = np.concatenate([a.face for a in anchors])
     bary = np.concatenate([a.bary for a in anchors])
@@ -60,7 +60,7 @@ def follow(updater: AnchorUpdater, X: np.ndarray, anchors, points, targets, norm
             a.face[:], a.bary[:] = part.face, part.bary
         else:
             a.face[ok], a.bary[ok] = part.face[ok], part.bary[ok]
-        out.append((part, int(np.count_nonzero(~ok & a.owned))))
+        out.append(part)
     return out
 
 

@@ -22,6 +22,10 @@ from fem_skin.sliding.anchors import Anchors
 HOP_SAMPLES = 8
 # Stop codes of walks, reported per frame (fem_skin.trimesh.raywalk; NONFINITE drives count as nan).
 WALK_STOPS = {2: "crease_stops", 1: "boundary_stops", 3: "degenerate_stops", 4: "max_iters_stops", 5: "nan"}
+NONFINITE = next(code for code, name in WALK_STOPS.items() if name == "nan")
+# The counts a frame sums over its solves, each name once ("nan" is also a walk stop's name: it was
+# summed twice per solve).
+SUMMED = tuple(dict.fromkeys(("reseated", "excess_jumps", "faces_crossed", "nan", *WALK_STOPS.values())))
 
 
 @dataclass
@@ -59,7 +63,7 @@ class FrameMetrics:
             if k in mx:
                 setattr(self, k, max(getattr(self, k), mx[k]))
         self.max_hops = max(self.max_hops, int(mx["max_hops"]))
-        for k in ("reseated", "excess_jumps", "faces_crossed", "nan", *WALK_STOPS.values()):
+        for k in SUMMED:
             if k in sm:
                 setattr(self, k, getattr(self, k) + int(sm[k]))
         self.spring_energy = sm["spring_energy"]
@@ -113,10 +117,11 @@ class AnchorMetrics:
         self.adjacency, self.h = adjacency, h
 
     def add(self, tot: Totals, Kt: np.ndarray, old: Anchors, new: Anchors, res: UpdateResult,
-            x: np.ndarray, p: np.ndarray, n: np.ndarray, nan: int, reseated) -> None:
+            x: np.ndarray, p: np.ndarray, n: np.ndarray, reseated) -> None:
         """``old`` → ``new`` anchors of skin points x, whose anchor points and normals p, n on
-        the kinematic positions Kt the solve used; ``nan``: owned failed updates; ``reseated``:
-        indices of re-seated anchors (None without relaxation)."""
+        the kinematic positions Kt the solve used (``res``: the update's result, non-finite
+        barycentrics where it failed); ``reseated``: indices of re-seated anchors (None without
+        relaxation)."""
         h, own = self.h, new.owned
         rest, d3, drive, drive_rest = (np.empty(len(own)) for _ in range(4))
         MK.anchor_jumps(self.K0, np.ascontiguousarray(Kt, np.float64), self.faces,
@@ -135,9 +140,12 @@ class AnchorMetrics:
             tot.max("faces_crossed_max", res.faces_crossed[own].max(initial=0))
         else:
             tot.add("faces_crossed", np.count_nonzero((new.face != old.face)[own]))
+        failed = ~np.isfinite(res.bary).all(axis=1)          # an update that gave no place
         if res.stop is not None:
             stop = res.stop[own]
             for code, name in WALK_STOPS.items():
-                tot.add(name, np.count_nonzero(stop == code))
-        tot.add("nan", nan)
+                if code != NONFINITE:
+                    tot.add(name, np.count_nonzero(stop == code))
+            failed |= res.stop == NONFINITE                    # a walk refused a non-finite input
+        tot.add("nan", np.count_nonzero(failed[own]))          # each anchor once
         tot.max("max_hops", M.max_hops(self.adjacency, old.face[own], new.face[own], rest[own], HOP_SAMPLES))

@@ -243,8 +243,8 @@ class Skin:
         xv = self.mesh.X + u
         xf = xv[self.cdofs].mean(1)
         old_v, old_f = self.va.copy(), self.fa.copy()
-        (res_v, nan_v), (res_f, nan_f) = follow(self.updater, self.Kt, (self.va, self.fa), (self.pv, self.pf),
-                                                (xv, xf), (self.nv_, self.nf_), self.h)
+        res_v, res_f = follow(self.updater, self.Kt, (self.va, self.fa), (self.pv, self.pf),
+                              (xv, xf), (self.nv_, self.nf_), self.h)
         reseat_v = reseat_f = None
         if self.relaxation:
             surface = (self.Kt, self.K0, self.faces, self.adjacency, self.h)
@@ -254,8 +254,8 @@ class Skin:
         elapsed = time.perf_counter() - t0
         # metrics (not part of the timed update): this rank's parts, reduced in two collectives
         tot = Totals()
-        self.anchor_metrics.add(tot, self.Kt, old_v, self.va, res_v, xv, self.pv, self.nv_, nan_v, reseat_v)
-        self.anchor_metrics.add(tot, self.Kt, old_f, self.fa, res_f, xf, self.pf, self.nf_, nan_f, reseat_f)
+        self.anchor_metrics.add(tot, self.Kt, old_v, self.va, res_v, xv, self.pv, self.nv_, reseat_v)
+        self.anchor_metrics.add(tot, self.Kt, old_f, self.fa, res_f, xf, self.pf, self.nf_, reseat_f)
         dv, _ = self.springs.offsets(u)
         tot.add("spring_energy", self.springs.energy(u))
         dn = np.einsum("ij,ij->i", self.nv_, dv)
