@@ -10,6 +10,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import fem_skin.trimesh.numba_cache  # noqa: F401 - cache=True keyed on the sources inlined
+
 
 @numba.njit(cache=True, inline="always")
 def _point(X, faces, f, b, out):

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+import fem_skin.trimesh.numba_cache  # noqa: F401 - cache=True keyed on the sources inlined
+
 # --- tolerances (all relative, dimensionless) ----------------------------------------------------------------
 EPS_LEN = 1e-13       # a 2D step shorter than EPS_LEN * |e1| of the face is negligible -> INSIDE
 EPS_BARY = 1e-12      # barycentric slack of the inside test (beta + delta >= -EPS_BARY), then clamp; it

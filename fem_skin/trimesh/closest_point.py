@@ -27,6 +27,8 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
+import fem_skin.trimesh.numba_cache  # noqa: F401 - cache=True keyed on the sources inlined
+
 try:  # optional accelerated backend (pip package "libigl")
     import igl as _igl
 except ImportError:  # the cKDTree path needs only scipy

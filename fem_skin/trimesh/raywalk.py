@@ -56,6 +56,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import fem_skin.trimesh.numba_cache  # noqa: F401 - cache=True keyed on the sources inlined
 from fem_skin.trimesh.barycentric import (BOUNDARY, CREASE, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE,
     ENDS_INSIDE, EPS_BARY, EPS_DELTA, EPS_LEN, INSIDE, MAX_ITERS, NONFINITE, NO_EXIT, WalkResult, advance_in_face,
     anchor_points, canonical_face_frame, cartesian_step_to_barycentric, chunk_count, clamp_renormalise,

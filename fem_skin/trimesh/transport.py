@@ -20,6 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+import fem_skin.trimesh.numba_cache  # noqa: F401 - cache=True keyed on the sources inlined
 from fem_skin.trimesh.barycentric import (BOUNDARY, DEFAULT_FACE_BUDGET_PER_FACE, DEGENERATE, ENDS_INSIDE,
                                           EPS_LEN, INSIDE, MAX_ITERS, NO_EXIT, NONFINITE, WalkResult,
                                           advance_in_face, canonical_face_frame, chunk_count,
