@@ -11,29 +11,9 @@ import pytest
 from fem_skin.cli import main
 from fem_skin.fem.mesh import orient, read_meshio
 from fem_skin.run.scene import SceneError, load_scene
+from tests.support.scenes import ONE_CELL_BAR, edited, make_scene, scene_text, with_effects
 
-GOOD = """
-name = "t"
-[mesh]
-generator = "grid_box"
-params = { n = [1, 1, 1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[time]
-frames = 1
-[output]
-xdmf = false
-png_frames = []
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.1 * t"]
-"""
+GOOD = ONE_CELL_BAR
 UNIT_TET = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 
 
@@ -51,15 +31,17 @@ def assert_clean(err, *names):
         assert str(n) in err, (n, err)
 
 
-def scene_file(tmp_path, text=GOOD, name="scene.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+def scene_file(tmp_path, scene=GOOD, name="scene"):
+    """``scene`` (a dict, or the text of one) as tmp_path/NAME.toml."""
+    if isinstance(scene, str):
+        p = tmp_path / f"{name}.toml"
+        p.write_text(scene)
+        return p
+    return make_scene(tmp_path, scene, name)
 
 
 def with_mesh_file(tmp_path, mesh_name):
-    return scene_file(tmp_path, GOOD.replace('generator = "grid_box"\nparams = { n = [1, 1, 1] }',
-                                             f'file = "{mesh_name}"'))
+    return scene_file(tmp_path, edited(GOOD, {"mesh": {"file": mesh_name}}))
 
 
 def write_tets(path, points, tets):
@@ -73,10 +55,10 @@ def write_tets(path, points, tets):
 
 def test_scene_not_utf8(tmp_path, capsys):
     p = tmp_path / "scene.toml"
-    p.write_bytes(GOOD.encode().replace(b'name = "t"', b'name = "\xff\xfe"'))
+    p.write_bytes(scene_text(GOOD).encode().replace(b'name = "t"', b'name = "\xff\xfe"'))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
-    assert_clean(err, p, "UTF-8", "line 2")
+    assert_clean(err, p, "UTF-8", "line 1")
 
 
 def test_scene_path_is_folder(tmp_path, capsys):
@@ -149,30 +131,30 @@ def test_inverted_tet_is_reoriented_loudly(tmp_path, caplog):
 # -- generators ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("params,message", [
-    ("n = [0, 3, 3]", "parameter 'n'"),
-    ("n = [-2, 3, 3]", "parameter 'n'"),
-    ("n = [2, 2]", "parameter 'n'"),
-    ("n = [1, 1, 1], size = [1.0, 0.0, 1.0]", "parameter 'size'"),
-    ("n = [1, 1, 1], origin = [nan, 0.0, 0.0]", "parameter 'origin'"),
+    ({"n": [0, 3, 3]}, "parameter 'n'"),
+    ({"n": [-2, 3, 3]}, "parameter 'n'"),
+    ({"n": [2, 2]}, "parameter 'n'"),
+    ({"n": [1, 1, 1], "size": [1.0, 0.0, 1.0]}, "parameter 'size'"),
+    ({"n": [1, 1, 1], "origin": [float("nan"), 0.0, 0.0]}, "parameter 'origin'"),
 ])
 def test_grid_counts_and_sizes(tmp_path, capsys, params, message):
-    p = scene_file(tmp_path, GOOD.replace("n = [1, 1, 1]", params))
+    p = scene_file(tmp_path, edited(GOOD, {"mesh.params": params}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "mesh.params", message)
 
 
 @pytest.mark.parametrize("params,message", [
-    ("h = 0.0", "'h' must be a positive length"),
-    ("h = -0.1", "'h' must be a positive length"),
-    ("h = 1e-9", "'h' = 1e-09 is below"),
-    ("lx = inf", "'lx' must be a finite number"),
-    ("hh = 0.1", "unknown parameter 'hh'"),
+    ({"h": 0.0}, "'h' must be a positive length"),
+    ({"h": -0.1}, "'h' must be a positive length"),
+    ({"h": 1e-9}, "'h' = 1e-09 is below"),
+    ({"lx": float("inf")}, "'lx' must be a finite number"),
+    ({"hh": 0.1}, "unknown parameter 'hh'"),
 ])
 def test_gmsh_parameters_checked_before_gmsh(tmp_path, capsys, monkeypatch, params, message):
     from meshes import gmsh_shapes
     monkeypatch.setattr(gmsh_shapes, "_write_mesh", lambda *a: pytest.fail("gmsh was called"))
-    p = scene_file(tmp_path, GOOD.replace('"grid_box"', '"box"').replace("n = [1, 1, 1]", params))
+    p = scene_file(tmp_path, edited(GOOD, {"mesh": {"generator": "box", "params": params}}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "mesh.params", message)
@@ -183,7 +165,7 @@ def test_gmsh_parameters_checked_before_gmsh(tmp_path, capsys, monkeypatch, para
 def test_where_of_wrong_shape(tmp_path, capsys, monkeypatch):
     """A bare vector is refused by the compiler; a value of another shape (a guard: the grammar
     gives one value per point) is refused by fields.at_points, naming the key."""
-    p = scene_file(tmp_path, GOOD.replace('where = "x[0] < 1e-9"', 'where = "x"'))
+    p = scene_file(tmp_path, edited(GOOD, {"effects.attachments[0].where": "x"}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "effects.attachments[0].where", "'x' is a point")
@@ -194,9 +176,9 @@ def test_where_of_wrong_shape(tmp_path, capsys, monkeypatch):
         fields.at_points("x[0]", "key 'w'", np.zeros((4, 3)), dtype=bool)
 
 
-@pytest.mark.parametrize("region,message", [('"belly"', "has no region 'belly'"), ("7", "region 7 has no cells")])
+@pytest.mark.parametrize("region,message", [("belly", "has no region 'belly'"), (7, "region 7 has no cells")])
 def test_region_without_cells(tmp_path, capsys, region, message):
-    p = scene_file(tmp_path, GOOD.replace("poisson_ratio = 0.3", f"poisson_ratio = 0.3\nregion = {region}"))
+    p = scene_file(tmp_path, edited(GOOD, {"materials[0].region": region}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "materials[0].region", message)
@@ -235,22 +217,20 @@ def test_cli_set_parses_indices():
 
 
 @pytest.mark.parametrize("edit,names", [
-    (("[time]", '[solver]\npetsc_options = { ksp = { type = "cg" } }\n[time]'),
-     ["solver.petsc_options", "option 'ksp' is a table"]),
-    (("[time]", '[solver]\npetsc_options = { ksp_type = ["cg"] }\n[time]'),
-     ["solver.petsc_options", "option 'ksp_type' is a list"]),
-    (("frames = 1", "frames = 1000000"), ["time.frames", "100000"]),
-    (("frames = 1", "frames = 1\nsubsteps = 100000"), ["time.substeps", "1000"]),
+    ({"solver.petsc_options": {"ksp": {"type": "cg"}}}, ["solver.petsc_options", "option 'ksp' is a table"]),
+    ({"solver.petsc_options": {"ksp_type": ["cg"]}}, ["solver.petsc_options", "option 'ksp_type' is a list"]),
+    ({"time.frames": 1000000}, ["time.frames", "100000"]),
+    ({"time.substeps": 100000}, ["time.substeps", "1000"]),
 ])
 def test_solver_and_time_bounds(tmp_path, capsys, edit, names):
-    p = scene_file(tmp_path, GOOD.replace(*edit))
+    p = scene_file(tmp_path, edited(GOOD, edit))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, *names)
 
 
 def test_unknown_petsc_option_value(tmp_path, capsys):
-    p = scene_file(tmp_path, GOOD.replace("[time]", '[solver]\npetsc_options = { ksp_type = "nosuchksp" }\n[time]'))
+    p = scene_file(tmp_path, edited(GOOD, {"solver.petsc_options": {"ksp_type": "nosuchksp"}}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "nosuchksp")
@@ -299,40 +279,26 @@ def test_load_scene_errors_are_scene_errors(tmp_path):
 
 # -- issue 17: input that crashed, escaped or slipped through (each case failed before its fix) ----
 
-ACTIVATED = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
-[effects.activation]
-level = 0.2
-fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }""")
-DYNAMIC = GOOD.replace("frames = 1", 'frames = 2\nmode = "dynamic"\ndt = 0.01').replace(
-    "[effects.elasticity]", "[effects.elasticity]\n[effects.inertia]\n[effects.gravity]")
-CONSTRAINED = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
-[[effects.constraints]]
-where = "x[2] > 1 - 1e-9"
-stiffness = 10.0
-rotation = { axis = [0.0, 0.0, 1.0], angle = "0.1 * t" }""")
-RETARGETED = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
-[effects.retarget]
-displacement = ["0.1 * x[0]", "0.0", "0.0"]""")
-
-
-BONE = GOOD.replace("[effects.elasticity]", """[effects.elasticity]
-[effects.contact]
-dhat = 0.01
-[[effects.contact.bones]]
-capsule = { length = 0.5, radius = 0.1 }
-motion = { angle = "0.5 * t", translation = ["0", "0", "0.1 * t"] }""")
+ACTIVATED = with_effects(GOOD, activation={"level": 0.2, "fibers": {"source": "axis", "axis": [1.0, 0.0, 0.0]}})
+DYNAMIC = with_effects(edited(GOOD, {"time.frames": 2, "time.mode": "dynamic", "time.dt": 0.01}), inertia={}, gravity={})
+CONSTRAINED = with_effects(GOOD, constraints=[{"where": "x[2] > 1 - 1e-9", "stiffness": 10.0,
+                                               "rotation": {"axis": [0.0, 0.0, 1.0], "angle": "0.1 * t"}}])
+RETARGETED = with_effects(GOOD, retarget={"displacement": ["0.1 * x[0]", "0.0", "0.0"]})
+BONE = with_effects(GOOD, contact={"dhat": 0.01, "bones": [{
+    "capsule": {"length": 0.5, "radius": 0.1},
+    "motion": {"angle": "0.5 * t", "translation": ["0", "0", "0.1 * t"]}}]})
 
 ISSUE17_CASES = [
     # tracebacks (exit 1) before: OverflowError, UFL errors, RecursionError, IndexError, ...
     (GOOD, "materials[0].youngs_modulus=1e308", ["materials[0].youngs_modulus", "1e+150"]),
-    (GOOD.replace("youngs_modulus = 10.0", "youngs_modulus = 1e140"), "materials[0].poisson_ratio=0.4999999999999999",
+    (edited(GOOD, {"materials[0].youngs_modulus": 1e140}), "materials[0].poisson_ratio=0.4999999999999999",
      ["[materials[0]]", "lambda", "overflow"]),
     (GOOD, "time.frames=" + "7" * 400, ["time.frames", "64-bit"]),
     (GOOD, "materials[0].youngs_modulus=" + "9" * 400, ["materials[0].youngs_modulus", "64-bit"]),
     (GOOD, "materials=[]", ["'materials'", "at least 1"]),
     (GOOD, "name=" + "[" * 3000 + "]" * 3000, ["--set", "nested too deeply"]),
     (GOOD, "mesh.params.n=" + "[" * 20 + "1" + "]" * 20, ["mesh.params.n", "nested more than 16"]),
-    (ACTIVATED.replace("level = 0.2\n", ""), "effects.activation.curve=[]", ["effects.activation.curve", "empty"]),
+    (edited(ACTIVATED, {"effects.activation.level": None}), "effects.activation.curve=[]", ["effects.activation.curve", "empty"]),
     (ACTIVATED, 'effects.activation.fibers={ source = "painted", samples = [[0.5, 0.5, 0.5, 0.0, 0.0, 0.0]] }',
      ["effects.activation.fibers.samples[0]", "direction"]),
     (ACTIVATED, 'effects.activation.fibers={ source = "painted", samples = [] }',
@@ -361,7 +327,7 @@ ISSUE17_CASES = [
     (GOOD, 'solver.petsc_options={ ksp_rtol = "abc" }', ["solver.petsc_options", "'ksp_rtol' takes a number"]),
     (GOOD, 'solver.petsc_options={ ksp_max_it = 2.5 }', ["solver.petsc_options", "'ksp_max_it' takes an integer"]),
     (GOOD, 'time.mode="dynamic"', ["time.mode", "effects.inertia"]),
-    (GOOD.replace("[effects.elasticity]", "[effects.elasticity]\n[effects.inertia]"), 'time.frames=1',
+    (with_effects(GOOD, inertia={}), 'time.frames=1',
      ["[effects.inertia]", "time.mode = 'dynamic'"]),
     (DYNAMIC, "materials[0].density=1e308", ["materials[0].density", "1e+150"]),
     (DYNAMIC, "time.dt=1e308", ["time.dt", "1e+150"]),
@@ -384,9 +350,9 @@ ISSUE17_CASES = [
 ]
 
 
-@pytest.mark.parametrize("text,setting,names", ISSUE17_CASES, ids=[c[1][:50] for c in ISSUE17_CASES])
-def test_issue17_inputs_are_refused_naming_the_key(tmp_path, capsys, text, setting, names):
-    p = scene_file(tmp_path, text)
+@pytest.mark.parametrize("scene,setting,names", ISSUE17_CASES, ids=[c[1][:50] for c in ISSUE17_CASES])
+def test_issue17_inputs_are_refused_naming_the_key(tmp_path, capsys, scene, setting, names):
+    p = scene_file(tmp_path, scene)
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--set", setting)
     assert code == 2, err
     assert_clean(err, *names)
@@ -416,9 +382,12 @@ def test_expressions_are_printable_ascii(text):
 
 
 def test_scene_file_nested_too_deeply_or_with_huge_numbers(tmp_path, capsys):
-    for text, names in ((GOOD + "x = " + "[" * 3000 + "]" * 3000 + "\n", ["not readable TOML", "nested"]),
-                        (GOOD.replace("frames = 1", "frames = " + "1" * 5000), ["not readable TOML"]),
-                        (GOOD.replace("frames = 1", "frames = " + "1" * 300), ["time.frames", "64-bit"])):
+    good = scene_text(GOOD)
+    assert good.count("\nframes = 1\n") == 1
+    for text, names in ((good + "x = " + "[" * 3000 + "]" * 3000 + "\n", ["not readable TOML", "nested"]),
+                        # past Python's 4,300 digits of int(str): only as text
+                        (good.replace("\nframes = 1\n", "\nframes = " + "1" * 5000 + "\n"), ["not readable TOML"]),
+                        (edited(GOOD, {"time.frames": int("1" * 300)}), ["time.frames", "64-bit"])):
         p = scene_file(tmp_path, text)
         code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
         assert code == 2
@@ -446,7 +415,7 @@ def test_a_grid_that_cannot_fit_in_memory_is_refused_before_allocation(tmp_path,
     from fem_skin.io import meshing
     monkeypatch.setattr(memory, "available_bytes", lambda: 2 ** 30)          # a 1 GiB machine
     monkeypatch.setattr(meshing, "grid_box", lambda *a: pytest.fail("the grid was allocated"))
-    p = scene_file(tmp_path, GOOD.replace("n = [1, 1, 1]", "n = [100, 100, 100]"))
+    p = scene_file(tmp_path, edited(GOOD, {"mesh.params.n": [100, 100, 100]}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o")
     assert code == 2
     assert_clean(err, p, "mesh.params", "6,000,000 cells", "GiB of memory")
@@ -454,7 +423,7 @@ def test_a_grid_that_cannot_fit_in_memory_is_refused_before_allocation(tmp_path,
 
 
 def test_png_frames_past_the_end_are_named_in_a_warning(tmp_path, capsys):
-    p = scene_file(tmp_path, GOOD.replace("png_frames = []", "png_frames = [0, 100]"))
+    p = scene_file(tmp_path, edited(GOOD, {"output.png_frames": [0, 100]}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
     assert code == 0
     assert err.count("\n") == 1 and err.startswith("fem-skin: warning: ")
@@ -462,8 +431,7 @@ def test_png_frames_past_the_end_are_named_in_a_warning(tmp_path, capsys):
 
 
 def test_krylov_options_with_a_direct_solver_are_named_in_a_warning(tmp_path, capsys):
-    p = scene_file(tmp_path, GOOD.replace("[time]", '[solver]\nlinear_solver = "mumps"\n'
-                                                    'petsc_options = { ksp_rtol = 1e-3 }\n[time]'))
+    p = scene_file(tmp_path, edited(GOOD, {"solver": {"linear_solver": "mumps", "petsc_options": {"ksp_rtol": 1e-3}}}))
     code, err = run_cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
     assert code == 0
     assert err.startswith("fem-skin: warning: ") and "ksp_rtol is not read by a direct solve" in err
@@ -483,7 +451,7 @@ def test_a_tet_xdmf_given_as_the_skin_surface_is_named(tmp_path, capsys):
     """A tet mesh written by meshio (no time series: a ReadError traceback before) and the XDMF
     a box run writes (tets, fields in frames/*.h5) as effects.skin.surface."""
     meshio.write(tmp_path / "tets.xdmf", meshio.Mesh(UNIT_TET, [("tetra", np.array([[0, 1, 2, 3]]))]))
-    box = scene_file(tmp_path, GOOD.replace("xdmf = false", "xdmf = true"), "box.toml")
+    box = scene_file(tmp_path, edited(GOOD, {"output.xdmf": True}), "box")
     code, err = run_cli(capsys, "run", box, "--out", tmp_path / "box", "--quiet")
     assert code == 0, err
     raccoon = pathlib.Path(__file__).parents[2] / "scenes" / "raccoon.toml"

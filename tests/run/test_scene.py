@@ -10,48 +10,29 @@ from fem_skin.cli import main
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
 from tests.support.paths import ROOT
+from tests.support.scenes import PULLED_BAR, edited, make_scene, with_effects
 
-GOOD = """
-name = "t"
-[mesh]
-generator = "grid_box"
-params = { n = [2, 1, 1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 10.0
-poisson_ratio = 0.3
-[time]
-frames = 2
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-[[effects.attachments]]
-where = "x[0] > 1 - 1e-9"
-components = [0]
-displacement = ["0.2 * t"]
-"""
+GOOD = PULLED_BAR
 
 
-def _write(tmp_path, text, name="scene.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+def _write(tmp_path, scene, name="scene"):
+    return make_scene(tmp_path, scene, name)
 
 
-@pytest.mark.parametrize("edit,message", [
-    (("poisson_ratio = 0.3", "poisson_ratio = 0.5"), r"materials\[0\]\.poisson_ratio.*\(-1, 0.5\)"),
-    (("youngs_modulus = 10.0", "youngs_modulus = -1.0"), r"materials\[0\]\.youngs_modulus"),
-    (("[time]", "[time]\ndt = 0.0"), r"'time\.dt': must lie in \(0"),
-    (("[time]", "[time]\nfrmes = 3"), r"unknown key 'time\.frmes'"),
-    (("frames = 2", "frames = \"two\""), r"'time\.frames': expected an integer"),
-    (('model = "snh"', 'model = "snhh"'), r"materials\[0\]\.model.*must be one of"),
-    (('generator = "grid_box"', 'file = "missing.msh"'), r"mesh\.file.*missing\.msh does not exist"),
-    (('where = "x[0] < 1e-9"', 'where = "x[0] <"'), r"attachments\[0\]\.where.*cannot parse"),
-    (("[effects.elasticity]", "[effects.elasticity]\n[effects.gravty]"), r"unknown key 'effects\.gravty'"),
-    (("[time]", "[time]\nmode = \"dynamic\""), r"needs \[effects\.inertia\]"),
+@pytest.mark.parametrize("scene,message", [
+    (edited(GOOD, {"materials[0].poisson_ratio": 0.5}), r"materials\[0\]\.poisson_ratio.*\(-1, 0.5\)"),
+    (edited(GOOD, {"materials[0].youngs_modulus": -1.0}), r"materials\[0\]\.youngs_modulus"),
+    (edited(GOOD, {"time.dt": 0.0}), r"'time\.dt': must lie in \(0"),
+    (edited(GOOD, {"time.frmes": 3}), r"unknown key 'time\.frmes'"),
+    (edited(GOOD, {"time.frames": "two"}), r"'time\.frames': expected an integer"),
+    (edited(GOOD, {"materials[0].model": "snhh"}), r"materials\[0\]\.model.*must be one of"),
+    (edited(GOOD, {"mesh.generator": None, "mesh.file": "missing.msh"}), r"mesh\.file.*missing\.msh does not exist"),
+    (edited(GOOD, {"effects.attachments[0].where": "x[0] <"}), r"attachments\[0\]\.where.*cannot parse"),
+    (with_effects(GOOD, gravty={}), r"unknown key 'effects\.gravty'"),
+    (edited(GOOD, {"time.mode": "dynamic"}), r"needs \[effects\.inertia\]"),
 ])
-def test_bad_scene_is_refused_naming_file_and_key(tmp_path, edit, message):
-    path = _write(tmp_path, GOOD.replace(*edit))
+def test_bad_scene_is_refused_naming_file_and_key(tmp_path, scene, message):
+    path = _write(tmp_path, scene)
     with pytest.raises(SceneError, match=message) as err:
         load_scene(path)
     assert str(path) in str(err.value)
@@ -102,7 +83,7 @@ def test_stats_name_the_mesh_by_counts_and_a_hash_of_the_written_mesh(tmp_path):
 
 
 def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, capsys):
-    path = _write(tmp_path, GOOD.replace("[time]", "[solver]\nmax_iterations = 1\n[time]"))
+    path = _write(tmp_path, edited(GOOD, {"solver.max_iterations": 1}))
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
@@ -115,7 +96,7 @@ def test_failed_run_records_the_failure_and_exits_nonzero(tmp_path, capsys):
 
 
 def test_cli_refuses_bad_scene_before_work(tmp_path, capsys):
-    path = _write(tmp_path, GOOD.replace("poisson_ratio = 0.3", "poisson_ratio = 0.7"))
+    path = _write(tmp_path, edited(GOOD, {"materials[0].poisson_ratio": 0.7}))
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
     assert "materials[0].poisson_ratio" in capsys.readouterr().err
@@ -125,8 +106,8 @@ def test_cli_refuses_bad_scene_before_work(tmp_path, capsys):
 def test_only_named_effects_are_built(tmp_path):
     sim = Simulation(load_scene(_write(tmp_path, GOOD)))
     assert set(sim.problem.energies) == {"elasticity"}
-    dyn = GOOD.replace("[time]", "[time]\nmode = \"dynamic\"\ndt = 0.01") + "[effects.inertia]\n[effects.gravity]\n"
-    sim = Simulation(load_scene(_write(tmp_path, dyn, "dyn.toml")))
+    dyn = edited(GOOD, {"time.mode": "dynamic", "time.dt": 0.01, "effects.inertia": {}, "effects.gravity": {}})
+    sim = Simulation(load_scene(_write(tmp_path, dyn, "dyn")))
     assert set(sim.problem.energies) == {"elasticity", "inertia", "gravity"}
 
 

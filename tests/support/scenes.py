@@ -88,8 +88,6 @@ def _key(k: str) -> str:
     return k if k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k) else json.dumps(k)
 
 
-INLINE = ("params", "surface", "fibers", "rotation", "regions", "petsc_options")
-
 
 def to_toml(data: dict, prefix: str = "") -> str:
     """TOML text of nested dicts: plain keys first, then [tables] and [[arrays of tables]];
@@ -113,9 +111,9 @@ def to_toml(data: dict, prefix: str = "") -> str:
     return out
 
 
-def make_scene(tmp_path: Path, scene: dict, name: str = "scene", defaults: bool = True) -> Path:
-    """Write ``scene`` (over DEFAULTS unless ``defaults`` is false; its effects join elasticity) to
-    ``tmp_path/NAME.toml``: the name first, the effects last, as a user writes a scene."""
+def scene_text(scene: dict, name: str = "scene", defaults: bool = True) -> str:
+    """The TOML text of ``scene`` (over DEFAULTS unless ``defaults`` is false; its effects join
+    elasticity): the name first, the effects last, as a user writes a scene."""
     data = copy.deepcopy(DEFAULTS) if defaults else {}
     for k, v in copy.deepcopy(scene).items():
         if k == "effects" and defaults:
@@ -125,8 +123,13 @@ def make_scene(tmp_path: Path, scene: dict, name: str = "scene", defaults: bool 
     data = {"name": data.pop("name", name), **data}
     if "effects" in data:
         data["effects"] = data.pop("effects")
+    return to_toml(data)
+
+
+def make_scene(tmp_path: Path, scene: dict, name: str = "scene", defaults: bool = True) -> Path:
+    """``scene_text(scene)`` written to ``tmp_path/NAME.toml``."""
     path = Path(tmp_path) / f"{name}.toml"
-    path.write_text(to_toml(data))
+    path.write_text(scene_text(scene, name, defaults))
     return path
 
 
@@ -151,7 +154,26 @@ def edited(scene: dict, changes: dict) -> dict:
     return out
 
 
-# Scenes more than one test file runs (the durable runs and their USD export).
+def with_effects(scene: dict, **effects) -> dict:
+    """A copy of ``scene`` with ``effects`` added after its elasticity and ahead of its other
+    effects, where a scene file lists the effects that shape the problem."""
+    out = copy.deepcopy(scene)
+    own = out.get("effects", {})
+    out["effects"] = {"elasticity": own.get("elasticity", {}), **copy.deepcopy(effects),
+                      **{k: v for k, v in own.items() if k != "elasticity"}}
+    return out
+
+
+# Scenes more than one test file runs.
+# A bar held at x = 0 and pulled along x at x = 1 by 0.2 t over two frames: the good scene whose
+# keys the scene tests edit one at a time.
+PULLED_BAR = {"name": "t", "mesh": grid_mesh([2, 1, 1]), "materials": [snh(10.0)], "time": {"frames": 2},
+              "effects": {"attachments": stretch("0.2 * t")}}
+# One cell, one frame, no files: the good scene the bad-input tests spoil one key of.
+ONE_CELL_BAR = edited(PULLED_BAR, {"mesh.params.n": [1, 1, 1], "time.frames": 1, "output": NO_FILES,
+                                   "effects.attachments[1].displacement": ["0.1 * t"]})
+
+# The durable runs and their USD export.
 # A box swinging under gravity from a shaken attachment: inertia carries velocity across frames.
 SWINGING_BOX = {"name": "box", "mesh": grid_mesh([6, 3, 3]), "materials": [snh(200.0, density=2.0)],
                 "time": {"mode": "dynamic", "frames": 60, "dt": 0.05, "substeps": 2},
