@@ -10,8 +10,6 @@ no reaction.
 Checks on gmsh meshes hold for any mesh gmsh may make of the shape (it differs between machines):
 each runs at three nearby mesh sizes (``NEARBY``).
 """
-import textwrap
-
 import numpy as np
 import pytest
 
@@ -20,39 +18,18 @@ from fem_skin.fem.mesh import SimMesh
 from fem_skin.io.meshing import generate
 from fem_skin.run.scene import SceneError, load_scene
 from fem_skin.run.simulation import Simulation
+from tests.support.scenes import ROLLERS, X_FIBERS, contraction, grid_mesh, make_scene, snh
 
 E, NU = 1.0e4, 0.45
 NEARBY = (0.9, 1.0, 1.1)      # gmsh mesh sizes, relative to each test's own h
-ROLLERS = """
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-components = [0]
-[[effects.attachments]]
-where = "x[1] < 1e-9"
-components = [1]
-[[effects.attachments]]
-where = "x[2] < 1e-9"
-components = [2]
-"""
+BAR = grid_mesh([8, 3, 3], size=[1.0, 0.25, 0.25])
 
 
-def scene(tmp_path, body: str, mesh='generator = "grid_box"\nparams = { n = [8, 3, 3], size = [1.0, 0.25, 0.25] }',
-          frames=1, name="muscle"):
-    text = f"""
-name = "{name}"
-[mesh]
-{mesh}
-[[materials]]
-model = "snh"
-youngs_modulus = {E}
-poisson_ratio = {NU}
-[time]
-frames = {frames}
-[effects.elasticity]
-"""
-    p = tmp_path / f"{name}.toml"
-    p.write_text(textwrap.dedent(text) + textwrap.dedent(body))
-    return p
+def scene(tmp_path, effects: dict, mesh=BAR, frames=1, name="muscle", **keys):
+    """A scene of an SNH body (E, NU) on ``mesh`` with elasticity and ``effects``; other top-level
+    tables (solver ...) in ``keys``."""
+    return make_scene(tmp_path, {"name": name, "mesh": mesh, "materials": [snh(E, NU)],
+                                 "time": {"frames": frames}, "effects": effects, **keys}, name)
 
 
 def deformed(sim):
@@ -87,12 +64,7 @@ def rest_energy(volume0):
 
 
 def test_free_bar_with_axial_fibers_shortens_to_one_minus_a_at_constant_volume(tmp_path):
-    curve = [[0.0, 0.0], [1.0, 0.3]]
-    sim = Simulation(scene(tmp_path, f"""
-        [effects.activation]
-        fibers = {{ source = "axis", axis = [1.0, 0.0, 0.0] }}
-        curve = {curve}
-        """ + ROLLERS, frames=3))
+    sim = Simulation(scene(tmp_path, {"activation": contraction(0.3), "attachments": ROLLERS}, frames=3))
     V0 = volume(sim)
     for frame in range(3):
         rec = sim.step(frame)
@@ -109,14 +81,8 @@ def test_free_bar_with_axial_fibers_shortens_to_one_minus_a_at_constant_volume(t
 def test_activation_without_lateral_expansion_shrinks_volume_to_one_minus_a(tmp_path):
     # Exact Newton: at F_e = diag(1/s, 1, 1) (J_e > α) SNH's Hessian has negative twist modes,
     # and clamping them to zero leaves the projected global matrix singular.
-    sim = Simulation(scene(tmp_path, """
-        [effects.activation]
-        fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }
-        level = 0.3
-        mode = "no_lateral"
-        [solver]
-        projected_newton = false
-        """ + ROLLERS))
+    sim = Simulation(scene(tmp_path, {"activation": {"fibers": X_FIBERS, "level": 0.3, "mode": "no_lateral"},
+                                      "attachments": ROLLERS}, solver={"projected_newton": False}))
     V0 = volume(sim)
     sim.step(0)
     assert abs(extent(sim, 0) - 0.7) < 1e-8
@@ -168,12 +134,8 @@ def test_painted_directions_are_sign_agnostic_and_reproduce_a_uniform_field():
 
 
 def test_submesh_activation_leaves_far_cells_nearly_undeformed(tmp_path):
-    sim = Simulation(scene(tmp_path, """
-        [effects.activation]
-        fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }
-        level = 0.3
-        where = "x[0] > 0.7"
-        """ + ROLLERS, mesh='generator = "grid_box"\nparams = { n = [20, 3, 3], size = [1.0, 0.15, 0.15] }'))
+    sim = Simulation(scene(tmp_path, {"activation": {"fibers": X_FIBERS, "level": 0.3, "where": "x[0] > 0.7"},
+                                      "attachments": ROLLERS}, mesh=grid_mesh([20, 3, 3], size=[1.0, 0.15, 0.15])))
     sim.step(0)
     xc = deformed(sim)[sim.mesh.cell_dofs]
     X = sim.mesh.X[sim.mesh.cell_dofs]
@@ -188,7 +150,7 @@ def test_submesh_activation_leaves_far_cells_nearly_undeformed(tmp_path):
 
 
 def test_scene_without_activation_builds_no_activation_term(tmp_path):
-    sim = Simulation(scene(tmp_path, ROLLERS))
+    sim = Simulation(scene(tmp_path, {"attachments": ROLLERS}))
     assert sim.ctx.rest_maps == []
     assert "activation" not in sim.effects
     assert not any(f.name in ("activation", "fiber") for f in sim.output_fields())
@@ -196,14 +158,10 @@ def test_scene_without_activation_builds_no_activation_term(tmp_path):
 
 @pytest.mark.parametrize("scale", NEARBY)
 def test_activation_per_region_sets_only_that_region(tmp_path, scale):
-    sim = Simulation(scene(tmp_path, """
-        [effects.activation]
-        fibers = { source = "laplace" }
-        level = 0.2
-        regions = { belly = 1.0 }
-        [[effects.attachments]]
-        group = "origin"
-        """, mesh=f'generator = "bicep"\nparams = {{ h = {0.05 * scale!r} }}'))
+    sim = Simulation(scene(tmp_path, {"activation": {"fibers": {"source": "laplace"}, "level": 0.2,
+                                                     "regions": {"belly": 1.0}},
+                                      "attachments": [{"group": "origin"}]},
+                           mesh={"generator": "bicep", "params": {"h": 0.05 * scale}}))
     term = sim.effects["activation"]
     belly = sim.mesh.cell_tags == sim.mesh.names["belly"]
     from fem_skin.fem import compat
@@ -212,12 +170,12 @@ def test_activation_per_region_sets_only_that_region(tmp_path, scale):
     assert np.min(term.d_local[:, 0]) > 0.5          # fusiform: origin → insertion along +x
 
 
-@pytest.mark.parametrize("body, message", [
-    ('fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }\nlevel = 1.0', "must lie in"),
-    ('fibers = { source = "axis" }\nlevel = 0.2', "needs 'fibers.axis'"),
-    ('fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }', "exactly one of 'level'"),
-    ('fibers = { source = "axis", axis = [1.0, 0.0, 0.0] }\ncurve = [[0.0, 0.0], [1.0, 1.2]]', "[0, 1)"),
+@pytest.mark.parametrize("activation, message", [
+    ({"fibers": X_FIBERS, "level": 1.0}, "must lie in"),
+    ({"fibers": {"source": "axis"}, "level": 0.2}, "needs 'fibers.axis'"),
+    ({"fibers": X_FIBERS}, "exactly one of 'level'"),
+    ({"fibers": X_FIBERS, "curve": [[0.0, 0.0], [1.0, 1.2]]}, "[0, 1)"),
 ])
-def test_activation_schema_errors_name_the_key(tmp_path, body, message):
+def test_activation_schema_errors_name_the_key(tmp_path, activation, message):
     with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
-        load_scene(scene(tmp_path, "[effects.activation]\n" + body))
+        load_scene(scene(tmp_path, {"activation": activation}))
