@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -23,40 +22,19 @@ from fem_skin.run.simulation import Simulation
 from fem_skin.solver.options import LINEAR_SOLVERS
 from tests.support.mpi import child_env
 from tests.support.paths import ROOT, SUPPORT
+from tests.support.scenes import NO_FILES, make_scene
 
 
-BASE = """
-[[materials]]
-model = "{model}"
-youngs_modulus = {E}
-poisson_ratio = 0.3
-density = 1.0
-
-[solver]
-rtol = 1e-12
-atol = 1e-11
-
-[time]
-mode = "{mode}"
-frames = {frames}
-substeps = {substeps}
-dt = 0.04
-
-[output]
-xdmf = false
-png_frames = []
-
-[effects.elasticity]
-"""
-
-
-def scene(tmp_path, body: str, name="skin_test", model="snh", E=1e3, mode="static", frames=4,
-          substeps=1, overrides=None):
-    text = f'name = "{name}"\n' + textwrap.dedent(body) + BASE.format(
-        model=model, E=E, mode=mode, frames=frames, substeps=substeps)
-    p = tmp_path / f"{name}.toml"
-    p.write_text(text)
-    return load_scene(p, overrides)
+def scene(tmp_path, mesh: dict, effects: dict, name="skin_test", model="snh", E=1e3, mode="static",
+          frames=4, substeps=1, overrides=None):
+    """A skin test scene on ``mesh`` with ``effects`` (skin, attachments ...) ahead of elasticity:
+    a tight Newton tolerance, no files."""
+    data = {"name": name, "mesh": mesh,
+            "materials": [{"model": model, "youngs_modulus": E, "poisson_ratio": 0.3, "density": 1.0}],
+            "solver": {"rtol": 1e-12, "atol": 1e-11},
+            "time": {"mode": mode, "frames": frames, "substeps": substeps, "dt": 0.04},
+            "output": NO_FILES, "effects": {**effects, "elasticity": {}}}
+    return load_scene(make_scene(tmp_path, data, name, defaults=False), overrides)
 
 
 def rest_points(skin, faces, bary):
@@ -70,15 +48,11 @@ def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
     """A skin at rest on a rigidly rotating + translating surface: every anchor stays at its rest
     location (vertex anchors in rest space, face anchors in barycentrics) to 1e-8, through springs,
     Newton and the anchor update, over frames that rotate the surface by 0.4 rad each."""
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "rigid_sheet"
-        params = { n = [6, 6], nframes = 6, angle_per_frame = 0.4, velocity = [0.3, 0.1, 0.2], axis = [0.3, 1.0, 0.2] }
-        [effects.skin]
-        anchor_update = "%s"
-        normal_stiffness = 1e5
-        tangent_stiffness = 10.0
-        """ % method, frames=6)
+    sc = scene(tmp_path, {"generator": "rigid_sheet",
+                          "params": {"n": [6, 6], "nframes": 6, "angle_per_frame": 0.4,
+                                     "velocity": [0.3, 0.1, 0.2], "axis": [0.3, 1.0, 0.2]}},
+               {"skin": {"anchor_update": method, "normal_stiffness": 1e5, "tangent_stiffness": 10.0}},
+               frames=6)
     sim = Simulation(sc)
     skin = sim.effects["skin"].skin
     v0 = rest_points(skin, skin.va.face, skin.va.bary)
@@ -98,20 +72,15 @@ def test_skin_on_rigidly_moving_surface_keeps_anchors_fixed(tmp_path, method):
 
 # -- fast motion (reference §10.2 construction 7) --------------------------------------------------
 
-FAST = """
-    [mesh]
-    generator = "grid_sheet"
-    params = { n = [4, 4], size = [0.5, 0.5], origin = [0.2, 0.25] }
-    [effects.skin]
-    surface = { generator = "rigid_sheet", params = { n = [60, 10], size = [6.0, 1.0], nframes = 3, angle_per_frame = 0.0 } }
-    anchor_update = "%s"
-    normal_stiffness = 1e6
-    tangent_stiffness = 1.0
-    [[effects.attachments]]
-    where = "x[0] > -1.0"
-    components = [0, 1]
-    displacement = ["3.6 * t", "0.0"]
-"""
+# A small sheet dragged along x across a long flat kinematic sheet.
+FAST_SHEET = {"generator": "grid_sheet", "params": {"n": [4, 4], "size": [0.5, 0.5], "origin": [0.2, 0.25]}}
+
+
+def fast(method):
+    return {"skin": {"surface": {"generator": "rigid_sheet",
+                                 "params": {"n": [60, 10], "size": [6.0, 1.0], "nframes": 3, "angle_per_frame": 0.0}},
+                     "anchor_update": method, "normal_stiffness": 1e6, "tangent_stiffness": 1.0},
+            "attachments": [{"where": "x[0] > -1.0", "components": [0, 1], "displacement": ["3.6 * t", "0.0"]}]}
 
 
 @pytest.mark.parametrize("method", ["raywalk", "projection"])
@@ -119,7 +88,7 @@ def test_skin_dragged_ten_edges_per_step_anchors_at_its_foot_exactly(tmp_path, m
     """The skin is dragged 1.2 (10.5 mean edge lengths) per solve across a flat kinematic sheet:
     after each update every anchor is the exact foot (x, y, 0) of its skin point, and the walk's
     length equals the tangential drive 1.2 / h̄ exactly."""
-    sc = scene(tmp_path, FAST % method, frames=3)
+    sc = scene(tmp_path, FAST_SHEET, fast(method), frames=3)
     sim = Simulation(sc)
     skin = sim.effects["skin"].skin
     assert 1.2 / skin.h > 10
@@ -148,14 +117,9 @@ def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_pat
     """On a 120-degree fold (anchor normals differ by leaf) with face anchors and partly relaxed
     normal springs, the assembled residual and Jacobian of the spring term match central
     differences of its energy (vertex anchors: one block; face anchors: the 3-vertex stencil)."""
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "folded_sheet"
-        params = { n = 3, angles = [120.0] }
-        [effects.skin]
-        normal_stiffness = "expr:1e3 * (1.0 + x[0] ** 2)"
-        tangent_stiffness = "expr:10.0 + x[1]"
-        """, frames=1)
+    sc = scene(tmp_path, {"generator": "folded_sheet", "params": {"n": 3, "angles": [120.0]}},
+               {"skin": {"normal_stiffness": "expr:1e3 * (1.0 + x[0] ** 2)", "tangent_stiffness": "expr:10.0 + x[1]"}},
+               frames=1)
     sim = Simulation(sc)
     skin, p = sim.effects["skin"].skin, sim.problem
     term = skin.springs
@@ -195,28 +159,13 @@ def test_projection_spring_gradient_and_hessian_match_finite_differences(tmp_pat
 
 def test_skin_scene_errors_name_the_key(tmp_path):
     with pytest.raises(SceneError, match=r"effects\.skin\.normal_stiffness"):
-        scene(tmp_path, """
-            [mesh]
-            generator = "rigid_sheet"
-            [effects.skin]
-            normal_stiffness = "paint:foo"
-            """, frames=1)
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "rigid_sheet"
-        params = { nframes = 2 }
-        [effects.skin]
-        normal_stiffness = "expr:-1.0 + 0 * x[0]"
-        """, frames=1)
+        scene(tmp_path, {"generator": "rigid_sheet"}, {"skin": {"normal_stiffness": "paint:foo"}}, frames=1)
+    two = {"generator": "rigid_sheet", "params": {"nframes": 2}}
+    sc = scene(tmp_path, two, {"skin": {"normal_stiffness": "expr:-1.0 + 0 * x[0]"}}, frames=1)
     with pytest.raises(SceneError, match=r"effects\.skin\.normal_stiffness.*vertex 0"):
         Simulation(sc)
     with pytest.raises(SceneError, match=r"time\.frames.*only 2"):
-        Simulation(scene(tmp_path, """
-            [mesh]
-            generator = "rigid_sheet"
-            params = { nframes = 2 }
-            [effects.skin]
-            """, frames=3))
+        Simulation(scene(tmp_path, two, {"skin": {}}, frames=3))
 
 
 # -- MPI ---------------------------------------------------------------------------------------------
@@ -247,12 +196,8 @@ def test_wrong_segment_counts_anchors_moved_deep_into_the_other_segment(tmp_path
     vertex anchors moved onto the leg face farthest from the seam count one each, anchors moved
     onto a leg face touching the seam (inside the seam band) do not."""
     from scipy.spatial import cKDTree
-    sc = scene(tmp_path, """
-        [mesh]
-        generator = "raccoon_limb"
-        params = { n_triangles = 800, nframes = 3 }
-        [effects.skin]
-        """, frames=1)
+    sc = scene(tmp_path, {"generator": "raccoon_limb", "params": {"n_triangles": 800, "nframes": 3}},
+               {"skin": {}}, frames=1)
     skin = Simulation(sc).effects["skin"].skin
     assert skin.wrong_segment() == 0
     lab, faces, nb = skin.labels, skin.faces, skin.neighbors

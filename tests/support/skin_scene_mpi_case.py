@@ -20,6 +20,7 @@ from fem_skin.io.output import gather_input_order
 from fem_skin.run.scene import load_scene
 from fem_skin.run.simulation import Simulation
 from fem_skin.trimesh.barycentric import anchor_points
+from tests.support.scenes import make_scene, snh
 
 RACCOON = Path(__file__).resolve().parents[2] / "scenes" / "raccoon.toml"
 LBS_LIMB = Path(__file__).resolve().parents[2] / "scenes" / "lbs_limb.toml"
@@ -27,34 +28,13 @@ LBS_LIMB = Path(__file__).resolve().parents[2] / "scenes" / "lbs_limb.toml"
 # point's offset is normal to the surface (its tangential part is round-off), and the fold line
 # is a grid line whose vertices touch faces of both leaves. Tight tolerances: the solves agree
 # to round-off, so any difference left is the anchor update's.
-FOLDED = """
-name = "folded"
-[mesh]
-generator = "folded_sheet"
-params = {{ n = {size}, nframes = 61 }}
-[[materials]]
-model = "snh"
-youngs_modulus = 100.0
-poisson_ratio = 0.3
-density = 0.1
-[solver]
-projected_newton = false
-rtol = 1e-12
-atol = 1e-13
-max_iterations = 40
-[time]
-mode = "dynamic"
-frames = {frames}
-dt = 0.041666666666666664
-[effects.elasticity]
-[effects.inertia]
-mass = "lumped"
-[effects.gravity]
-g = [0.0, 0.0, -9.81]
-[effects.skin]
-normal_stiffness = 1e7
-tangent_stiffness = 1000.0
-"""
+def folded(size, frames) -> dict:
+    return {"name": "folded", "mesh": {"generator": "folded_sheet", "params": {"n": size, "nframes": 61}},
+            "materials": [snh(100.0, density=0.1)],
+            "solver": {"projected_newton": False, "rtol": 1e-12, "atol": 1e-13, "max_iterations": 40},
+            "time": {"mode": "dynamic", "frames": frames, "dt": 0.041666666666666664},
+            "effects": {"elasticity": {}, "inertia": {"mass": "lumped"}, "gravity": {"g": [0.0, 0.0, -9.81]},
+                        "skin": {"normal_stiffness": 1e7, "tangent_stiffness": 1000.0}}}
 
 
 def gather_cells(mesh, values):
@@ -84,7 +64,7 @@ def load(kind, size, frames, comm, linear_solver=None):
                                     "solver": {"linear_solver": "mumps"}, "output": output})
     d = comm.bcast(Path(tempfile.mkdtemp()) if comm.rank == 0 else None, root=0)
     if comm.rank == 0:
-        (d / "folded.toml").write_text(FOLDED.format(size=size, frames=frames))
+        make_scene(d, folded(size, frames), "folded", defaults=False)
     comm.barrier()
     return load_scene(d / "folded.toml", {"output": output})
 
