@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fem_skin.sliding.anchor_updates import AnchorUpdater, UpdateResult
+from fem_skin.trimesh.barycentric import NONFINITE
 
 # An anchor follows its skin point only when the point's tangential offset exceeds this (in h̄):
 # far below any motion a frame resolves, far above the round-off of the solve (1e-13 |u|).
@@ -32,13 +33,13 @@ class Anchors:
 
 
 def follow(updater: AnchorUpdater, X: np.ndarray, anchors, points, targets, normals,
-           h: float) -> list[tuple[UpdateResult, int]]:
+           h: float) -> list[UpdateResult]:
     """Every anchor set of ``anchors`` (each with its anchor ``points`` and ``normals`` on the
     surface positions X and its skin points ``targets``) in one updater call, in place. Anchors
     whose update failed (non-finite barycentrics) keep their old place. Anchors whose skin point
     did not move along the surface (tangential drive at most STILL_DRIVE h: round-off, not
     motion) keep their place and are not passed to the updater (``moving``). Returns per set
-    its part of the result and its count of owned failed updates.
+    its part of the result (non-finite barycentrics where the update failed).
 
     A walk (an updater with a ``walker``) does all of it in one parallel pass per set, in place,
     into buffers it keeps (``walk_in_place``): the same anchors as the updater call below."""
@@ -66,13 +67,13 @@ def follow(updater: AnchorUpdater, X: np.ndarray, anchors, points, targets, norm
             a.face[:], a.bary[:] = part.face, part.bary
         else:
             a.face[ok], a.bary[ok] = part.face[ok], part.bary[ok]
-        out.append((part, int(np.count_nonzero(~ok & a.owned))))
+        out.append(part)
     return out
 
 
 def walk_in_place(walker, X, a: Anchors, points, targets, normals, still: float,
-                  slot: int) -> tuple[UpdateResult, int]:
-    """``follow`` of one anchor set by a walk, in place: (its result, owned failed updates). The
+                  slot: int) -> UpdateResult:
+    """``follow`` of one anchor set by a walk, in place: its result. The
     drive, the still test, the walk and the write-back of the anchors whose walk ended finite are
     one pass of ``walker``; the result's arrays are the walker's buffers of ``slot`` (the set's
     place in ``follow``), valid until its next call for that slot."""
@@ -81,8 +82,10 @@ def walk_in_place(walker, X, a: Anchors, points, targets, normals, still: float,
     if not (a.bary.dtype == np.float64 and a.bary.flags.c_contiguous):
         a.bary = np.ascontiguousarray(a.bary, np.float64)
     r, failed = walker.follow(X, a.face, a.bary, points, targets, normals, still, slot)
-    return (UpdateResult(r.face, r.bary, r.stop, r.faces_crossed, r.length),
-            int(np.count_nonzero(failed & a.owned)))
+    # The barycentrics are the anchors themselves, which keep their old place where a walk failed:
+    # the stop says so instead (the metrics count a NONFINITE stop as a failed update).
+    r.stop[failed] = NONFINITE
+    return UpdateResult(r.face, r.bary, r.stop, r.faces_crossed, r.length)
 
 
 def moving(drive: np.ndarray, normal: np.ndarray, h: float) -> np.ndarray:

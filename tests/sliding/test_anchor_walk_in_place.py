@@ -88,7 +88,8 @@ def in_place(upd, K1, h, sets):
     anchors = [copy.deepcopy(a) for a, *_ in sets]
     res = AN.follow(upd, K1, anchors, [s[1] for s in sets], [s[2] for s in sets], [s[3] for s in sets], h)
     return [dict(face=a.face.copy(), bary=a.bary.copy(), stop=r.stop.copy(), crossed=r.faces_crossed.copy(),
-                 length=r.length.copy(), nan=nan) for a, (r, nan) in zip(anchors, res)]
+                 length=r.length.copy(), nan=int(np.count_nonzero(~np.isfinite(a.bary).all(axis=1) & a.owned)))
+            for a, r in zip(anchors, res)]
 
 
 def assert_same(got, want):
