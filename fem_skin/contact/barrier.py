@@ -1,13 +1,15 @@
 """The IPC barrier as a Python-layer term of the Problem (contact.md §1–§6).
 
-One ipctk CollisionMesh holds the flesh (or skin) collision vertices first, in the order of
-``blocks`` (local displacement blocks), then the vertices of every bone at their current pose:
+One ipctk CollisionMesh holds the flesh (or skin) collision vertices first, in the order of the
+CollisionSurface (fem_skin.contact.surface: every surface vertex on every rank, by input id),
+then the vertices of every bone at their current pose:
 
     E(u) = κ Σ_pairs b(d², d̂²) + [μ > 0] D(x − x_lag),     b(s, ŝ) = −(s − ŝ)² ln(s / ŝ)
 
 ipctk evaluates b on squared distances; its gradient and Hessian are row-major (x0, y0, z0, x1 …)
-like the P1 blocks, so rows 3i … 3i+2 of collision vertex i < n_flesh go to block ``blocks[i]``.
-Bone rows are dropped: a bone is kinematic (fixed during a solve), so the flesh block is the exact
+like the P1 blocks, so rows 3i … 3i+2 of collision vertex i < n_flesh go to its dof block, added
+by the rank that owns it (every rank computes the same collision set; the energy counts once, on
+rank 0). Bone rows are dropped: a bone is kinematic (fixed during a solve), so the flesh block is the exact
 partial derivative. The Hessian follows the solver's tangent ("adaptive", default): exact while
 the solver assembles its exact tangent, projected per pair to PSD (ipctk's CLAMP) in the
 iterations where it projects its element Hessians (after a shortened step, or where the exact
@@ -42,20 +44,20 @@ PROJECTIONS = {"clamp": ipctk.PSDProjectionMethod.CLAMP, "abs": ipctk.PSDProject
 class ContactTerm:
     """The barrier (+ friction) energy with its gradient and PSD Hessian; see the module text.
 
-    ``blocks``: local dof block of each flesh collision vertex; ``faces``: flesh triangles in
-    collision-vertex indices (edges follow from them); ``bone_faces``: each bone's triangles in its
-    own vertex indices; ``bone_vertices``: their positions at the start pose."""
+    ``surface``: the flesh collision vertices and triangles (a CollisionSurface; edges follow
+    from the triangles); ``bone_faces``: each bone's triangles in its own vertex indices;
+    ``bone_vertices``: their positions at the start pose."""
 
     name = "contact"
 
-    def __init__(self, problem, blocks, faces, bone_vertices: list, bone_faces: list, dhat: float,
+    def __init__(self, problem, surface, bone_vertices: list, bone_faces: list, dhat: float,
                  self_collision: bool, stiffness_scale: float, stiffness: float | None = None,
                  projection: str = "adaptive", friction: float = 0.0, friction_eps: float = 1e-4):
         self.problem, self.mesh = problem, problem.mesh
-        self.blocks = np.asarray(blocks, np.int64)
-        self.n_flesh = n = len(self.blocks)
+        self.surface = surface
+        self.n_flesh = n = surface.n
         self.bone_slices = []
-        F = [np.asarray(faces, np.int64).reshape(-1, 3)]
+        F = [surface.faces]
         off = n
         for bv, bf in zip(bone_vertices, bone_faces):
             self.bone_slices.append(slice(off, off + len(bv)))
@@ -64,7 +66,7 @@ class ContactTerm:
         self.faces = np.vstack(F).astype(np.int32)
         self.edges = ipctk.edges(self.faces) if len(self.faces) else np.zeros((0, 2), np.int32)
         self.x_bones = np.vstack([np.zeros((0, 3))] + [np.asarray(b, float) for b in bone_vertices])
-        rest = np.vstack([self.mesh.X[self.blocks], self.x_bones])
+        rest = np.vstack([surface.rest, self.x_bones])
         self.cm = ipctk.CollisionMesh(rest, self.edges, self.faces)
         self.groups = np.r_[np.zeros(n, np.int32), np.ones(len(self.x_bones), np.int32)]
         self.self_collision = self_collision
@@ -110,9 +112,9 @@ class ContactTerm:
         self._cache_key = None
 
     def positions(self, u: np.ndarray) -> np.ndarray:
-        """Collision-mesh vertex positions for displacement blocks u (n_local, 3)."""
-        b = self.blocks
-        return np.vstack([self.mesh.X[b] + u[b], self.x_bones])
+        """Collision-mesh vertex positions for displacement blocks u (n_local, 3): the same on
+        every rank (collective)."""
+        return np.vstack([self.surface.positions(u), self.x_bones])
 
     def collisions(self, X: np.ndarray) -> ipctk.NormalCollisions:
         key = X.tobytes()
@@ -137,9 +139,9 @@ class ContactTerm:
                 gB = np.asarray(self.barrier.gradient(C, self.cm, X)).reshape(-1, 3)
             gE = np.zeros(X.shape)
             gE[: self.n_flesh] = grad_other
-            self.kappa, self.kappa_max = ipctk.initial_barrier_stiffness(
-                self.bbox, self.barrier.barrier, self.dhat, self.stiffness_scale,
-                gE.ravel(), gB.ravel())
+            self.kappa, self.kappa_max = self.surface.same_on_all_ranks(
+                ipctk.initial_barrier_stiffness(self.bbox, self.barrier.barrier, self.dhat,
+                                                self.stiffness_scale, gE.ravel(), gB.ravel()))
         self.d2_prev = d2
         self._hessian_key = None
         if self.friction is not None:
@@ -156,8 +158,8 @@ class ContactTerm:
         d2 = self.collisions(X).compute_minimum_distance(self.cm, X)
         changed = False
         if self.fixed_stiffness is None and np.isfinite(d2) and np.isfinite(self.d2_prev):
-            kappa = ipctk.update_barrier_stiffness(self.d2_prev, d2, self.kappa_max, self.kappa,
-                                                   self.bbox)
+            kappa = self.surface.same_on_all_ranks(ipctk.update_barrier_stiffness(
+                self.d2_prev, d2, self.kappa_max, self.kappa, self.bbox))
             changed = kappa != self.kappa
             self.kappa = kappa
         self.d2_prev = d2
@@ -169,13 +171,15 @@ class ContactTerm:
 
     # -- energy, gradient, Hessian (the PythonTerm protocol) -------------------------------------
     def energy(self, u: np.ndarray) -> float:
+        """This rank's share of E (the PythonTerm protocol: summed over ranks): all of it on
+        rank 0, none elsewhere (every rank holds the whole collision set)."""
         t0 = time.perf_counter()
         X = self.positions(u)
         e = self.kappa * self.barrier(self.collisions(X), self.cm, X)
         if self.tangential is not None:
             e += self.friction(self.tangential, self.cm, X - self.x_lag)
         self.time += time.perf_counter() - t0
-        return float(e)
+        return float(e) if self.surface.comm.rank == 0 else 0.0
 
     def barrier_energy(self, u: np.ndarray) -> float:
         X = self.positions(u)
@@ -233,25 +237,34 @@ class ContactTerm:
         H = self.full_hessian(u)
         return (H[:m, m:] @ np.asarray(dX, float).ravel()).reshape(-1, 3)
 
+    def add_rows(self, b: np.ndarray, values: np.ndarray) -> None:
+        """b[block of vertex i] += values[i] (values (n_flesh, 3)) for the vertices this rank
+        owns, unconstrained components only."""
+        s = self.surface
+        self.problem.add_residual_blocks(b, s.own_blocks, values[s.own_index])
+
     def add_residual(self, problem, u: np.ndarray, b: np.ndarray) -> None:
         t0 = time.perf_counter()
-        problem.add_residual_blocks(b, self.blocks, self.gradient(u))
+        self.add_rows(b, self.gradient(u))
         self.time += time.perf_counter() - t0
 
     def add_jacobian(self, problem, u: np.ndarray, A: PETSc.Mat) -> None:
         t0 = time.perf_counter()
+        s = self.surface
+        fixed = s.values(problem.bc_mask)              # per collision vertex, from its owner
         H = sp.bsr_matrix(self.hessian(u), blocksize=(3, 3))
         H.eliminate_zeros()
         if H.nnz:
             rows = np.repeat(np.arange(self.n_flesh), np.diff(H.indptr))
-            rb, cb = self.blocks[rows], self.blocks[H.indices]
-            keep = problem.owned(rb)
-            rb, cb, K = rb[keep], cb[keep], H.data[keep]
-            K = K * ~problem.bc_mask[rb][:, :, None] * ~problem.bc_mask[cb][:, None, :]
+            keep = s.owned[rows]                       # this rank's rows; columns of any rank
+            rows, cols, K = rows[keep], H.indices[keep], H.data[keep]
+            K = K * ~fixed[rows][:, :, None] * ~fixed[cols][:, None, :]
             # Contact pairs couple vertices outside the FE sparsity; the pattern changes per step.
             A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
-            A.setValuesBlockedLocalRCV(rb.reshape(-1, 1).astype(np.int32), cb.reshape(-1, 1).astype(np.int32),
-                                       K.reshape(-1, 9), addv=PETSc.InsertMode.ADD_VALUES)
+            gr, gc = s.petsc_blocks[rows], s.petsc_blocks[cols]
+            A.setValuesBlockedRCV(gr.reshape(-1, 1).astype(PETSc.IntType),
+                                  gc.reshape(-1, 1).astype(PETSc.IntType),
+                                  K.reshape(-1, 9), addv=PETSc.InsertMode.ADD_VALUES)
         self.time += time.perf_counter() - t0
 
     # -- diagnostics -----------------------------------------------------------------------------

@@ -39,11 +39,12 @@ class CCDFilter:
         k = len(u_flat) // 3
         u[:k], du[:k] = np.reshape(u_flat, (-1, 3)), np.reshape(du_flat, (-1, 3))
         m = self.motion
-        b = self.term.blocks
+        s = self.term.surface
         bones0 = m.X if m is not None else self.term.x_bones
         bones1 = bones0 + m.dX if m is not None and m.stepping else bones0
-        X0 = np.vstack([self.term.mesh.X[b] + u[b], bones0])
-        X1 = np.vstack([self.term.mesh.X[b] + u[b] + du[b], bones1])
+        flesh0 = s.positions(u)              # the whole surface on every rank: the same α
+        X0 = np.vstack([flesh0, bones0])
+        X1 = np.vstack([flesh0 + s.values(du), bones1])
         try:
             alpha = float(ipctk.compute_collision_free_stepsize(self.term.cm, X0, X1, 0.0,
                                                                 narrow_phase_ccd=self.narrow))
@@ -71,11 +72,11 @@ def crossing_pairs(term: ContactTerm, X: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def describe_pairs(term: ContactTerm, pairs, bone_names: list[str], dof_input: np.ndarray, n: int = 5) -> str:
+def describe_pairs(term: ContactTerm, pairs, bone_names: list[str], n: int = 5) -> str:
     """'edge (v 12, v 40) × triangle of bone humerus …' with input vertex ids for the flesh."""
     def vert(i):
         if i < term.n_flesh:
-            return f"v{int(dof_input[term.blocks[i]])}"
+            return f"v{term.surface.input_id(i)}"
         for name, s in zip(bone_names, term.bone_slices):
             if s.start <= i < s.stop:
                 return f"{name}:{i - s.start}"

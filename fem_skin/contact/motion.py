@@ -137,16 +137,13 @@ class BoneMotion:
             for s in self.term.bone_slices:
                 Fb = F[np.all((F >= s.start) & (F < s.stop), axis=1)] - s.start + n
                 Fk = np.vstack([flesh_faces, Fb]).astype(np.int32)
-                V = np.vstack([self.term.mesh.X[self.term.blocks], self.term.x_bones[
-                    s.start - n: s.stop - n]])
+                V = np.vstack([self.term.surface.rest, self.term.x_bones[s.start - n: s.stop - n]])
                 cm = ipctk.CollisionMesh(V, ipctk.edges(Fk), Fk)
                 cm.can_collide = ipctk.make_vertex_patches_filter(
                     (np.arange(len(V)) >= n).astype(np.int32))
                 self._submeshes.append(cm)
-        u = self.term.problem.u_blocks
-        b = self.term.blocks
         s = self.slices[k]
-        V = np.vstack([self.term.mesh.X[b] + u[b], self.X[s]])
+        V = np.vstack([self.term.surface.positions(self.term.problem.u_blocks), self.X[s]])
         C = ipctk.NormalCollisions()
         C.build(self._submeshes[k], V, reach)
         return float(np.sqrt(C.compute_minimum_distance(self._submeshes[k], V))) if len(C) else np.inf
@@ -158,12 +155,13 @@ class BoneMotion:
     def add_lifting(self, b: np.ndarray) -> None:
         """b[flesh blocks] += H_fb ΔX (owned, unconstrained rows): the right-hand side −(R + H_fb ΔX)
         makes the flesh step the linear response to the bones' step."""
-        p = self.term.problem
-        p.add_residual_blocks(b, self.term.blocks, self.term.lifting(p.u_blocks, self.dX))
+        self.term.add_rows(b, self.term.lifting(self.term.problem.u_blocks, self.dX))
 
     def energy_slope(self) -> float:
-        """∂Π/∂X · ΔX at the current state: the work of moving the bones against the flesh."""
-        return float(np.sum(self.term.bone_gradient(self.term.problem.u_blocks) * self.dX))
+        """∂Π/∂X · ΔX at the current state: the work of moving the bones against the flesh
+        (rank 0's value on every rank: it steers the merit's ρ)."""
+        return self.term.surface.same_on_all_ranks(
+            float(np.sum(self.term.bone_gradient(self.term.problem.u_blocks) * self.dX)))
 
     def distance2(self) -> float:
         """‖X − X*‖² over the bone vertices (the merit's penalty measure)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ipctk
 import numpy as np
+from mpi4py import MPI
 
 from fem_skin.trimesh.closest_point import closest_point
 
@@ -50,23 +51,24 @@ def closest_approach(term, u: np.ndarray, bone: int | None = None) -> tuple[floa
         d2 = C.compute_minimum_distance(cm, Xs)
         if np.isfinite(d2):
             best = min(best, float(np.sqrt(d2)))
-    dof = term.blocks[vertex] if vertex is not None else None
-    inp = int(term.mesh.dof_input[dof]) if dof is not None else None
-    return best, inp
+    return best, term.surface.input_id(vertex)
 
 
 def inverted_tets(mesh, u: np.ndarray) -> tuple[int, float]:
-    """(number of tets with det F ≤ 0, min det F) of the owned cells (tets only; (0, nan) else)."""
+    """(number of tets with det F ≤ 0, min det F) over the whole mesh, each tet counted by the
+    rank that owns it (tets only; (0, nan) else). Collective."""
     if mesh.dim != 3:
         return 0, float("nan")
     cells = mesh.cell_dofs[: mesh.num_cells_owned]
-    if len(cells) == 0:
-        return 0, float("nan")
-    X, x = mesh.X[cells], (mesh.X + u)[cells]
-    D = np.linalg.det(np.stack([X[:, k] - X[:, 0] for k in (1, 2, 3)], axis=2))
-    d = np.linalg.det(np.stack([x[:, k] - x[:, 0] for k in (1, 2, 3)], axis=2))
-    J = d / D
-    return int(np.sum(J <= 0)), float(J.min())
+    J = np.zeros(0)
+    if len(cells):
+        X, x = mesh.X[cells], (mesh.X + u)[cells]
+        D = np.linalg.det(np.stack([X[:, k] - X[:, 0] for k in (1, 2, 3)], axis=2))
+        d = np.linalg.det(np.stack([x[:, k] - x[:, 0] for k in (1, 2, 3)], axis=2))
+        J = d / D
+    n = mesh.comm.allreduce(int(np.sum(J <= 0)), op=MPI.SUM)
+    low = mesh.comm.allreduce(float(J.min(initial=np.inf)), op=MPI.MIN)
+    return n, (low if np.isfinite(low) else float("nan"))
 
 
 def intersecting_pairs(term, u: np.ndarray) -> int:

@@ -10,8 +10,12 @@ Each solve moves the bones from their last pose to their pose at t inside Newton
 both together, the solve ends only with the bones on target); κ is set by ipctk's gradient
 balance at the start of a solve and adapted between iterations; the friction lag state is frozen
 per solve. A bone whose motion the flesh cannot make way for (held on its far side) ends the
-solve with DIVERGED_MOTION_BLOCKED naming the bone and its closest approach. One rank only for
-now.
+solve with DIVERGED_MOTION_BLOCKED naming the bone and its closest approach.
+
+Under MPI (contact.md §10) every rank holds the whole collision surface (fem_skin.contact.surface:
+gathered by input vertex id), builds the same collision set, CCD bound, κ and bone motion from
+the same gathered positions, and adds only the rows of the vertices it owns; the per-frame
+record is the same on every rank.
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ import time
 
 import numpy as np
 from dolfinx import fem
+from mpi4py import MPI
 
 from fem_skin.config import fields
 from fem_skin.effects.base import Effect
@@ -89,15 +94,10 @@ class Contact(Effect):
         super().__init__(ctx, cfg)
         mesh, p = ctx.mesh, ctx.problem
         file = ctx.scene.path
-        if mesh.comm.size > 1:
-            err = SceneError(f"{file}: [effects.contact]: contact runs on one rank for now "
-                             f"(this run has {mesh.comm.size}); run it without mpirun")
-            err.collective = True           # every rank raises it: the CLI says it once
-            raise err
         import ipctk
         from fem_skin.contact.barrier import ContactTerm
         from fem_skin.trimesh.geometry import mean_edge_length
-        from fem_skin.trimesh.topology import boundary_faces
+        from fem_skin.contact.surface import CollisionSurface
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
         from fem_skin.contact.inversion import InversionFilter
@@ -110,16 +110,15 @@ class Contact(Effect):
         self.tolerance = cfg.get("ccd_tolerance", min(1e-6, 1e-3 * self.dhat))
         self.bones = [bone_from_config(b, f"{file}: effects.contact.bones[{i}]", ctx.scene)
                       for i, b in enumerate(cfg.get("bones", []))]
-        cells = mesh.cell_dofs[: mesh.num_cells]
-        faces_dofs, face_cells = boundary_faces(cells)      # membranes: the sheet itself
-        used = np.unique(faces_dofs) if cfg.get("surface", "boundary") == "boundary" \
-            else np.arange(mesh.num_dofs)
-        index = np.full(mesh.num_dofs, -1, np.int64)
-        index[used] = np.arange(len(used))
-        self.h = h = mean_edge_length(mesh.X, faces_dofs)
-        E_surface = _surface_modulus(mesh, ctx.materials, faces_dofs, face_cells)
+        E = np.zeros(mesh.num_cells)
+        for m in ctx.materials:
+            E[mesh.region_cells(m.region)] = m.youngs_modulus
+        # membranes: the sheet itself
+        surface = CollisionSurface.of_mesh(mesh, cfg.get("surface", "boundary") == "all", E)
+        self.h = h = mean_edge_length(surface.rest, surface.faces)
+        E_surface = _surface_modulus(surface)
         self.t = 0.0
-        self.term = ContactTerm(p, used, index[faces_dofs], [b.vertices(0.0) for b in self.bones],
+        self.term = ContactTerm(p, surface, [b.vertices(0.0) for b in self.bones],
                                 [b.faces for b in self.bones], self.dhat,
                                 cfg.get("self_collision", False), stiffness_scale=E_surface * h,
                                 stiffness=cfg.get("stiffness"),
@@ -133,15 +132,16 @@ class Contact(Effect):
         self.excluded_pairs = len(pairs)
         if pairs:
             names = [b.name for b in self.bones]
-            text = describe_pairs(self.term, pairs, names, mesh.dof_input)
+            text = describe_pairs(self.term, pairs, names)
             if cfg.get("start_intersections", "refuse") == "refuse":
                 raise SceneError(f"{file}: [effects.contact]: the start state (frame 0) intersects: "
                                  f"{text}. Move the bones apart or set "
                                  f"effects.contact.start_intersections = \"exclude\"")
             self.term.set_exclusions(exclusion_patches(self.term, X, pairs, [b.faces for b in self.bones]))
-            print(f"[contact] {file}: frame 0 starts with {len(pairs)} crossing edge-triangle pairs; "
-                  f"excluded from contact (those vertices may pass through each other): {text}",
-                  file=sys.stderr)
+            if mesh.comm.rank == 0:
+                print(f"[contact] {file}: frame 0 starts with {len(pairs)} crossing edge-triangle "
+                      f"pairs; excluded from contact (those vertices may pass through each "
+                      f"other): {text}", file=sys.stderr)
         d2 = self.term.collisions(X).compute_minimum_distance(self.term.cm, X)
         if np.isfinite(d2) and d2 <= 0:
             raise SceneError(f"{file}: [effects.contact]: the start state (frame 0) has touching "
@@ -166,7 +166,8 @@ class Contact(Effect):
         # Effects before this one may have moved the state (inertia's predictor x_n + h v): that
         # jump is no Newton step, so no CCD saw it. Start from the last solved (collision-free)
         # state instead when the predicted one cannot be reached without a collision.
-        if self.u_solved is not None and not np.array_equal(self.u_solved, u):
+        moved = self.u_solved is not None and not np.array_equal(self.u_solved, u)
+        if p.comm.allreduce(moved, op=MPI.LOR):         # CCD below is collective
             from fem_skin.contact.ccd import step_is_free
             if not step_is_free(term, term.positions(self.u_solved), term.positions(u), self.tolerance):
                 p.u.x.array[:] = self.u_solved.ravel()
@@ -183,9 +184,10 @@ class Contact(Effect):
         b = p.b
         from fem_skin.fem import compat
         p.assemble_residual(compat.petsc_vec(p.u), b)
-        g = b.getArray(readonly=True).reshape(-1, 3)[: len(p.u_blocks)][self.term.blocks].copy()
+        s = self.term.surface
+        g = s.values(b.getArray(readonly=True).reshape(-1, 3))     # owned rows, assembled
         g -= self.term.gradient(p.u_blocks)
-        g[p.bc_mask[self.term.blocks]] = 0.0
+        g[s.values(p.bc_mask)] = 0.0
         return g
 
     def after_solve(self, t):
@@ -201,7 +203,7 @@ class Contact(Effect):
         rep["bone_iterations"] = self.motion.iterations
         self.history.append({"t": t, **rep})
         F = np.zeros_like(u)
-        F[self.term.blocks] = -self.term.gradient(u)
+        F[self.term.surface.local_blocks] = -self.term.gradient(u)[self.term.surface.local_index]
         self.force.x.array[:] = F.ravel()
         self._frame.add(time.perf_counter() - t0)
 
@@ -264,7 +266,7 @@ class Contact(Effect):
                "ccd_calls": self.ccd.calls, "ccd_s": self.ccd.time, "ccd_share": share(self.ccd.time),
                "time_s": contact_s, "time_share": share(contact_s)}
         if self.inversion is not None:
-            rec["inversion_step_min"] = self.inversion.min_step
+            rec["inversion_step_min"] = self.mesh.comm.allreduce(self.inversion.min_step, op=MPI.MIN)
             self.inversion.time, self.inversion.min_step = 0.0, 1.0
         self.term.time = self.ccd.time = 0.0
         self.ccd.calls = 0
@@ -290,16 +292,14 @@ class _FrameTimer:
         self.hook_s += seconds
 
 
-def _surface_modulus(mesh, materials, faces: np.ndarray, face_cells: np.ndarray) -> float:
-    """Young's modulus averaged over the collision surface by area: the stiffness the barrier
-    meets (IPC scales κ by the average nodal mass). The maximum over all materials made κ 6x
-    too stiff for the bicep's soft belly (its tendons are 100x stiffer), README "Contact"."""
-    E = np.zeros(mesh.num_cells)
-    for m in materials:
-        E[mesh.region_cells(m.region)] = m.youngs_modulus
-    P = mesh.X[faces]
+def _surface_modulus(surface) -> float:
+    """Young's modulus averaged over the collision surface by area (``face_values``: E of each
+    face's cell): the stiffness the barrier meets (IPC scales κ by the average nodal mass). The
+    maximum over all materials made κ 6x too stiff for the bicep's soft belly (its tendons are
+    100x stiffer), README "Contact"."""
+    P = surface.rest[surface.faces]
     area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-    return float((E[face_cells] * area).sum() / max(area.sum(), 1e-300))
+    return float((surface.face_values * area).sum() / max(area.sum(), 1e-300))
 
 
 EFFECT = Contact

@@ -487,8 +487,11 @@ class Solver:
         """The diagonal of the mesh's bounding box over all ranks (IPC's bbox)."""
         X = self.problem.mesh.X[: self.problem.mesh.num_dofs_owned]
         comm = self.problem.comm
-        lo = comm.allreduce(X.min(axis=0) if len(X) else np.full(3, np.inf), op=MPI.MIN)
-        hi = comm.allreduce(X.max(axis=0) if len(X) else np.full(3, -np.inf), op=MPI.MAX)
+        lo = X.min(axis=0) if len(X) else np.full(3, np.inf)
+        hi = X.max(axis=0) if len(X) else np.full(3, -np.inf)
+        # buffer reductions: the pickled allreduce cannot take the MIN of two arrays
+        comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+        comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
         return float(np.linalg.norm(hi - lo))
 
     def _predicted_longest_update(self, newton_step, r_free: float) -> float | None:

@@ -18,6 +18,7 @@ ipctk = pytest.importorskip("ipctk")
 
 from fem_skin.fem.compat import fpetsc  # noqa: E402
 from fem_skin.contact.barrier import ContactTerm  # noqa: E402
+from fem_skin.contact.surface import CollisionSurface  # noqa: E402
 from fem_skin.trimesh.topology import boundary_triangles  # noqa: E402
 from fem_skin.contact.bones import winding_number  # noqa: E402
 from fem_skin.fem.mesh import SimMesh, grid_box  # noqa: E402
@@ -76,11 +77,7 @@ def small_problem():
     p = Problem(mesh)
     p.add_elasticity([Material("snh", 1.0e3, 0.3)])
     p.compile()
-    F = boundary_triangles(mesh.cell_dofs)
-    used = np.unique(F)
-    index = np.full(mesh.num_dofs, -1)
-    index[used] = np.arange(len(used))
-    return p, used, index[F]
+    return p, CollisionSurface.of_mesh(mesh)
 
 
 def dense_jacobian(p, term, u):
@@ -101,10 +98,10 @@ def residual(p, term, u):
 def test_barrier_matches_closed_form_for_a_plane():
     """Every top vertex of a unit cube at height g under one large triangle (edges far away):
     E = n_top · κ · b(g², d̂²), b(s, ŝ) = −(s − ŝ)² ln(s/ŝ) (contact.md §1)."""
-    p, used, faces = small_problem()
+    p, surface = small_problem()
     g, dhat, kappa = 0.02, 0.05, 7.0
     tri = np.array([[-5.0, -5.0, 1 + g], [10.0, -5.0, 1 + g], [-5.0, 10.0, 1 + g]])
-    term = ContactTerm(p, used, faces, [tri], [np.array([[0, 1, 2]])], dhat, False, 1.0, stiffness=kappa)
+    term = ContactTerm(p, surface, [tri], [np.array([[0, 1, 2]])], dhat, False, 1.0, stiffness=kappa)
     u = np.zeros((p.mesh.num_dofs, 3))
     n_top = int(np.sum(np.isclose(p.mesh.X[:, 2], 1.0)))
     s, sh = g * g, dhat * dhat
@@ -112,7 +109,7 @@ def test_barrier_matches_closed_form_for_a_plane():
     assert term.energy(u) == pytest.approx(n_top * kappa * -(s - sh) ** 2 * math.log(s / sh), rel=1e-12)
     # The force on each top vertex is −κ b'(s) 2g, pointing down (away from the triangle).
     f = -term.gradient(u)
-    top = np.isclose(p.mesh.X[used, 2], 1.0)
+    top = np.isclose(surface.rest[:, 2], 1.0)
     db = -2 * (s - sh) * math.log(s / sh) - (s - sh) ** 2 / s
     assert np.allclose(f[top], [0.0, 0.0, kappa * db * 2 * g], rtol=1e-10)
     assert np.all(f[~top] == 0.0)
@@ -123,10 +120,10 @@ def test_barrier_derivatives_by_finite_differences(friction):
     """Energy → residual and residual → Jacobian through Problem's insertion (Dirichlet rows
     masked), at a generic state with self-contact pairs and a capsule bone; the PSD-projected
     Hessian has no negative eigenvalue while the exact one does."""
-    p, used, faces = small_problem()
+    p, surface = small_problem()
     bone, bf = capsule_surface(0.6, 0.1, 0.05, center=[0.5, 0.5, 1.13])
     kw = dict(stiffness=10.0, friction=friction, friction_eps=1e-3)
-    term = ContactTerm(p, used, faces, [bone], [bf], 0.05, True, 1.0, projection="none", **kw)
+    term = ContactTerm(p, surface, [bone], [bf], 0.05, True, 1.0, projection="none", **kw)
     rng = np.random.default_rng(0)
     u = 0.01 * rng.standard_normal((p.mesh.num_dofs, 3))
     term.begin_step(np.zeros_like(u))              # friction lag state at the rest pose
@@ -149,9 +146,9 @@ def test_barrier_derivatives_by_finite_differences(friction):
 def test_adaptive_projection_follows_the_solver_tangent():
     """hessian_projection = "adaptive" (default): the exact barrier Hessian while the solver
     assembles its exact tangent, the per-pair PSD (CLAMP) one while it projects its own."""
-    p, used, faces = small_problem()
+    p, surface = small_problem()
     bone, bf = capsule_surface(0.6, 0.1, 0.05, center=[0.5, 0.5, 1.13])
-    term = ContactTerm(p, used, faces, [bone], [bf], 0.05, True, 1.0, stiffness=10.0)
+    term = ContactTerm(p, surface, [bone], [bf], 0.05, True, 1.0, stiffness=10.0)
     u = 0.01 * np.random.default_rng(0).standard_normal((p.mesh.num_dofs, 3))
     lowest = {}
     for projected in (False, True):
@@ -163,12 +160,12 @@ def test_adaptive_projection_follows_the_solver_tangent():
 
 
 def test_dirichlet_rows_untouched():
-    p, used, faces = small_problem()
+    p, surface = small_problem()
     bottom = np.flatnonzero(np.isclose(p.mesh.X[:, 2], 1.0))
     p.add_dirichlet(bottom, np.zeros(3))
     p.refresh_bc_mask()
     tri = np.array([[-5.0, -5.0, 1.02], [10.0, -5.0, 1.02], [-5.0, 10.0, 1.02]])
-    term = ContactTerm(p, used, faces, [tri], [np.array([[0, 1, 2]])], 0.05, False, 1.0, stiffness=1.0)
+    term = ContactTerm(p, surface, [tri], [np.array([[0, 1, 2]])], 0.05, False, 1.0, stiffness=1.0)
     u = np.zeros((p.mesh.num_dofs, 3))
     assert np.all(residual(p, term, u)[bottom] == 0.0)
     assert np.all(dense_jacobian(p, term, u).reshape(-1, 3, p.mesh.num_dofs * 3)[bottom] == 0.0)
@@ -354,7 +351,7 @@ def test_min_distance_is_exact_beyond_dhat(tmp_path):
 
 def test_inverted_tets_counted():
     from fem_skin.contact.report import inverted_tets
-    p, _, _ = small_problem()
+    p, _ = small_problem()
     u = np.zeros((p.mesh.num_dofs, 3))
     assert inverted_tets(p.mesh, u) == (0, pytest.approx(1.0))
     # push the top-centre vertex through the bottom: the tets under it turn inside out
