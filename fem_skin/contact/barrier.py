@@ -254,13 +254,15 @@ class ContactTerm:
         fixed = s.values(problem.bc_mask)              # per collision vertex, from its owner
         H = sp.bsr_matrix(self.hessian(u), blocksize=(3, 3))
         H.eliminate_zeros()
-        if H.nnz:
-            rows = np.repeat(np.arange(self.n_flesh), np.diff(H.indptr))
-            keep = s.owned[rows]                       # this rank's rows; columns of any rank
-            rows, cols, K = rows[keep], H.indices[keep], H.data[keep]
+        rows = np.repeat(np.arange(self.n_flesh), np.diff(H.indptr))
+        keep = s.owned[rows]                           # this rank's rows; columns of any rank
+        rows, cols, K = rows[keep], H.indices[keep], H.data[keep]
+        # Contact pairs couple vertices outside the FE sparsity; the pattern changes per step.
+        # Every rank sets it, rows or not: MPIAIJ's assembly then takes one more collective step
+        # on every rank (set on some only, the ranks wait in different collectives).
+        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+        if len(rows):                  # (petsc4py's RCV insertion divides by the row count)
             K = K * ~fixed[rows][:, :, None] * ~fixed[cols][:, None, :]
-            # Contact pairs couple vertices outside the FE sparsity; the pattern changes per step.
-            A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
             gr, gc = s.petsc_blocks[rows], s.petsc_blocks[cols]
             A.setValuesBlockedRCV(gr.reshape(-1, 1).astype(PETSc.IntType),
                                   gc.reshape(-1, 1).astype(PETSc.IntType),

@@ -15,7 +15,6 @@ every collision vertex (the columns of a Hessian row may be owned by any rank).
 from __future__ import annotations
 
 import numpy as np
-from mpi4py import MPI
 
 from fem_skin.trimesh.topology import boundary_faces
 

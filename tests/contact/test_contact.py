@@ -1,10 +1,8 @@
 """IPC contact: the barrier term against finite differences and its closed form, bones that must
 never be entered (checked with winding numbers, independent of the barrier's own distances),
-CCD against tunnelling, force balance, a closing crease, start-state intersections, MPI refusal,
-and scenes without contact loading none of it."""
+CCD against tunnelling, force balance, a closing crease, start-state intersections, and scenes
+without contact loading none of it (two ranks: test_contact_mpi.py)."""
 import math
-import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -27,6 +25,7 @@ from fem_skin.run.scene import SceneError  # noqa: E402
 from fem_skin.run.simulation import Simulation  # noqa: E402
 from meshes.bones import capsule_surface, cavity_cylinder  # noqa: E402
 from tests.support.paths import ROOT
+from tests.support.scenes import two_box_mesh
 
 
 
@@ -34,18 +33,6 @@ def write_scene(tmp_path, text, name="contact"):
     p = tmp_path / f"{name}.toml"
     p.write_text(textwrap.dedent(text))
     return p
-
-
-def two_box_mesh(path, gap):
-    """A 1×1×0.5 box and a 0.6×0.6×0.5 box centred above it, ``gap`` apart (tags 1 and 2)."""
-    import meshio
-    a = grid_box((4, 4, 2), (1.0, 1.0, 0.5))
-    b = grid_box((3, 3, 2), (0.6, 0.6, 0.5), (0.2, 0.2, 0.5 + gap))
-    P = np.vstack([a.points, b.points])
-    C = np.vstack([a.cells, b.cells + len(a.points)])
-    tags = np.r_[np.ones(len(a.cells), int), 2 * np.ones(len(b.cells), int)]
-    meshio.write(path, meshio.Mesh(P, [("tetra", C)], cell_data={"tag": [tags]}))
-    return path
 
 
 def deformed(sim):
@@ -489,7 +476,7 @@ def test_closing_crease_never_intersects(tmp_path):
     assert res.record["contact"]["active_pairs"] > 0
 
 
-# -- start states, MPI, imports ---------------------------------------------------------------------
+# -- start states, imports ---------------------------------------------------------------------
 
 START = """
 name = "start"
@@ -532,23 +519,6 @@ def test_intersecting_start_excluded_runs_without_nan(tmp_path, capsys):
     # The crossing bone keeps pushing into the box where it started inside, and the exclusion
     # holds: no new intersection outside the excluded patch was created.
     assert not sim.effects["contact"].term.has_intersections(sim.problem.u_blocks)
-
-
-@pytest.mark.mpi
-@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
-def test_contact_refuses_two_ranks(tmp_path):
-    """`mpirun -n 2 fem-skin run` on a contact scene: exit 2, the refusal said once (not once
-    per rank), and no --out folder left behind (it and its new parent are removed)."""
-    scene = write_scene(tmp_path, START.format(extra="").replace("0.5, 0.5, 0.5", "0.5, 0.5, 0.7"))
-    out = tmp_path / "new" / "out"
-    cmd = [shutil.which("mpirun"), "--allow-run-as-root", "--oversubscribe", "-n", "2",
-           sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out), "--quiet"]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT,
-                       env=dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1"))
-    assert r.returncode == 2, r.stderr[-2000:]
-    assert r.stderr.count("contact runs on one rank for now") == 1, r.stderr[-2000:]
-    assert "Traceback" not in r.stderr
-    assert not (tmp_path / "new").exists()
 
 
 def test_scene_without_contact_imports_none_of_it():

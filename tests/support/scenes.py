@@ -113,6 +113,21 @@ def to_toml(data: dict, prefix: str = "") -> str:
     return out
 
 
+def two_box_mesh(path, gap):
+    """A 1×1×0.5 box and a 0.6×0.6×0.5 box centred above it, ``gap`` apart (tags 1 and 2), written
+    to ``path`` (one mesh, two bodies: self-contact between them)."""
+    import meshio
+    import numpy as np
+    from fem_skin.fem.mesh import grid_box
+    a = grid_box((4, 4, 2), (1.0, 1.0, 0.5))
+    b = grid_box((3, 3, 2), (0.6, 0.6, 0.5), (0.2, 0.2, 0.5 + gap))
+    P = np.vstack([a.points, b.points])
+    C = np.vstack([a.cells, b.cells + len(a.points)])
+    tags = np.r_[np.ones(len(a.cells), int), 2 * np.ones(len(b.cells), int)]
+    meshio.write(path, meshio.Mesh(P, [("tetra", C)], cell_data={"tag": [tags]}))
+    return path
+
+
 def make_scene(tmp_path: Path, scene: dict, name: str = "scene", defaults: bool = True) -> Path:
     """Write ``scene`` (over DEFAULTS unless ``defaults`` is false; its effects join elasticity) to
     ``tmp_path/NAME.toml``: the name first, the effects last, as a user writes a scene."""
