@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # Bumped whenever a builder changes what it writes, so stale cache entries are never reused.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 # Tolerance for classifying OCC entities by their bounding box / centre of mass, relative to the
 # shape's size. The coordinates come from exact construction, so this only absorbs round-off.
@@ -470,15 +470,21 @@ def _build_bicep(length: float = 1.0, belly_radius: float = 0.15, tendon_radius:
                  (3, regions.get("belly", []), "belly"),
                  (3, regions.get("tendon_insertion", []), "tendon_insertion"),
                  (2, origin, "origin"), (2, insertion, "insertion"), (2, side, "side")])
-    # The tendons are thin: resolve their circumference even when h is coarse.
+    # h is the element size of the belly; where the spindle is thin (the tendons and the
+    # tapering belly ends) the size follows the local radius, 0.75 r, so every circumference is
+    # resolved even when h is coarse. The lofted belly has no points of its own (only the
+    # junction circles carry vertices), so point sizes alone would give the whole belly the
+    # tendon's size whatever h is: the size is a function of x instead.
     _set_size(h)
-    tendon_h = min(h, tendon_radius * 0.75)
-    tendon_points = gmsh.model.getBoundary(
-        [(3, t) for name in ("tendon_origin", "tendon_insertion") for t in regions[name]],
-        combined=False, oriented=False, recursive=True)
-    gmsh.model.mesh.setSize(tendon_points, tendon_h)
-    others = set(gmsh.model.getEntities(0)) - set(tendon_points)
-    gmsh.model.mesh.setSize(sorted(others), h)
+    for option in ("Mesh.MeshSizeFromPoints", "Mesh.MeshSizeFromCurvature",
+                   "Mesh.MeshSizeExtendFromBoundary"):
+        gmsh.option.setNumber(option, 0)
+
+    def size(dim, tag, x, y, zc):
+        radius = float(bicep_profile(x, length, belly_radius, tendon_radius, tendon_length))
+        return min(h, 0.75 * radius)
+
+    gmsh.model.mesh.setSizeCallback(size)
 
 
 def _build_bipennate(length: float = 1.0, width: float = 0.4, height: float = 0.2,

@@ -7,9 +7,8 @@ COOK_LINEAR_N = [8, 16, 32, 64]        # linear membranes are cheap: one level f
 BETA, SLENDERNESS, CANTILEVER_STEPS = 4.0, 12, 4
 CANTILEVER_K, CANTILEVER_K_FULL, KNOB_K = [1, 2, 3, 4], [6], 3
 ELASTICA_TIP = 0.42516          # v/L at β = 4 (studies.md §2)
-# The bicep generator meshes its tendons at min(h, 0.75 · tendon radius) = 0.03 and the belly
-# points are shared with them, so any h ≥ 0.03 gives the same mesh (measured: 4,874 tets at
-# h = 0.08, 0.06, 0.045): the levels start at 0.03, ratio 4/3.
+# The bicep generator meshes at min(h, 0.75 · local radius), so below 0.75 · tendon radius = 0.03
+# h is the size everywhere (tendons included): the levels start at 0.03, ratio 4/3, uniform meshes.
 BICEP_H, BICEP_H_FULL, KNOB_BICEP_H = [0.03, 0.0225, 0.016875], [0.01265625], 0.03
 SWING_SUBSTEPS, SWING_SUBSTEPS_FULL = [1, 2, 4, 8], [16]
 SWING = dict(length=1.0, height=0.1, dt=0.04, E=1e9, density=1000.0, g=9.81)

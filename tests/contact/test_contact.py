@@ -7,7 +7,6 @@ import os
 import shutil
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -26,13 +25,22 @@ from fem_skin.run.scene import SceneError  # noqa: E402
 from fem_skin.run.simulation import Simulation  # noqa: E402
 from meshes.bones import capsule_surface, cavity_cylinder  # noqa: E402
 from tests.support.paths import ROOT
+from tests.support.scenes import grid_mesh, make_scene, snh
 
 
 
-def write_scene(tmp_path, text, name="contact"):
-    p = tmp_path / f"{name}.toml"
-    p.write_text(textwrap.dedent(text))
-    return p
+def capsule(length, radius, h, center, **keys) -> dict:
+    return {"length": length, "radius": radius, "h": h, "center": center, **keys}
+
+
+def moved(x="0", y="0", z="0") -> dict:
+    """A bone motion by translation (expressions of t)."""
+    return {"translation": [x, y, z]}
+
+
+def bone(name, **shape) -> dict:
+    """One [[effects.contact.bones]] element (``capsule=``/``box=``, ``motion=``)."""
+    return ({"name": name} if name else {}) | shape
 
 
 def two_box_mesh(path, gap):
@@ -176,28 +184,14 @@ def test_dirichlet_rows_untouched():
 
 # -- bones and flesh --------------------------------------------------------------------------------
 
-CAVITY = """
-name = "cavity"
-[mesh]
-file = "cavity.msh"
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.4
-[time]
-frames = {frames}
-[effects.elasticity]
-[[effects.attachments]]
-group = "origin"
-[[effects.attachments]]
-group = "insertion"
-[effects.contact]
-dhat = 0.005
-[[effects.contact.bones]]
-name = "bone"
-capsule = {{ length = 0.5, radius = 0.09, h = 0.03, center = [0.5, 0.0, 0.0] }}
-motion = {{ translation = ["0", "{push} * t", "0"] }}
-"""
+def cavity(frames, push) -> dict:
+    """A capsule bone in the capsule-shaped cavity of cavity.msh, pushed ``push`` sideways."""
+    return {"name": "cavity", "mesh": {"file": "cavity.msh"}, "materials": [snh(1.0e4, 0.4)],
+            "time": {"frames": frames},
+            "effects": {"attachments": [{"group": "origin"}, {"group": "insertion"}],
+                        "contact": {"dhat": 0.005, "bones": [bone(
+                            "bone", capsule=capsule(0.5, 0.09, 0.03, [0.5, 0.0, 0.0]),
+                            motion=moved(y=f"{push} * t"))]}}}
 
 
 @pytest.mark.heavy
@@ -206,7 +200,7 @@ def test_bone_pushed_inside_muscle_stays_inside(tmp_path):
     after every frame no flesh vertex is inside the bone and every bone vertex is inside the
     deformed outer surface (winding numbers), and the wall was pushed (contact carried load)."""
     cavity_cylinder(tmp_path / "cavity.msh", 1.0, 0.25, 0.5, 0.1, 0.05)
-    sim = Simulation(write_scene(tmp_path, CAVITY.format(frames=4, push=0.1)))
+    sim = Simulation(make_scene(tmp_path, cavity(4, 0.1)))
     c = sim.effects["contact"]
     bone = c.bones[0]
     F = outer_faces(sim)
@@ -226,28 +220,14 @@ def test_bone_pushed_inside_muscle_stays_inside(tmp_path):
     assert sim.problem.u_blocks[wall, 1].max() >= 0.1 - 0.01 - 0.005
 
 
-FAST = """
-name = "fast"
-[mesh]
-generator = "grid_box"
-params = {{ n = [20, 4, 2], size = [2.0, 0.4, 0.1] }}
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.3
-[solver]
-max_iterations = 100
-[time]
-frames = 1
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 1e-9 or x[0] > 2 - 1e-9"
-[effects.contact]
-dhat = 0.005
-[[effects.contact.bones]]
-capsule = {{ length = 0.6, radius = 0.4, h = 0.04, center = [1.0, 0.2, -0.41], axis = [0, 1, 0] }}
-motion = {{ translation = ["0", "0", "{jump} * t"] }}
-"""
+def fast(jump) -> dict:
+    """A bone under a 2 × 0.4 × 0.1 slab (clamped at both ends) jumping ``jump`` up in one frame."""
+    return {"name": "fast", "mesh": grid_mesh([20, 4, 2], size=[2.0, 0.4, 0.1]),
+            "materials": [snh(1.0e4)], "solver": {"max_iterations": 100}, "time": {"frames": 1},
+            "effects": {"attachments": [{"where": "x[0] < 1e-9 or x[0] > 2 - 1e-9"}],
+                        "contact": {"dhat": 0.005, "bones": [bone(
+                            None, capsule=capsule(0.6, 0.4, 0.04, [1.0, 0.2, -0.41], axis=[0, 1, 0]),
+                            motion=moved(z=f"{jump} * t"))]}}}
 
 
 def test_fast_bone_does_not_tunnel(tmp_path):
@@ -256,7 +236,7 @@ def test_fast_bone_does_not_tunnel(tmp_path):
     pushed ahead of it, never crossed (judged without ipctk), and the reported gap is the true
     one. Skipping the CCD filter lets the bone through the slab; dropping the merit's pull on
     the bone (ρ = 0) leaves it short of its pose (DIVERGED_MOTION_BLOCKED)."""
-    sim = Simulation(write_scene(tmp_path, FAST.format(jump=0.5)))
+    sim = Simulation(make_scene(tmp_path, fast(0.5)))
     c = sim.effects["contact"]
     res = next(sim.frames())
     assert res.ok, res.failure
@@ -274,27 +254,12 @@ def test_fast_bone_does_not_tunnel(tmp_path):
     assert np.all(x[over, 2] > xb[:, 2].max())
 
 
-CLAMPED = """
-name = "clamped"
-[mesh]
-generator = "grid_box"
-params = { n = [4, 4, 2], size = [1.0, 1.0, 0.2] }
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.3
-[time]
-frames = 2
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[2] > 0.2 - 1e-9"
-[effects.contact]
-dhat = 0.005
-[[effects.contact.bones]]
-name = "piston"
-box = { size = [1.4, 1.4, 0.2], center = [0.5, 0.5, -0.11] }
-motion = { translation = ["0", "0", "0.25 * t"] }
-"""
+CLAMPED = {"name": "clamped", "mesh": grid_mesh([4, 4, 2], size=[1.0, 1.0, 0.2]),
+           "materials": [snh(1.0e4)], "time": {"frames": 2},
+           "effects": {"attachments": [{"where": "x[2] > 0.2 - 1e-9"}],
+                       "contact": {"dhat": 0.005, "bones": [bone(
+                           "piston", box={"size": [1.4, 1.4, 0.2], "center": [0.5, 0.5, -0.11]},
+                           motion=moved(z="0.25 * t"))]}}}
 
 
 def test_impossible_push_fails_cleanly(tmp_path):
@@ -303,7 +268,7 @@ def test_impossible_push_fails_cleanly(tmp_path):
     run` exits 2 with one error line and no traceback; stats.json keeps frame 0 and records the
     failure: frame, reason, the bone, how far it got and its closest approach."""
     import json
-    scene = write_scene(tmp_path, CLAMPED)
+    scene = make_scene(tmp_path, CLAMPED)
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out),
                         "--quiet"], capture_output=True, text=True, timeout=600, cwd=ROOT)
@@ -319,31 +284,16 @@ def test_impossible_push_fails_cleanly(tmp_path):
     assert stats["frames"][0]["contact"]["min_distance"] > 0
 
 
-GAP = """
-name = "gap"
-[mesh]
-generator = "grid_box"
-params = { n = [4, 4, 1], size = [1.0, 1.0, 0.1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.3
-[time]
-frames = 1
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[2] > 0.1 - 1e-9"
-[effects.contact]
-dhat = 0.005
-[[effects.contact.bones]]
-name = "floor"
-box = { size = [0.6, 0.6, 0.1], center = [0.5, 0.5, -0.0937] }
-"""
+GAP = {"name": "gap", "mesh": grid_mesh([4, 4, 1], size=[1.0, 1.0, 0.1]),
+       "materials": [snh(1.0e4)], "time": {"frames": 1},
+       "effects": {"attachments": [{"where": "x[2] > 0.1 - 1e-9"}],
+                   "contact": {"dhat": 0.005, "bones": [bone(
+                       "floor", box={"size": [0.6, 0.6, 0.1], "center": [0.5, 0.5, -0.0937]})]}}}
 
 
 def test_min_distance_is_exact_beyond_dhat(tmp_path):
     """No pair within d̂, still the true gap: a box floor 0.0437 = 8.7 d̂ below the slab."""
-    sim = Simulation(write_scene(tmp_path, GAP))
+    sim = Simulation(make_scene(tmp_path, GAP))
     res = next(sim.frames())
     assert res.ok, res.failure
     rec = res.record["contact"]
@@ -364,31 +314,17 @@ def test_inverted_tets_counted():
     assert n > 0 and j < 0
 
 
-CANTILEVER = """
-name = "cantilever"
-[mesh]
-generator = "grid_box"
-params = { n = [10, 2, 2], size = [1.0, 0.1, 0.1] }
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e5
-poisson_ratio = 0.3
-density = 1000.0
-[time]
-frames = 3
-[effects.elasticity]
-[effects.gravity]
-g = [0.0, 0.0, -30.0]
-[[effects.attachments]]
-where = "x[0] < 1e-9"
-"""
+CANTILEVER = {"name": "cantilever", "mesh": grid_mesh([10, 2, 2], size=[1.0, 0.1, 0.1]),
+              "materials": [snh(1.0e5, density=1000.0)], "time": {"frames": 3},
+              "effects": {"gravity": {"g": [0.0, 0.0, -30.0]},
+                          "attachments": [{"where": "x[0] < 1e-9"}]}}
 
 
 def test_newton_step_stop_agrees_with_the_residual_without_contact(tmp_path):
     """IPC's Newton-step stop (‖d‖∞ ≤ update_rtol·bbox), forced on for a scene without contact
     (a cantilever sagging by a third of its length), ends every solve where the residual test
     does: the same iterations and the same final state."""
-    scene = write_scene(tmp_path, CANTILEVER)
+    scene = make_scene(tmp_path, CANTILEVER)
     runs = []
     for forced in (False, True):
         sim = Simulation(scene)
@@ -403,28 +339,14 @@ def test_newton_step_stop_agrees_with_the_residual_without_contact(tmp_path):
     assert x0[:, 2].min() < -0.3
 
 
-BOXES = """
-name = "boxes"
-[mesh]
-file = "boxes.vtu"
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e5
-poisson_ratio = 0.3
-density = 1000.0
-[time]
-frames = 1
-[effects.elasticity]
-[effects.gravity]
-[[effects.attachments]]
-where = "x[2] < 1e-9"
-[[effects.attachments]]
-where = "x[2] > 1.0 + {gap} - 1e-9"
-components = [0, 1]
-[effects.contact]
-dhat = 0.01
-self_collision = true
-"""
+def boxes(gap) -> dict:
+    """The two boxes of two_box_mesh under gravity, self-contact only."""
+    return {"name": "boxes", "mesh": {"file": "boxes.vtu"},
+            "materials": [snh(1.0e5, density=1000.0)], "time": {"frames": 1},
+            "effects": {"gravity": {},
+                        "attachments": [{"where": "x[2] < 1e-9"},
+                                        {"where": f"x[2] > 1.0 + {gap} - 1e-9", "components": [0, 1]}],
+                        "contact": {"dhat": 0.01, "self_collision": True}}}
 
 
 def test_two_boxes_pressed_together(tmp_path):
@@ -432,7 +354,7 @@ def test_two_boxes_pressed_together(tmp_path):
     vertical contact force on it equals its weight ρ g V, and the boxes do not interpenetrate."""
     gap = 0.005
     two_box_mesh(tmp_path / "boxes.vtu", gap)
-    sim = Simulation(write_scene(tmp_path, BOXES.format(gap=gap)))
+    sim = Simulation(make_scene(tmp_path, boxes(gap)))
     res = next(sim.frames())
     assert res.ok, res.failure
     c = sim.effects["contact"]
@@ -451,35 +373,21 @@ def test_two_boxes_pressed_together(tmp_path):
     assert winding_number(x[up], x, lower_faces).max() < 0.5
 
 
-CREASE = """
-name = "crease"
-[mesh]
-generator = "grid_box"
-params = {{ n = [16, 4, 1], size = [2.0, 0.5, 0.05] }}
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.3
-[time]
-frames = {frames}
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[0] < 0.9"
-[[effects.constraints]]
-where = "x[0] > 1.99"
-stiffness = 1.0e6
-measure = "vertex"
-rotation = {{ axis = [0, -1, 0], center = [1.0, 0.0, 0.05], angle = "3.14159 * t" }}
-[effects.contact]
-dhat = 0.004
-self_collision = true
-"""
+def crease(frames) -> dict:
+    """A 2 × 0.5 × 0.05 slab whose free end is folded 180° onto its fixed half."""
+    return {"name": "crease", "mesh": grid_mesh([16, 4, 1], size=[2.0, 0.5, 0.05]),
+            "materials": [snh(1.0e4)], "time": {"frames": frames},
+            "effects": {"attachments": [{"where": "x[0] < 0.9"}],
+                        "constraints": [{"where": "x[0] > 1.99", "stiffness": 1.0e6, "measure": "vertex",
+                                         "rotation": {"axis": [0, -1, 0], "center": [1.0, 0.0, 0.05],
+                                                      "angle": "3.14159 * t"}}],
+                        "contact": {"dhat": 0.004, "self_collision": True}}}
 
 
 def test_closing_crease_never_intersects(tmp_path):
     """A skin slab folded shut about a hinge line (its free end driven 180° onto the fixed half):
     ipctk finds no intersection after any solve, and the folded end stops above the fixed half."""
-    sim = Simulation(write_scene(tmp_path, CREASE.format(frames=6)))
+    sim = Simulation(make_scene(tmp_path, crease(6)))
     c = sim.effects["contact"]
     for res in sim.frames():
         assert res.ok, res.failure
@@ -494,38 +402,24 @@ def test_closing_crease_never_intersects(tmp_path):
 
 # -- start states, MPI, imports ---------------------------------------------------------------------
 
-START = """
-name = "start"
-[mesh]
-generator = "grid_box"
-params = {{ n = [4, 4, 2], size = [1.0, 1.0, 0.5] }}
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.3
-[time]
-frames = 2
-[effects.elasticity]
-[[effects.attachments]]
-where = "x[2] < 1e-9"
-[effects.contact]
-dhat = 0.01
-{extra}
-[[effects.contact.bones]]
-name = "intruder"
-capsule = {{ length = 0.4, radius = 0.1, h = 0.05, center = [0.5, 0.5, 0.5] }}
-motion = {{ translation = ["0", "0", "-0.05 * t"] }}
-"""
+def start(z=0.5, **contact) -> dict:
+    """A capsule crossing (z = 0.5) or clear of (0.7) the top of a 1 × 1 × 0.5 box, moving down."""
+    return {"name": "start", "mesh": grid_mesh([4, 4, 2], size=[1.0, 1.0, 0.5]),
+            "materials": [snh(1.0e4)], "time": {"frames": 2},
+            "effects": {"attachments": [{"where": "x[2] < 1e-9"}],
+                        "contact": {"dhat": 0.01, **contact, "bones": [bone(
+                            "intruder", capsule=capsule(0.4, 0.1, 0.05, [0.5, 0.5, z]),
+                            motion=moved(z="-0.05 * t"))]}}}
 
 
 def test_intersecting_start_is_refused_naming_the_pairs(tmp_path):
     with pytest.raises(SceneError, match=r"start state \(frame 0\) intersects: edge \(.*\) × "
                                          r"triangle \(v\d+, .*intruder:.*start_intersections"):
-        Simulation(write_scene(tmp_path, START.format(extra="")))
+        Simulation(make_scene(tmp_path, start()))
 
 
 def test_intersecting_start_excluded_runs_without_nan(tmp_path, capsys):
-    sim = Simulation(write_scene(tmp_path, START.format(extra='start_intersections = "exclude"')))
+    sim = Simulation(make_scene(tmp_path, start(start_intersections="exclude")))
     assert "excluded from contact" in capsys.readouterr().err
     assert sim.effects["contact"].excluded_pairs > 0
     for res in sim.frames():
@@ -542,7 +436,7 @@ def test_intersecting_start_excluded_runs_without_nan(tmp_path, capsys):
 def test_contact_refuses_two_ranks(tmp_path):
     """`mpirun -n 2 fem-skin run` on a contact scene: exit 2, the refusal said once (not once
     per rank), and no --out folder left behind (it and its new parent are removed)."""
-    scene = write_scene(tmp_path, START.format(extra="").replace("0.5, 0.5, 0.5", "0.5, 0.5, 0.7"))
+    scene = make_scene(tmp_path, start(z=0.7))
     out = tmp_path / "new" / "out"
     cmd = [shutil.which("mpirun"), "--allow-run-as-root", "--oversubscribe", "-n", "2",
            sys.executable, "-m", "fem_skin", "run", str(scene), "--out", str(out), "--quiet"]
@@ -563,37 +457,19 @@ def test_scene_without_contact_imports_none_of_it():
     assert r.returncode == 0, r.stderr[-2000:]
 
 
-DROP = """
-name = "drop"
-[mesh]
-generator = "grid_box"
-params = { n = [3, 3, 1], size = [0.2, 0.2, 0.05], origin = [-0.1, -0.1, 0.03] }
-[[materials]]
-model = "snh"
-youngs_modulus = 1.0e4
-poisson_ratio = 0.3
-density = 100.0
-[time]
-mode = "dynamic"
-frames = 6
-dt = 0.02
-[effects.elasticity]
-[effects.inertia]
-[effects.gravity]
-g = [0.0, 0.0, -200.0]
-[effects.contact]
-dhat = 0.005
-[[effects.contact.bones]]
-name = "ground"
-box = { size = [1.0, 1.0, 0.1], center = [0.0, 0.0, -0.05] }
-"""
+DROP = {"name": "drop", "mesh": grid_mesh([3, 3, 1], size=[0.2, 0.2, 0.05], origin=[-0.1, -0.1, 0.03]),
+        "materials": [snh(1.0e4, density=100.0)],
+        "time": {"mode": "dynamic", "frames": 6, "dt": 0.02},
+        "effects": {"inertia": {}, "gravity": {"g": [0.0, 0.0, -200.0]},
+                    "contact": {"dhat": 0.005, "bones": [bone(
+                        "ground", box={"size": [1.0, 1.0, 0.1], "center": [0.0, 0.0, -0.05]})]}}}
 
 
 def test_inertial_predictor_does_not_tunnel(tmp_path):
     """A block dropped onto a rigid ground: by impact inertia's predictor x_n + h v jumps 0.08
     per step, beyond the block's height above the ground, with no CCD on that jump. The contact
     effect falls back to the last solved state, so the block lands on the ground, never in it."""
-    sim = Simulation(write_scene(tmp_path, DROP))
+    sim = Simulation(make_scene(tmp_path, DROP))
     c = sim.effects["contact"]
     ground = c.bones[0]
     for res in sim.frames():
@@ -612,7 +488,7 @@ def test_resume_from_a_checkpoint_repeats_the_contact_run(tmp_path):
     from frame 1 land on the straight run's displacements (a restore that left the bone at
     t = 0 would not; κ does not adapt in this run, so it is only carried)."""
     cavity_cylinder(tmp_path / "cavity.msh", 1.0, 0.25, 0.5, 0.1, 0.05)
-    scene = write_scene(tmp_path, CAVITY.format(frames=4, push=0.08))
+    scene = make_scene(tmp_path, cavity(4, 0.08))
     straight = Simulation(scene)
     u_straight = [straight.problem.u_blocks.copy() for res in straight.frames() if res.ok]
     first = Simulation(scene)
