@@ -607,7 +607,8 @@ bicep = _generator("bicep", """Fusiform muscle along x: a smooth spindle belly b
 
     The belly is lofted through ``n_sections`` circles of radius :func:`bicep_profile`; the
     tendons occupy [0, tendon_length] and [length - tendon_length, length]. The three parts
-    share conforming junction disks.
+    share conforming junction disks. Element size min(h, 0.75 r(x)), r the local radius: h on
+    the belly, finer where the spindle is thin (the tendons: 0.75 tendon_radius).
 
     Groups: volumes ``tendon_origin`` (1), ``belly`` (2), ``tendon_insertion`` (3); facets
     ``origin`` (11, the x = 0 end cap), ``insertion`` (12, the x = length end cap), ``side``

@@ -6,8 +6,8 @@ from a muscle vertex inside a bone (winding number > ½) to that bone's surface.
 barrier keeps a gap: its minimum distance, checked independently by the same winding-number
 test (penetration must be 0). Per frame: both, frame time and Newton iterations. Writes
 contact.csv, contact.json, contact.png (curves) and contact_render.png (final frames side by side).
-``--full`` adds the family of hard cases (FAMILY: time.frames 1-30, seven gmsh sizes h, E × 1000 and
-/ 1000, dynamic) as contact_family.csv: frames done, iterations per frame, s per frame, CCD share,
+``--full`` adds the family of hard cases (FAMILY: time.frames 1-30, five gmsh sizes h, E × 1000 and
+/ 1000, dynamic, two bones squeezing a slab) as contact_family.csv: frames done, iterations per frame, s per frame, CCD share,
 min gap, penetration, inverted tets, intersecting pairs, failure. A failed case makes the study
 exit non-zero once every row is written. Contact runs on one rank, so the cases are solved on
 rank 0.
@@ -56,26 +56,45 @@ def run_case(scene, contact: bool, bones):
     return rows, failure, x, sim
 
 
-# ``--full``: the hard cases of issue 19 as a family, each a variant of the scene by overrides.
+# ``--full``: the hard cases of issue 19 as a family, each a variant of the scene by overrides
+# (or, as "squeeze", another scene: two box bones squeezing a slab to 30 % of its thickness).
+SQUEEZE = SCENES / "squeeze_slab.toml"
 FAMILY = {
     **{f"frames={n}": {"time": {"frames": n}} for n in (1, 2, 3, 6, 10, 30)},
-    # issue 19's five sizes, and two finer: this machine's gmsh (Debian 12) meshes the bicep
-    # identically (1,222 vertices) for every h from 0.035 to 0.1 (its tendon sizing, ≤ 0.03,
-    # governs), 1,225 at 0.03 and 1,967 at 0.025
-    **{f"h={h}": {"mesh": {"params": {"h": h}}} for h in (0.025, 0.03, 0.04, 0.045, 0.05, 0.055, 0.06)},
-    "E*1000": "E*1000", "E/1000": "E/1000",
+    # h is the belly's element size (the tendons are meshed at ≤ 0.75 × their radius = 0.03)
+    **{f"h={h}": {"mesh": {"params": {"h": h}}} for h in (0.04, 0.045, 0.05, 0.055, 0.06)},
+    # E scaled in the materials only: the insertion's constraint (stiffness 1e6) is then 1e5 ×
+    # the belly's E at E/1000, a rigid drive; "E/1000 all" scales it too (the scene is then the
+    # shipped one in other units: no gravity or inertia, so the same solve to round-off)
+    "E*1000": "E*1000", "E/1000": "E/1000", "E/1000 all": "E/1000 all",
     "dynamic": {"time": {"mode": "dynamic", "dt": 1.0 / 6.0}, "effects": {"inertia": {}}},
+    "squeeze": SQUEEZE,
 }
 
 
-def _case_scene(overrides):
+def case_scene(overrides):
+    """The scene of one FAMILY entry: bicep_bone with the entry's overrides, every material's E
+    scaled ("E*1000", "E/1000"), or another scene file."""
     from fem_skin.run.scene import load_scene
+    if isinstance(overrides, Path):
+        return load_scene(overrides)
     if isinstance(overrides, str):                  # every material's E scaled
         raw = load_scene(SCENE).raw
-        f = 1000.0 if overrides == "E*1000" else 1e-3
-        overrides = {f"materials[{i}]": {"youngs_modulus": m["youngs_modulus"] * f}
-                     for i, m in enumerate(raw["materials"])}
+        f = 1000.0 if overrides.startswith("E*1000") else 1e-3
+        scaled = {f"materials[{i}]": {"youngs_modulus": m["youngs_modulus"] * f}
+                  for i, m in enumerate(raw["materials"])}
+        if overrides.endswith(" all"):              # and every constraint's stiffness
+            scaled["effects"] = {f"constraints[{i}]": {"stiffness": c["stiffness"] * f}
+                                 for i, c in enumerate(raw["effects"]["constraints"])}
+        overrides = scaled
     return load_scene(SCENE, overrides)
+
+
+def scene_bones(scene):
+    """The posable bones of a scene's contact effect (the penetration check's own copies)."""
+    from fem_skin.contact.bones import bone_from_config
+    return [bone_from_config(b, f"{scene.path}: effects.contact.bones[{i}]", scene)
+            for i, b in enumerate(scene.effects["contact"]["bones"])]
 
 
 def _family_row(name, rows, failure, frames):
@@ -101,11 +120,9 @@ def run(out_dir, comm=MPI.COMM_WORLD, full: bool = False):
     if comm.rank != 0:
         return
     out.mkdir(parents=True, exist_ok=True)
-    from fem_skin.contact.bones import bone_from_config
     from fem_skin.run.scene import load_scene
     scene = load_scene(SCENE)
-    bones = [bone_from_config(b, f"{SCENE}: effects.contact.bones[{i}]", scene)
-             for i, b in enumerate(scene.effects["contact"]["bones"])]
+    bones = scene_bones(scene)
     cases = {}
     for on in (False, True):
         rows, failure, x, sim = run_case(scene, on, bones)
@@ -126,8 +143,8 @@ def run(out_dir, comm=MPI.COMM_WORLD, full: bool = False):
     if full:
         family = []
         for name, overrides in FAMILY.items():
-            sc = _case_scene(overrides)
-            frows, failure, _, _ = run_case(sc, True, bones)
+            sc = case_scene(overrides)
+            frows, failure, _, _ = run_case(sc, True, scene_bones(sc))
             family.append(_family_row(name, frows, failure, sc.time["frames"]))
             if failure:
                 failed.append(name)

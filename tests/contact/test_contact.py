@@ -24,6 +24,7 @@ from fem_skin.fem.problem import Material, Problem  # noqa: E402
 from fem_skin.run.scene import SceneError  # noqa: E402
 from fem_skin.run.simulation import Simulation  # noqa: E402
 from meshes.bones import capsule_surface, cavity_cylinder  # noqa: E402
+from tests.support.contact import deformed, independent_gap
 from tests.support.paths import ROOT
 from tests.support.scenes import grid_mesh, make_scene, snh
 
@@ -53,24 +54,6 @@ def two_box_mesh(path, gap):
     tags = np.r_[np.ones(len(a.cells), int), 2 * np.ones(len(b.cells), int)]
     meshio.write(path, meshio.Mesh(P, [("tetra", C)], cell_data={"tag": [tags]}))
     return path
-
-
-def deformed(sim):
-    return sim.mesh.X + sim.problem.u_blocks
-
-
-def independent_gap(sim) -> tuple[int, float]:
-    """(mesh vertices inside a bone, their least distance to a bone surface), with no ipctk:
-    winding numbers of the posed bone surfaces and exact point-triangle distances."""
-    from fem_skin.trimesh.closest_point import closest_point
-    c = sim.effects["contact"]
-    x = deformed(sim)
-    inside, gap = 0, np.inf
-    for b in c.bones:
-        xb = b.vertices(c.t)
-        inside += int(np.sum(winding_number(x, xb, b.faces) > 0.5))
-        gap = min(gap, float(closest_point(xb, b.faces, x).distance.min()))
-    return inside, gap
 
 
 def outer_faces(sim):
@@ -503,27 +486,6 @@ def test_resume_from_a_checkpoint_repeats_the_contact_run(tmp_path):
     assert len(u_resumed) == 2
     for a, b in zip(u_resumed, u_straight[2:]):
         assert np.abs(a - b).max() < 1e-9
-
-
-@pytest.mark.heavy
-def test_bicep_bone_scene_all_frames():
-    """scenes/bicep_bone.toml as shipped (the gmsh mesh of this machine), all 6 frames: every
-    frame solved with the forearm exactly on its pose, no muscle vertex inside a bone and a
-    positive gap by the independent check, no inverted tet, the record's gap the true one."""
-    sim = Simulation(ROOT / "scenes" / "bicep_bone.toml")
-    c = sim.effects["contact"]
-    n = 0
-    for res in sim.frames():
-        assert res.ok, res.failure["message"][:2000]
-        n += 1
-        inside, gap = independent_gap(sim)
-        rec = res.record["contact"]
-        assert inside == 0 and gap > 0
-        assert 0 < rec["min_distance"] <= gap + 1e-12
-        assert rec["inverted_tets"] == 0
-        for b, s in zip(c.bones, c.motion.slices):
-            assert np.array_equal(c.term.x_bones[s], b.vertices(c.t))
-    assert n == 6 and c.t == 1.0
 
 
 def test_study_contact_fails_when_a_case_fails_and_writes_the_others(tmp_path, monkeypatch):

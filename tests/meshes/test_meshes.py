@@ -416,3 +416,22 @@ def test_lbs_limb_collapses_and_self_intersects_at_its_joints_and_moves_fast(lbs
     assert ratio[blended].min() < 0.05 and np.allclose(ratio[~blended], 1.0, atol=1e-9)
     crossing = np.unique(pairs)
     assert blended[crossing].mean() > 0.5          # the crossings are at the joints
+
+
+def test_bicep_h_sets_the_belly_size_and_the_tendons_stay_fine():
+    """h is the belly's element size (issue 19: every h from 0.035 to 0.1 gave one mesh, the
+    tendon's size governing the lofted belly): at h = 0.04, 0.05, 0.06 the mean edge of the
+    belly's widest part (r > 0.13, where 0.75 r > h) is h within 30 %, the tendon edges stay
+    near 0.75 tendon_radius whatever h, and the vertex counts fall strictly with h."""
+    counts = []
+    for h in (0.04, 0.05, 0.06):
+        m = gmsh_shapes.load(gmsh_shapes.bicep(h=h))
+        counts.append(len(m.points))
+        e = np.vstack([m.tets[:, [i, j]] for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))])
+        mid = m.points[e].mean(axis=1)
+        length = np.linalg.norm(m.points[e[:, 0]] - m.points[e[:, 1]], axis=1)
+        r = gmsh_shapes.bicep_profile(mid[:, 0], 1.0, 0.15, 0.04, 0.15)
+        wide, tendon = r > 0.13, mid[:, 0] < 0.15
+        assert np.mean(length[wide]) == pytest.approx(h, rel=0.3)
+        assert np.mean(length[tendon]) < 1.3 * 0.75 * 0.04
+    assert counts[0] > counts[1] > counts[2]
