@@ -199,13 +199,14 @@ class LinearSolver:
 
     # -- across frames ---------------------------------------------------------------------------
     def new_frame(self) -> None:
-        """Forget the one piece of set-up a resumed run could not rebuild from a checkpoint: the
-        AMG aggregation, which GAMG reuses from the first tangent it saw (kept across frames it
-        drifts u by 1e-13 against a resumed run, measured on a box), by a new KSP for GAMG.
-        Everything else stays: the matrix and its sparsity, the near-nullspace, the KSP of the
-        other solvers and their symbolic factorisation (a function of the sparsity alone); ILU,
-        hypre and numeric factorisations are rebuilt from each tangent anyway."""
-        if not self._own or self.ksp.getPC().getType() != "gamg":
+        """Forget the set-up a resumed run could not rebuild from a checkpoint, by a new KSP for
+        every Krylov solver of our own: GAMG reuses the AMG aggregation of the first tangent it
+        saw (kept across frames it drifted u by 1e-13 against a resumed run, measured on a
+        box), and a kept block-Jacobi ILU GMRES (the skin's) drifted u by 2e-13 a frame after
+        a resume (tests/io/test_usd_export.py). Everything else stays: the matrix and its
+        sparsity, the near-nullspace, the factorisations' KSP and their symbolic factorisation
+        (a function of the sparsity alone; the numeric one is rebuilt from each tangent)."""
+        if not self._own or self.ksp.getType() == "preonly":
             return
         # A new KSP: PCReset keeps enough of GAMG to differ from a new one by 4e-15 in u.
         self.entries.insert(self.options())

@@ -242,16 +242,34 @@ def _straight_and_resumed(tmp_path, scene, overrides=None, stop_after=2):
 
 
 def test_a_resumed_run_exports_the_same_file_as_a_straight_one(tmp_path):
-    """A dynamic box resumes bit for bit, so its file is the same to the byte. A skin resumes to
-    round-off only (here its displacement differs by 1.4e-12 of its size after the resume, its
-    velocity, Δu/dt, by 3e-12), so its file has the same prims, samples and metadata with every
-    number equal to 1e-10 of its array's size."""
+    """A dynamic box resumes bit for bit, so its file is the same to the byte."""
     box = make_scene(tmp_path, SWINGING_BOX, "box")
     straight, resumed = _straight_and_resumed(tmp_path / "box", box, BOX_USD)
     assert (straight / "box.usd").read_bytes() == (resumed / "box.usd").read_bytes()
+
+
+@pytest.mark.parametrize("stop_after", [0, 2])
+def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after):
+    """A dynamic sliding skin (ray-walk anchors, relaxation, ILU-GMRES tangent solves) ended at
+    frame ``stop_after`` and resumed: every frame file holds the straight run's arrays to the bit,
+    stats.json the same Newton figures and energies, and the USD export is the same bytes. (The
+    solver kept its block-Jacobi ILU KSP across frames and the resumed skin drifted 2e-13 a frame
+    later until LinearSolver.new_frame rebuilt every Krylov KSP.)"""
     _anim(tmp_path)
-    straight, resumed = _straight_and_resumed(tmp_path / "skin", _skin_scene(tmp_path))
-    assert_same_stage(straight / "skin.usd", resumed / "skin.usd", rtol=1e-10)
+    straight, resumed = _straight_and_resumed(tmp_path / "skin", _skin_scene(tmp_path), stop_after=stop_after)
+    _, _, fa = _frames_h5(straight, "skin")
+    _, _, fb = _frames_h5(resumed, "skin")
+    assert len(fa) == len(fb) == 5
+    for k, (a, b) in enumerate(zip(fa, fb)):
+        assert sorted(a) == sorted(b), k
+        for name in a:
+            assert np.array_equal(a[name], b[name]), (k, name)
+    sa, sb = (json.loads((d / "stats.json").read_text())["frames"] for d in (straight, resumed))
+    for ra, rb in zip(sa, sb):
+        for key in ("newton_iterations", "residual", "energy", "residuals", "skin", "anchors"):
+            assert ra.get(key) == rb.get(key), (ra["frame"], key)
+    assert_same_stage(straight / "skin.usd", resumed / "skin.usd", rtol=0.0)     # says where
+    assert (straight / "skin.usd").read_bytes() == (resumed / "skin.usd").read_bytes()
 
 
 def test_export_refuses_what_it_cannot_export(tmp_path, capsys):

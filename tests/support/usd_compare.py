@@ -1,5 +1,5 @@
 """Two USD files compared prim by prim: the same prims, properties, time samples and metadata,
-and numbers equal to ``rtol`` (a resumed skin repeats its straight run to round-off only)."""
+and numbers equal to ``rtol`` of their array's size (0: to the bit), naming where two differ."""
 from __future__ import annotations
 
 import numpy as np
