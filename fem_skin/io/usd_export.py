@@ -6,8 +6,11 @@ default prim ``/NAME`` (the scene's name), every kept frame is a time sample:
 
 * ``skin``: a membrane as a ``UsdGeom.Mesh`` (a USD source's own polygons again, through the face
   map of its triangulation), or
-* ``flesh``: a tet mesh as a ``UsdGeom.TetMesh`` (surface faces authored) and ``flesh_surface``,
-  its boundary as a ``UsdGeom.Mesh`` for viewers without TetMesh support;
+* ``kinematic`` (beside ``skin``): the kinematic surface the skin slid on, at each kept frame's
+  time code, a triangle Mesh of purpose ``guide``;
+* ``flesh``: a tet mesh as a ``UsdGeom.TetMesh`` (surface faces authored; purpose ``render``) and
+  ``flesh_surface``, its boundary as a ``UsdGeom.Mesh`` (purpose ``proxy``, the TetMesh's
+  ``proxyPrim``): viewports draw the proxy, renders the TetMesh, never both at once;
 * every field of the frame files as a float64 primvar: per vertex (``vertex``: displacement,
   velocity, skin offsets, relaxation, contact force …) or per cell (``uniform``: J, energy
   density, von Mises, phi, activation, fiber …; on a polygon face the rest-area-weighted mean of
@@ -47,10 +50,12 @@ class UsdExportError(SceneError):
 
 
 class _SceneFiles:
-    """What ``fem_skin.contact.bones`` asks of a scene: paths relative to the scene file."""
+    """What ``fem_skin.contact.bones`` and ``fem_skin.sliding.sources`` ask of a scene: paths
+    relative to the scene file, and its ``[mesh]`` table (a skin's default surface)."""
 
-    def __init__(self, scene_path: str):
+    def __init__(self, scene_path: str, mesh: dict | None = None):
         self.path = Path(scene_path)
+        self.mesh = mesh or {}
 
     def resolve(self, relative: str) -> Path:
         p = Path(relative)
@@ -101,6 +106,7 @@ def _write(run: KeptRun, path: Path) -> None:
     scale = (lambda x: x) if mpu == 1.0 else (lambda x: np.asarray(x) / mpu)
     if run.mesh.cells.shape[1] == 3:
         _skin(stage, f"{root}/skin", run, codes, scale)
+        _kinematic(stage, f"{root}/kinematic", run, codes, scale)
     else:
         _tets(stage, f"{root}/flesh", run, codes, scale)
     _bones(stage, f"{root}/bones", run, codes, scale)
@@ -151,6 +157,26 @@ def _skin(stage, path: str, run: KeptRun, codes, scale) -> None:
         _fields(geom, arrays, centers, code, scale, per_cell=per_face)
 
 
+def _kinematic(stage, path: str, run: KeptRun, codes, scale) -> None:
+    """The kinematic surface a skin slid on (``[effects.skin]``'s surface, loaded from the scene
+    as the run loaded it), at each kept frame f its positions of frame f at that frame's time
+    code: a triangle Mesh of purpose ``guide`` (drawn by viewers that show guides, never
+    rendered: in a shot the animation it came from is the body that renders)."""
+    cfg = run.stats["scene_config"].get("effects", {}).get("skin")
+    if cfg is None:
+        return
+    from pxr import UsdGeom
+    from fem_skin.sliding.sources import load_surface, surface_config
+    from fem_skin.usd import write
+    files = _SceneFiles(run.stats["scene"], run.stats["scene_config"].get("mesh"))
+    surface = load_surface(surface_config(files, cfg), files, "effects.skin.surface").surface
+    g = write.define_mesh(stage, path, np.full(len(surface.faces), 3), surface.faces.ravel())
+    UsdGeom.Imageable(g.GetPrim()).CreatePurposeAttr(UsdGeom.Tokens.guide)
+    write.set_points(g, scale(surface.rest))
+    for rec, code in zip(run.records, codes):
+        write.set_points(g, scale(surface.positions(int(rec["frame"]))), code)
+
+
 def _tets(stage, path: str, run: KeptRun, codes, scale) -> None:
     from pxr import UsdGeom
     from fem_skin.usd import write
@@ -159,6 +185,12 @@ def _tets(stage, path: str, run: KeptRun, codes, scale) -> None:
     tris, owner = boundary_faces(m.cells)
     used, local = np.unique(tris, return_inverse=True)
     surf = write.define_mesh(stage, path + "_surface", np.full(len(tris), 3), local.ravel())
+    # One of the two is drawn: the TetMesh renders (purpose render), its boundary stands in for
+    # it in viewports (purpose proxy, the TetMesh's proxyPrim), so a viewer that draws TetMesh
+    # shows one surface, not two on top of each other, and one without it shows the proxy.
+    UsdGeom.Imageable(tm.GetPrim()).CreatePurposeAttr(UsdGeom.Tokens.render)
+    UsdGeom.Imageable(surf.GetPrim()).CreatePurposeAttr(UsdGeom.Tokens.proxy)
+    UsdGeom.Imageable(tm.GetPrim()).CreateProxyPrimRel().SetTargets([surf.GetPath()])
     for g, pts in ((tm, m.points), (surf, m.points[used])):
         write.set_points(g, scale(pts))
         write.rest_primvar(g, scale(pts))

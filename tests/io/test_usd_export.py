@@ -125,6 +125,54 @@ def test_the_skin_lines_up_with_the_animation_it_came_from_in_one_stage(tmp_path
         assert here < 0.01 * step, (a, here, step)
 
 
+@pytest.mark.parametrize("mpu", [1.0, 0.01])
+def test_the_kinematic_surface_is_exported_at_each_frames_time_code(tmp_path, mpu):
+    """``/skin/kinematic``: the animated body the skin slid on, at each kept frame's time code the
+    input's own points there (read here straight from the input stage, moved by its world
+    transform) rounded to float32, on the input's vertices; a guide, so it never renders."""
+    P, _, _ = _anim(tmp_path, mpu)
+    out = tmp_path / "out"
+    Simulation(_skin_scene(tmp_path, time={"frames": 4, "mode": "dynamic", "dt": 1.0 / 24.0})
+               ).run(out, progress=False)
+    assert problems(out / "skin.usd") == []
+    stage = Usd.Stage.Open(str(out / "skin.usd"))
+    kin = UsdGeom.Mesh(stage.GetPrimAtPath("/skin/kinematic"))
+    assert kin and UsdGeom.Imageable(kin).ComputePurpose() == UsdGeom.Tokens.guide
+    anim_stage = Usd.Stage.Open(str(tmp_path / "anim.usda"))
+    anim = UsdGeom.Mesh(anim_stage.GetPrimAtPath("/Character/body"))
+    assert kin.GetPointsAttr().GetTimeSamples() == CODES[:4]
+    for code in CODES[:4]:
+        M = np.array(anim.ComputeLocalToWorldTransform(code))
+        want = np.asarray(anim.GetPointsAttr().Get(code), float) @ M[:3, :3] + M[3, :3]
+        got = np.asarray(kin.GetPointsAttr().Get(code))
+        assert got.dtype == np.float32 and np.array_equal(got, want.astype(np.float32)), code
+    # its triangles cover the input's faces (quads split in two), on the same vertices
+    tris = np.asarray(kin.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)
+    assert len(tris) == 2 * len(anim.GetFaceVertexCountsAttr().Get()) and len(got) == len(P)
+
+
+def test_a_generated_kinematic_surface_is_exported_as_the_run_slid_on_it(tmp_path):
+    """A generator's surface, rebuilt by the export from the scene: at every frame the positions
+    the run itself wrote to its kinematic XDMF series while it ran, rounded to float32."""
+    import meshio
+    scene = make_scene(tmp_path, {"mesh": {"generator": "rigid_sheet", "params": {"n": [4, 3], "nframes": 4}},
+                                  "materials": [{"model": "snh", "youngs_modulus": 10.0, "poisson_ratio": 0.3}],
+                                  "time": {"frames": 3}, "effects": {"skin": {}},
+                                  "output": {"usd": True, "xdmf": True, "png_frames": []}}, "sheet")
+    out = tmp_path / "out"
+    Simulation(load_scene(scene)).run(out, progress=False)
+    with meshio.xdmf.TimeSeriesReader(str(out / "sheet_kinematic.xdmf")) as r:
+        _, cells = r.read_points_cells()
+        series = [r.read_data(k)[1]["position"] for k in range(r.num_steps)]
+    stage = Usd.Stage.Open(str(out / "sheet.usd"))
+    kin = UsdGeom.Mesh(stage.GetPrimAtPath("/sheet/kinematic"))
+    assert np.array_equal(np.asarray(kin.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3),
+                          cells[0].data)
+    assert kin.GetPointsAttr().GetTimeSamples() == [1.0, 2.0, 3.0] and len(series) == 3
+    for code, X in zip((1.0, 2.0, 3.0), series):
+        assert np.array_equal(np.asarray(kin.GetPointsAttr().Get(code)), X.astype(np.float32)), code
+
+
 BONES = """
 name = "bones"
 [mesh]
@@ -270,6 +318,45 @@ def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after):
             assert ra.get(key) == rb.get(key), (ra["frame"], key)
     assert_same_stage(straight / "skin.usd", resumed / "skin.usd", rtol=0.0)     # says where
     assert (straight / "skin.usd").read_bytes() == (resumed / "skin.usd").read_bytes()
+
+
+def _drawn(stage, purposes):
+    """The geometry prims a traversal for ``purposes`` draws (visible, purpose among them)."""
+    return sorted(str(p.GetPath()) for p in stage.Traverse()
+                  if p.IsA(UsdGeom.Gprim) and UsdGeom.Imageable(p).ComputePurpose() in purposes
+                  and UsdGeom.Imageable(p).ComputeVisibility() != UsdGeom.Tokens.invisible)
+
+
+def test_a_viewer_draws_the_tetmesh_or_its_boundary_never_both(tmp_path):
+    """The TetMesh renders (purpose render) and its boundary Mesh is its proxy (purpose proxy,
+    the TetMesh's proxyPrim): a viewport (default + proxy, usdview's default) draws only the
+    boundary, a render (default + render) only the TetMesh; the proxy's triangles are, at every
+    time code, the surface faces usd-core computes from the TetMesh; the stage validates."""
+    box = make_scene(tmp_path, SWINGING_BOX, "box")
+    out = tmp_path / "out"
+    Simulation(load_scene(box, BOX_USD)).run(out, progress=False)
+    assert problems(out / "box.usd") == []
+    stage = Usd.Stage.Open(str(out / "box.usd"))
+    T = UsdGeom.Tokens
+    assert _drawn(stage, (T.default_, T.proxy)) == ["/box/flesh_surface"]
+    assert _drawn(stage, (T.default_, T.render)) == ["/box/flesh"]
+    tm = UsdGeom.TetMesh(stage.GetPrimAtPath("/box/flesh"))
+    surf = UsdGeom.Mesh(stage.GetPrimAtPath("/box/flesh_surface"))
+    assert UsdGeom.Imageable(tm).ComputeProxyPrim()[0].GetPath() == surf.GetPath()
+    codes = tm.GetPointsAttr().GetTimeSamples()
+    assert codes == surf.GetPointsAttr().GetTimeSamples() and len(codes) == 5
+
+    def triangles(points, faces):       # each triangle's corners from its least one on (winding kept)
+        out = []
+        for c in np.asarray(points, float)[np.asarray(faces).reshape(-1, 3)]:
+            c = list(map(tuple, c))
+            k = c.index(min(c))
+            out.append(tuple(c[k:] + c[:k]))
+        return sorted(out)
+    for code in codes:
+        want = triangles(tm.GetPointsAttr().Get(code), UsdGeom.TetMesh.ComputeSurfaceFaces(tm, code))
+        got = triangles(surf.GetPointsAttr().Get(code), surf.GetFaceVertexIndicesAttr().Get())
+        assert got == want, code
 
 
 def test_export_refuses_what_it_cannot_export(tmp_path, capsys):
