@@ -296,15 +296,20 @@ def test_a_resumed_run_exports_the_same_file_as_a_straight_one(tmp_path):
     assert (straight / "box.usd").read_bytes() == (resumed / "box.usd").read_bytes()
 
 
-@pytest.mark.parametrize("stop_after", [0, 2])
-def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after):
-    """A dynamic sliding skin (ray-walk anchors, relaxation, ILU-GMRES tangent solves) ended at
-    frame ``stop_after`` and resumed: every frame file holds the straight run's arrays to the bit,
+@pytest.mark.parametrize("stop_after, predictor, substeps", [(0, "inertial", 1), (2, "inertial", 1),
+                                                           (1, "surface", 2)])
+def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after, predictor, substeps):
+    """A dynamic sliding skin (ray-walk anchors, ILU-GMRES tangent solves; the surface predictor
+    reads the anchor points the last solve started from) ended at frame ``stop_after`` and
+    resumed: every frame file holds the straight run's arrays to the bit,
     stats.json the same Newton figures and energies, and the USD export is the same bytes. (The
     solver kept its block-Jacobi ILU KSP across frames and the resumed skin drifted 2e-13 a frame
     later until LinearSolver.new_frame rebuilt every Krylov KSP.)"""
     _anim(tmp_path)
-    straight, resumed = _straight_and_resumed(tmp_path / "skin", _skin_scene(tmp_path), stop_after=stop_after)
+    scene = _skin_scene(tmp_path, time={"frames": 5, "mode": "dynamic", "dt": 1.0 / 24.0, "substeps": substeps},
+                        effects={"skin": {"normal_stiffness": 1e5, "tangent_stiffness": 100.0},
+                                 "inertia": {"predictor": predictor}})
+    straight, resumed = _straight_and_resumed(tmp_path / "skin", scene, stop_after=stop_after)
     _, _, fa = _frames_h5(straight, "skin")
     _, _, fb = _frames_h5(resumed, "skin")
     assert len(fa) == len(fb) == 5
