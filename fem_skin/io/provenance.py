@@ -27,10 +27,10 @@ def code_commit() -> str | None:
     return head.stdout.strip() + ("-dirty" if dirty else "")
 
 
-def _archived_commit() -> str | None:
+def _archived_commit(path: Path = Path(__file__).with_name("COMMIT")) -> str | None:
     """The commit of a ``git archive`` (a checkout's COMMIT holds the unexpanded placeholder)."""
     try:
-        text = (Path(__file__).with_name("COMMIT")).read_text().strip()
+        text = path.read_text().strip()
     except OSError:
         return None
     return text if re.fullmatch(r"[0-9a-f]{40}", text) else None
