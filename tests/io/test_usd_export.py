@@ -296,18 +296,21 @@ def test_a_resumed_run_exports_the_same_file_as_a_straight_one(tmp_path):
     assert (straight / "box.usd").read_bytes() == (resumed / "box.usd").read_bytes()
 
 
-@pytest.mark.parametrize("stop_after, predictor, substeps", [(0, "inertial", 1), (2, "inertial", 1),
-                                                           (1, "surface", 2)])
-def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after, predictor, substeps):
+@pytest.mark.parametrize("stop_after, predictor, substeps, relax_phi",
+                         [(0, "inertial", 1, 0.2), (2, "inertial", 1, 0.2), (1, "surface", 2, 0.2),
+                          (2, "inertial", 1, 1.0)])
+def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after, predictor, substeps, relax_phi):
     """A dynamic sliding skin (ray-walk anchors, ILU-GMRES tangent solves; the surface predictor
     reads the anchor points the last solve started from) ended at frame ``stop_after`` and
     resumed: every frame file holds the straight run's arrays to the bit,
     stats.json the same Newton figures and energies, and the USD export is the same bytes. (The
     solver kept its block-Jacobi ILU KSP across frames and the resumed skin drifted 2e-13 a frame
-    later until LinearSolver.new_frame rebuilt every Krylov KSP.)"""
+    later until LinearSolver.new_frame rebuilt every Krylov KSP.) With relax_phi = 1 every
+    compressed cell relaxes its normal springs, so the relaxation factors must resume too."""
     _anim(tmp_path)
     scene = _skin_scene(tmp_path, time={"frames": 5, "mode": "dynamic", "dt": 1.0 / 24.0, "substeps": substeps},
-                        effects={"skin": {"normal_stiffness": 1e5, "tangent_stiffness": 100.0},
+                        effects={"skin": {"normal_stiffness": 1e5, "tangent_stiffness": 100.0,
+                                          "relax_phi": relax_phi},
                                  "inertia": {"predictor": predictor}})
     straight, resumed = _straight_and_resumed(tmp_path / "skin", scene, stop_after=stop_after)
     _, _, fa = _frames_h5(straight, "skin")
@@ -318,6 +321,8 @@ def test_a_resumed_skin_is_its_straight_run_to_the_bit(tmp_path, stop_after, pre
         for name in a:
             assert np.array_equal(a[name], b[name]), (k, name)
     sa, sb = (json.loads((d / "stats.json").read_text())["frames"] for d in (straight, resumed))
+    relaxed = [r["skin"]["relaxed_vertices"] for r in sa]
+    assert (relaxed[stop_after] > 0) == (relax_phi == 1.0), relaxed     # the case does what it says
     for ra, rb in zip(sa, sb):
         for key in ("newton_iterations", "residual", "energy", "residuals", "skin", "anchors"):
             assert ra.get(key) == rb.get(key), (ra["frame"], key)
