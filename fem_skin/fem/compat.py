@@ -16,9 +16,30 @@ import dolfinx.la
 from dolfinx import fem, mesh as dmesh
 import dolfinx.fem.petsc as fpetsc  # 0.9 no longer imports it with dolfinx.fem
 from mpi4py import MPI
+from petsc4py import PETSc
 
 VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 LEGACY = VERSION < (0, 6)
+
+# PETSc 3.20 (Debian 13: 3.22) computes VecMDot / VecMAXPY, GMRES's orthogonalisation, by one
+# BLAS gemv over the Krylov vectors it finds side by side in memory, vector by vector elsewhere:
+# the summation order depends on where malloc put them, so the same GMRES solve of the same system
+# differed in the last bits between two runs (the raccoon skin by 5e-11 after 6 frames). PETSc
+# 3.18 (Debian 12) has only the vector-by-vector kernels, the ones these options keep.
+DETERMINISTIC_VEC_OPTIONS = {"vec_mdot_use_gemv": "0", "vec_maxpy_use_gemv": "0"}
+
+
+def deterministic_vector_kernels() -> None:
+    """Keep PETSc's multi-vector kernels independent of memory layout (a no-op before 3.20,
+    which has no such options). Called at import, before any vector exists."""
+    if PETSc.Sys.getVersion() < (3, 20):
+        return
+    options = PETSc.Options()
+    for name, value in DETERMINISTIC_VEC_OPTIONS.items():
+        options[name] = value
+
+
+deterministic_vector_kernels()
 
 # The keyword names of form-compiler and JIT options (renamed after 0.5).
 if LEGACY:
