@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fem_skin.config.schema import SceneError
-from fem_skin.io.run_folder import STATS
+from fem_skin.io.run_folder import STATS, read_json
 
 
 class RunFolderError(SceneError):
@@ -39,9 +39,9 @@ class KeptRun:
         if not path.is_file():
             raise RunFolderError(f"{d}: not a run folder (no {STATS})")
         try:
-            self.stats = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise RunFolderError(f"{path}: not readable JSON ({e})") from None
+            self.stats = read_json(path)
+        except ValueError as e:
+            raise RunFolderError(f"{path}: {e}") from None
         missing = [k for k in ("name", "frames", "frames_completed", "scene_config", "time")
                    if k not in self.stats]
         if missing:

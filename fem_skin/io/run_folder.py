@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -47,6 +48,32 @@ from fem_skin.config.schema import SceneError
 STATS = "stats.json"
 TOPOLOGY = {4: "Tetrahedron", 3: "Triangle"}
 ATTRIBUTE_TYPE = {1: "Scalar", 3: "Vector", 6: "Tensor6", 9: "Tensor"}
+
+# A run record nests a few levels (stats → frames → record → anchors); deeper nesting is refused
+# here, so the answer does not hang on the interpreter's JSON recursion limit (Python 3.11 gives up
+# near 1,000 levels, 3.13 parses 5,000 and gives up later).
+MAX_JSON_DEPTH = 100
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+
+
+def json_depth(text: str) -> int:
+    """How deep the arrays and objects of JSON ``text`` nest (brackets inside strings do not count)."""
+    b = np.frombuffer(_JSON_STRING.sub('""', text).encode(), dtype=np.uint8)
+    steps = np.isin(b, (ord("["), ord("{"))).astype(np.int64) - np.isin(b, (ord("]"), ord("}")))
+    return int(np.cumsum(steps).max(initial=0))
+
+
+def read_json(path: Path):
+    """The JSON in ``path``; ValueError("is not readable JSON (why)") where it is not, or nests
+    deeper than MAX_JSON_DEPTH."""
+    try:
+        text = Path(path).read_text()
+        depth = json_depth(text)
+        if depth > MAX_JSON_DEPTH:
+            raise ValueError(f"nested {depth} levels deep, more than {MAX_JSON_DEPTH}")
+        return json.loads(text)
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise ValueError(f"is not readable JSON ({str(e).splitlines()[0][:100]})") from None
 
 
 class ResumeError(SceneError):
@@ -246,9 +273,9 @@ class RunFolder:
         if not self.stats_path.exists():
             return None, None
         try:
-            data = json.loads(self.stats_path.read_text())
-        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
-            return None, f"is not readable JSON ({str(e).splitlines()[0][:100]})"
+            data = read_json(self.stats_path)
+        except ValueError as e:
+            return None, str(e)
         problem = record_problem(data)
         if problem:
             return None, f"is not a fem-skin run record ({problem})"

@@ -374,6 +374,10 @@ def test_export_refuses_what_it_cannot_export(tmp_path, capsys):
     refused(tmp_path / "nothing", "--usd", tmp_path / "o.usd", words=["no such run folder"])
     (tmp_path / "empty").mkdir()
     refused(tmp_path / "empty", "--usd", tmp_path / "o.usd", words=["no stats.json"])
+    for text, why in (("{", "is not readable JSON"),
+                      ("[" * 5000 + "]" * 5000, "is not readable JSON (nested 5000 levels deep")):
+        (tmp_path / "empty" / "stats.json").write_text(text)
+        refused(tmp_path / "empty", "--usd", tmp_path / "o.usd", words=["stats.json: " + why])
     scene = make_scene(tmp_path, edited(FAILS_AT_3, {"output": {"png_frames": []}}), "fail")
     out = tmp_path / "out"
     main(["run", str(scene), "--out", str(out), "--quiet"])

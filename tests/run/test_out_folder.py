@@ -196,7 +196,11 @@ def failed_run(tmp_path, capsys):
     ("[]", "a list, not a table"),
     ('"x"', "a str, not a table"),
     ("{}", "no 'format'"),
-    ("[" * 5000 + "]" * 5000, "is not readable JSON"),
+    # refused by its depth, not by the interpreter's recursion limit (Python 3.13 parses this)
+    ("[" * 5000 + "]" * 5000, "is not readable JSON (nested 5000 levels deep, more than 100)"),
+    ("[" * 101 + "]" * 101, "nested 101 levels deep"),
+    # brackets inside strings (one after an escaped quote) are no nesting
+    ('{"x": "\\"' + "[" * 200 + '"}', "no 'format'"),
 ])
 def test_resume_with_a_malformed_stats_json_is_a_clean_error(failed_run, capsys, text, why):
     p, out = failed_run
