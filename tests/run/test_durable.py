@@ -18,6 +18,7 @@ import meshio
 import numpy as np
 import pytest
 from tests.support.held_run import HeldRun
+from tests.support.mpi import mpirun_major
 from tests.support.paths import ROOT
 from tests.support.scenes import FAILS_AT_3, SWINGING_BOX, edited, make_scene
 
@@ -438,8 +439,10 @@ def test_a_full_disk_is_recorded_with_no_leftover_and_no_ignored_exception(box, 
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
     out = tmp_path / "out"
-    # PMIx keeps its MPI start-up data in a shared-memory file larger than the limit: in memory
-    env = {**_env(), "PMIX_MCA_gds": "hash"}
+    # PMIx keeps its MPI start-up data in a shared-memory file larger than the limit: in memory;
+    # Open MPI 5 (Debian 13) also sizes a shared-memory segment for its "sm" transport past the
+    # limit (ftruncate: File too large, a banner on stderr): one process needs only "self"
+    env = {**_env(), "PMIX_MCA_gds": "hash", "OMPI_MCA_btl": "self"}
     r = subprocess.run(_cmd(scene, out), capture_output=True, text=True, timeout=600, env=env,
                        cwd=tmp_path, preexec_fn=limit)
     assert r.returncode == 2, r.stderr
@@ -475,7 +478,14 @@ def test_two_ranks_interrupted_through_mpirun_record_it_with_one_line(box, tmp_p
     out = tmp_path / "out"
     rc, err = _start_and_signal(scene, out, [], 2, sig, ranks=2)
     assert rc != 0 and "Traceback" not in err
-    assert _lines(err) == ["fem-skin: interrupted (SIGTERM); completed frames are kept (--resume continues)"], err
+    line = ["fem-skin: interrupted (SIGTERM); completed frames are kept (--resume continues)"]
+    if mpirun_major() >= 5:
+        # Open MPI 5's mpirun (PRRTE 3.0, Debian 13) drops whatever the ranks write after it got the
+        # signal (measured: a rank's print in its SIGTERM handler never shows), so the line may be
+        # lost there; the record below is what must hold.
+        assert _lines(err) in ([], line), err
+    else:
+        assert _lines(err) == line, err
     stats = _stats(out)
     assert stats["status"] == "interrupted" and stats["failure"]["reason"] == "INTERRUPTED"
     assert stats["frames_completed"] == 3 and stats["failure"]["frame"] == 3

@@ -2,6 +2,7 @@
 script of tests/support, in the same environment, so that the serial and the parallel run of a
 case run the same code."""
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -29,3 +30,11 @@ def serial_run(*args, timeout=300):
     """One process, no mpirun: ``python SCRIPT ARGS``."""
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout,
                           env=child_env(), cwd=ROOT)
+
+
+def mpirun_major() -> int:
+    """The major version of Open MPI's mpirun (0 where it says none): Debian 12 has 4.1, Debian 13
+    5.0, whose mpirun is PRRTE's prterun."""
+    out = subprocess.run([shutil.which("mpirun"), "--version"], capture_output=True, text=True).stdout
+    m = re.search(r"\(Open MPI\) (\d+)\.", out)
+    return int(m.group(1)) if m else 0
