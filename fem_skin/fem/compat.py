@@ -37,6 +37,7 @@ def deterministic_vector_kernels() -> None:
     options = PETSc.Options()
     for name, value in DETERMINISTIC_VEC_OPTIONS.items():
         options[name] = value
+        options.getBool(name)       # read once: a run that makes no vector warns of no unused option
 
 
 deterministic_vector_kernels()

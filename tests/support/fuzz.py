@@ -274,7 +274,7 @@ def _short(v) -> str:
 def _msh(points, tets) -> bytes:
     """An ASCII gmsh 2.2 file (what meshio writes, without meshio)."""
     lines = ["$MeshFormat", "2.2 0 8", "$EndMeshFormat", "$Nodes", str(len(points))]
-    lines += [f"{i + 1} {x!r} {y!r} {z!r}" for i, (x, y, z) in enumerate(points)]
+    lines += [f"{i + 1} {float(x)!r} {float(y)!r} {float(z)!r}" for i, (x, y, z) in enumerate(points)]
     lines += ["$EndNodes", "$Elements", str(len(tets))]
     lines += [f"{i + 1} 4 2 1 1 " + " ".join(str(int(v) + 1) for v in t) for i, t in enumerate(tets)]
     lines += ["$EndElements", ""]
@@ -282,7 +282,7 @@ def _msh(points, tets) -> bytes:
 
 
 def _obj(points, tris, cut=None) -> bytes:
-    text = "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in points)
+    text = "".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in points)
     text += "".join("f " + " ".join(str(int(v) + 1) for v in t) + "\n" for t in tris)
     return (text if cut is None else text[:cut]).encode()
 
