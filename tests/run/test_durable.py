@@ -517,10 +517,13 @@ def test_two_ranks_failed_solve_exits_2_through_mpirun_with_one_line(tmp_path):
     scene = make_scene(tmp_path, FAILS_AT_3, "fail")
     out = tmp_path / "out"
     cmd = _cmd(scene, out, ranks=2)
-    cmd.insert(cmd.index("-n"), "-q")
+    quiet = mpirun_major() < 5          # Open MPI 5's mpirun has no -q: its banner stays
+    if quiet:
+        cmd.insert(cmd.index("-n"), "-q")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=_env(), cwd=tmp_path)
     assert r.returncode == 2, r.stderr
-    assert r.stderr.count("\n") == 1 and _lines(r.stderr)[0].startswith("fem-skin: error: ")
+    assert len(_lines(r.stderr)) == 1 and _lines(r.stderr)[0].startswith("fem-skin: error: "), r.stderr
+    assert r.stderr.count("\n") == 1 or not quiet, r.stderr
     assert "did not converge" in r.stderr and "Traceback" not in r.stderr
     stats = _stats(out)
     assert stats["status"] == "failed" and stats["frames_completed"] == 3 and stats["ranks"] == 2
