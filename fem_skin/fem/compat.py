@@ -21,11 +21,13 @@ from petsc4py import PETSc
 VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 LEGACY = VERSION < (0, 6)
 
-# PETSc 3.20 (Debian 13: 3.22) computes VecMDot / VecMAXPY, GMRES's orthogonalisation, by one
-# BLAS gemv over the Krylov vectors it finds side by side in memory, vector by vector elsewhere:
-# the summation order depends on where malloc put them, so the same GMRES solve of the same system
-# differed in the last bits between two runs (the raccoon skin by 5e-11 after 6 frames). PETSc
-# 3.18 (Debian 12) has only the vector-by-vector kernels, the ones these options keep.
+# PETSc 3.20 (Debian 13: 3.22) computes VecMDot / VecMAXPY (GMRES's orthogonalisation, also
+# inside GAMG's set-up) through BLAS gemv kernels over groups of Krylov vectors. With them the same
+# GMRES solve of the same matrix and right-hand side (bit for bit) gave a different solution in the
+# last bits from one KSP to the next (measured; the grouping seemingly follows where the vectors
+# were allocated), so a run did not repeat itself (the raccoon skin by 5e-11 after 6 frames, a
+# CG+GAMG box at frame 0). With these options off the runs are bit-identical. PETSc 3.18 (Debian
+# 12) has no such kernels nor options.
 DETERMINISTIC_VEC_OPTIONS = {"vec_mdot_use_gemv": "0", "vec_maxpy_use_gemv": "0"}
 
 
