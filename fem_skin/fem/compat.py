@@ -16,9 +16,33 @@ import dolfinx.la
 from dolfinx import fem, mesh as dmesh
 import dolfinx.fem.petsc as fpetsc  # 0.9 no longer imports it with dolfinx.fem
 from mpi4py import MPI
+from petsc4py import PETSc
 
 VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 LEGACY = VERSION < (0, 6)
+
+# PETSc 3.20 (Debian 13: 3.22) computes VecMDot / VecMAXPY (GMRES's orthogonalisation, also
+# inside GAMG's set-up) through BLAS gemv kernels over groups of Krylov vectors. With them the same
+# GMRES solve of the same matrix and right-hand side (bit for bit) gave a different solution in the
+# last bits from one KSP to the next (measured; the grouping seemingly follows where the vectors
+# were allocated), so a run did not repeat itself (the raccoon skin by 5e-11 after 6 frames, a
+# CG+GAMG box at frame 0). With these options off the runs are bit-identical. PETSc 3.18 (Debian
+# 12) has no such kernels nor options.
+DETERMINISTIC_VEC_OPTIONS = {"vec_mdot_use_gemv": "0", "vec_maxpy_use_gemv": "0"}
+
+
+def deterministic_vector_kernels() -> None:
+    """Keep PETSc's multi-vector kernels independent of memory layout (a no-op before 3.20,
+    which has no such options). Called at import, before any vector exists."""
+    if PETSc.Sys.getVersion() < (3, 20):
+        return
+    options = PETSc.Options()
+    for name, value in DETERMINISTIC_VEC_OPTIONS.items():
+        options[name] = value
+        options.getBool(name)       # read once: a run that makes no vector warns of no unused option
+
+
+deterministic_vector_kernels()
 
 # The keyword names of form-compiler and JIT options (renamed after 0.5).
 if LEGACY:
