@@ -480,7 +480,7 @@ def _build_bicep(length: float = 1.0, belly_radius: float = 0.15, tendon_radius:
                    "Mesh.MeshSizeExtendFromBoundary"):
         gmsh.option.setNumber(option, 0)
 
-    def size(dim, tag, x, y, zc):
+    def size(dim, tag, x, y, zc, lc=None):    # gmsh >= 4.13 (Debian 13) also passes lc
         radius = float(bicep_profile(x, length, belly_radius, tendon_radius, tendon_length))
         return min(h, 0.75 * radius)
 
