@@ -41,6 +41,57 @@ def first_inversion(x: np.ndarray, dx: np.ndarray, limit: float) -> np.ndarray:
     return out
 
 
+def _dets(X: np.ndarray, u: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """det of each tet's edge matrix at X + u (6 × its signed volume)."""
+    return _triple(*_edges((X + u)[cells]))
+
+
+class InversionGuard:
+    """The line search's endpoint check (``admits``, fem_skin.solver.newton "Line-search
+    filters"): a trial state is refused when a tet that is not inverted now has det F ≤ 0 there.
+    It limits nothing along the way (``(u, du) -> 1``), so unlike InversionFilter's slack it
+    lets a tet come as close to flat as the energy takes it. Why contact needs it: the barrier
+    pushes the belly's boundary vertices, and a full Newton step of an inversion-tolerant model
+    (snh) can carry one through its tet's opposite face, into a basin of equilibria with that
+    tet inside out (bicep_bone, time.frames = 2: a full step after the bones reached their pose
+    inverted 5 belly tets at the insertion junction, and Newton converged with 1 inverted,
+    J = −0.018, where the scene without contact keeps J ≥ 0.052)."""
+
+    def __init__(self, mesh):
+        self.cells = mesh.cell_dofs[: mesh.num_cells_owned]
+        self.X = mesh.X
+        self.time = 0.0
+        self.refused = 0                    # trial states refused (over the frame)
+        self.last = None                    # (cells, their least J now) of the last refusal
+
+    def failure_report(self):
+        """(message part, failure-record fields) naming the tets the last refused trial would
+        have inverted (this rank's owned cells), or None when it refused none this solve."""
+        if self.last is None:
+            return None
+        cells, j = self.last
+        shown = ", ".join(map(str, cells[:10])) + (f" … ({len(cells)} in all)" if len(cells) > 10 else "")
+        return (f"the last step refused would have inverted tets {shown} (J ≥ {j:.3g} now): the "
+                f"energy's descent turns them inside out",
+                {"inverted_cells": [int(c) for c in cells], "min_jacobian": j})
+
+    def __call__(self, u_flat: np.ndarray, du_flat: np.ndarray) -> float:
+        return 1.0
+
+    def admits(self, u_flat: np.ndarray, trial_flat: np.ndarray) -> bool:
+        t0 = time.perf_counter()
+        n = len(self.X)
+        u, v = np.reshape(u_flat, (-1, 3))[:n], np.reshape(trial_flat, (-1, 3))[:n]
+        now = _dets(self.X, u, self.cells)
+        flipped = np.flatnonzero((now > 0) & (_dets(self.X, v, self.cells) <= 0))
+        ok = len(flipped) == 0
+        if not ok:
+            self.refused += 1
+            self.last = (flipped, float((now[flipped] / _dets(self.X, 0 * u, self.cells)[flipped]).min()))
+        self.time += time.perf_counter() - t0
+        return ok
+
+
 class InversionFilter:
     """``(u, du) -> α``: SLACK × the first inversion along du (1 when none within 1/SLACK)."""
 

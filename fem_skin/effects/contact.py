@@ -58,7 +58,7 @@ CONTACT = Table({"dhat": number(0, lo_open=True)}, {
 
 class Contact(Effect):
     """Handles: ``term`` (the ContactTerm), ``ccd`` (the line-search filter), ``motion`` (the
-    BoneMotion the solver moves), ``inversion`` (the tet inversion filter or None), ``bones``
+    BoneMotion the solver moves), ``inversion`` (InversionFilter with prevent_inversion, else the InversionGuard; None in 2D), ``bones``
     (Bone list), ``force`` (P1 vector Function: per-vertex contact force −∂E/∂x, written each
     frame), ``excluded_pairs`` (start-state crossings switched off), ``history`` (per-solve
     records)."""
@@ -100,7 +100,7 @@ class Contact(Effect):
         from fem_skin.contact.surface import CollisionSurface
         from fem_skin.contact.bones import bone_from_config
         from fem_skin.contact.ccd import CCDFilter, crossing_pairs, describe_pairs, exclusion_patches
-        from fem_skin.contact.inversion import InversionFilter
+        from fem_skin.contact.inversion import InversionFilter, InversionGuard
         from fem_skin.contact.motion import BoneMotion
         self.problem, self.mesh, self.file = p, mesh, file
         # One thread by default: ipctk's collision sets are then the same run to run (with TBB
@@ -149,8 +149,10 @@ class Contact(Effect):
         self.motion = BoneMotion(self.term, self.bones, [b.name for b in self.bones],
                                  cfg.get("stage_angle", 0.25), self.tolerance)
         self.ccd = CCDFilter(self.term, self.tolerance, self.motion)
-        self.inversion = (InversionFilter(mesh) if mesh.dim == 3 and cfg.get("prevent_inversion", False)
-                          else None)
+        # tets only: prevent_inversion keeps every tet SLACK short of flat along each step; else
+        # the guard refuses only the steps that would turn a tet inside out
+        self.inversion = ((InversionFilter if cfg.get("prevent_inversion", False) else InversionGuard)(mesh)
+                          if mesh.dim == 3 else None)
         p.add_python_term(self.term)
         self.force = fem.Function(p.V, name="contact_force")
         self.history: list[dict] = []
@@ -175,6 +177,8 @@ class Contact(Effect):
         self.motion.begin(self.t, t if self.bones else self.t)
         term.begin_step(p.u_blocks, self._other_gradient())
         self.ccd.min_step = 1.0
+        if self.inversion is not None:
+            self.inversion.last = None                  # its failure report: this solve's only
         self._frame.add(time.perf_counter() - t0)
 
     def _other_gradient(self) -> np.ndarray:
@@ -236,6 +240,7 @@ class Contact(Effect):
         return [self.force]
 
     def frame_stats(self):
+        from fem_skin.contact.inversion import InversionGuard
         from fem_skin.contact.report import closest_approach, intersecting_pairs, inverted_tets
         solves = self.history[self._frame.first_solve:]
         self._frame.first_solve = len(self.history)
@@ -265,7 +270,11 @@ class Contact(Effect):
                "ccd_step_min": min((s["ccd_step_min"] for s in solves), default=1.0),
                "ccd_calls": self.ccd.calls, "ccd_s": self.ccd.time, "ccd_share": share(self.ccd.time),
                "time_s": contact_s, "time_share": share(contact_s)}
-        if self.inversion is not None:
+        if isinstance(self.inversion, InversionGuard):
+            # line-search trials refused for inverting a tet (on the rank that refused most)
+            rec["inversion_refused"] = self.mesh.comm.allreduce(self.inversion.refused, op=MPI.MAX)
+            self.inversion.time, self.inversion.refused = 0.0, 0
+        elif self.inversion is not None:
             rec["inversion_step_min"] = self.mesh.comm.allreduce(self.inversion.min_step, op=MPI.MIN)
             self.inversion.time, self.inversion.min_step = 0.0, 1.0
         self.term.time = self.ccd.time = 0.0

@@ -46,6 +46,11 @@ projects every iteration, ``False`` keeps the exact tangent except for that fall
 both read-only and ghost-updated. It returns the largest admissible fraction in (0, 1] of du;
 fractions are combined with min, then MIN across ranks, before the first energy evaluation. A
 fraction ≤ 0 stops the solve (DIVERGED_FILTER).
+A filter may also check end points: ``f.admits(u, u_trial)`` (same local layout) → False
+refuses a trial state, and the line search halves it as it does a non-finite energy (any rank
+refusing refuses; step expansion stops there). Contact's InversionGuard refuses a step that
+inverts a tet that was not inverted. A filter's ``failure_report()`` (None, or message part and failure-record
+fields, as a motion's) goes into a failed solve's message.
 
 **Prescribed motions** (``add_prescribed_motion(m)``; contact's rigid bones, fem_skin.contact.motion):
 state outside u that a solve moves from where it is to a target, inside Newton (IPC's scripted
@@ -491,7 +496,13 @@ class Solver:
         return opts.max_iterations, False, "DIVERGED_MAX_IT", residuals
 
     def _motion_failure(self) -> None:
-        """What stopped the prescribed motions still off target (message part, record fields)."""
+        """What stopped the prescribed motions still off target, and what the filters refused
+        (``failure_report``, where a filter has one: message part, record fields)."""
+        for f in self.filters:
+            rep = f.failure_report() if hasattr(f, "failure_report") else None
+            if rep is not None:
+                self._failure_text += f"; {rep[0]}"
+                self._failure_details.update(rep[1])
         for m in self.motions:
             if not m.on_target():
                 text, details = m.failure_report()
@@ -573,6 +584,10 @@ class Solver:
         phi0 = e0 + (0.5 * merit[0] * merit[1] if moving else 0.0)
         for _ in range(MAX_HALVINGS):
             trial.waxpy(alpha, d, x)
+            if not self._admitted(x, trial):
+                alpha *= 0.5
+                self._n_cuts += 1
+                continue
             if moving:
                 for m in self.motions:
                     m.move(alpha)
@@ -614,6 +629,8 @@ class Solver:
             if not admitted:
                 break
             trial.waxpy(alpha, d, x)
+            if not self._admitted(x, trial):
+                break
             p.set_state(trial)
             e = p.energy()
             if not (math.isfinite(e) and e < e_best):
@@ -637,6 +654,17 @@ class Solver:
                 alpha = min(alpha, float(f(u_loc, du_loc)))
         alpha = self.problem.comm.allreduce(alpha if math.isfinite(alpha) else 0.0, op=MPI.MIN)
         return alpha
+
+    def _admitted(self, x, trial) -> bool:
+        """Every filter's end-point check (``admits``) accepts the trial state, on every rank."""
+        guards = [f.admits for f in self.filters if hasattr(f, "admits")]
+        if not guards:
+            return True
+        trial.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        with x.localForm() as xl, trial.localForm() as tl:
+            u_loc, v_loc = xl.getArray(readonly=True), tl.getArray(readonly=True)
+            ok = all(bool(g(u_loc, v_loc)) for g in guards)
+        return bool(self.problem.comm.allreduce(ok, op=MPI.LAND))
 
     # -- helpers -------------------------------------------------------------------------------
     def _assemble_residual(self, x):

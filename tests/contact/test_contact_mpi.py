@@ -46,7 +46,7 @@ BOXES = {"name": "boxes", "mesh": {"file": "boxes.vtu"}, "materials": [snh(1.0e5
 # dolfinx's partitioner varies from run to run) can move by its tolerance, and with it the
 # iterates after it; the solution they converge to is the same. The child checks that the ranks
 # of one run agree on every entry, bit for bit.
-PATH = ("ccd_step_min", "ccd_calls", "bone_iterations", "inversion_step_min")
+PATH = ("ccd_step_min", "ccd_calls", "bone_iterations", "inversion_step_min", "inversion_refused")
 TIMES = ("ccd_s", "ccd_share", "time_s", "time_share")
 # On a grid several vertices tie for the closest distance; round-off picks one.
 TIES = ("closest_vertex",)

@@ -67,3 +67,42 @@ def test_two_bones_squeeze_a_slab_to_30_percent():
     assert clearance == pytest.approx(0.3 * 0.1, abs=1e-12)
     thickness = x[:, 2].max() - x[:, 2].min()
     assert clearance - 2 * dhat < thickness < clearance
+
+
+def test_a_step_that_would_invert_a_tet_is_refused():
+    """bicep_bone with time.frames = 2 (45° a frame): after the bones reach their pose, the
+    energy's descent (snh, finite at J = 0) turns belly tets at the insertion junction inside
+    out, and Newton used to converge there with one tet inverted (J = −0.018) and call it
+    solved. The line search's InversionGuard refuses those steps: frame 1 now ends in a failure
+    record naming the tet it held, never in a solved frame with an inverted tet."""
+    scene = study.case_scene(study.FAMILY["frames=2"])
+    sim = Simulation(scene)
+    results = list(sim.frames())
+    for res in results:
+        if res.ok:
+            assert res.record["contact"]["inverted_tets"] == 0, res.frame
+    if not results[-1].ok:               # a solver that finds the non-inverted state may finish
+        f = results[-1].failure
+        assert f["frame"] == 1 and f["inverted_cells"] and 0 <= f["min_jacobian"] < 1e-3
+        assert "would have inverted tets" in f["message"]
+
+
+def test_inversion_guard_against_exact_volumes():
+    """InversionGuard.admits on one tet, against its signed volume: a step carrying the apex
+    through the opposite face is refused, the same step short of it is not, and a tet inverted
+    already may stay inverted."""
+    from types import SimpleNamespace
+    from fem_skin.contact.inversion import InversionGuard
+    X = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    g = InversionGuard(SimpleNamespace(cell_dofs=np.array([[0, 1, 2, 3]]), num_cells_owned=1, X=X))
+    u = np.zeros_like(X)
+
+    def down(z):                                   # the apex at height 1 − z (volume (1 − z)/6)
+        v = u.copy()
+        v[3, 2] = -z
+        return v.ravel()
+    assert g.admits(u.ravel(), down(1 - 1e-9))
+    assert not g.admits(u.ravel(), down(1.0)) and not g.admits(u.ravel(), down(1.5))
+    assert g.failure_report()[1]["inverted_cells"] == [0]
+    assert g.admits(down(1.5), down(2.0))            # inverted already: free
+    assert g.refused == 2
