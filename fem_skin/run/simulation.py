@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 from pathlib import Path
 from typing import Iterator
 
@@ -32,6 +33,9 @@ from fem_skin.run.scene import Scene, SceneError, load_scene
 from fem_skin.solver.newton import Solver
 from fem_skin.solver.options import SolverOptions
 from fem_skin.solver.options import SolverError
+
+# A failed static solve with moving bones is retried in halves of its load step, this deep at most
+MAX_LOAD_HALVINGS = 3
 
 
 # A tet whose volume ratio is this close to 0 has collapsed (SNH under extreme compression
@@ -176,28 +180,18 @@ class Simulation:
         hook_time = 0.0
         effects = list(self.effects.values())
         self.solver.new_frame()
+        self._halvings = 0
         for s in range(sub):
-            t = self.load_parameter(frame * sub + s + 1)
-            self.ctx.time.value = t
-            th = time.perf_counter()
-            for eff in effects:
-                eff.before_solve(t)
-            hook_time += time.perf_counter() - th
-            try:
-                st = self.solver.solve(step=f"frame {frame} substep {s}")
-            except SolverError as e:
-                e.args = (f"{self.scene.path}: {e.args[0]}",)
-                raise
-            iters += st.iterations
-            agg["assembly"] += st.time_assembly
-            agg["linear_solve"] += st.time_linear_solve
-            agg["springs"] += st.time_springs
-            th = time.perf_counter()
-            for eff in effects:
-                eff.after_solve(t)
-            hook_time += time.perf_counter() - th
+            t0, t = self.load_parameter(frame * sub + s), self.load_parameter(frame * sub + s + 1)
+            for st in self._solves(f"frame {frame} substep {s}", t0, t, 0):
+                iters += st.iterations
+                agg["assembly"] += st.time_assembly
+                agg["linear_solve"] += st.time_linear_solve
+                agg["springs"] += st.time_springs
+                hook_time += st.hooks
         self.check_state(frame)
         rec = {"frame": frame, "newton_iterations": iters, "converged": True,
+               "load_halvings": self._halvings,
                "residual": st.residual, "energy": st.energy,
                "solver": {"linear_solver": st.linear_solver, "stop": st.stop},
                "time": {**agg, "hooks": hook_time, "total": time.perf_counter() - t0}}
@@ -207,6 +201,40 @@ class Simulation:
             eff.after_frame(frame)
         self.stats.append(rec)
         return rec
+
+    def _solves(self, step: str, t0: float, t1: float, depth: int):
+        """The solve at t1 from the state at t0, the effects' hooks around it; yields its
+        SolveStats (``hooks``: the hooks' seconds). A static solve with prescribed motions
+        (contact's bones) that fails for any reason but a blocked motion is tried again as two
+        halves, t0 → (t0 + t1)/2 → t1, down to 2^-MAX_LOAD_HALVINGS of the load step (IPC's
+        answer to a step too large: a smaller one). Why: a large step can lead Newton into a
+        basin whose equilibrium has tets inside out, where the InversionGuard stalls it
+        (bicep_bone, time.frames = 2: frame 1 stalls; its halves converge, J ≥ 0.25 as with
+        6 frames). The iterations of a failed try count in the frame's. Raises the last
+        failure."""
+        self.ctx.time.value = t1
+        th = time.perf_counter()
+        for eff in self.effects.values():
+            eff.before_solve(t1)
+        hooks = time.perf_counter() - th
+        try:
+            st = self.solver.solve(step=step + (f" (t = {t1:.6g})" if depth else ""))
+        except SolverError as e:
+            if (depth >= MAX_LOAD_HALVINGS or self.scene.time["mode"] != "static"
+                    or not self.solver.motions or e.reason.startswith("DIVERGED_MOTION_BLOCKED")):
+                e.args = (f"{self.scene.path}: {e.args[0]}",)
+                raise
+            self._halvings += 1
+            tm = 0.5 * (t0 + t1)
+            yield _failed_try(e, hooks)
+            yield from self._solves(step, t0, tm, depth + 1)
+            yield from self._solves(step, tm, t1, depth + 1)
+            return
+        th = time.perf_counter()
+        for eff in self.effects.values():
+            eff.after_solve(t1)
+        st.hooks = hooks + time.perf_counter() - th
+        yield st
 
     def frames(self, start: int = 0, stop: int | None = None) -> Iterator[FrameResult]:
         """Step frames start … stop−1, yielding each as it completes; a failed frame is yielded
@@ -240,6 +268,12 @@ class Simulation:
 
     def displacement_input_order(self):
         return gather_input_order(self.mesh, self.problem.u_blocks)
+
+
+def _failed_try(e: SolverError, hooks: float):
+    """What a failed try adds to its frame's record: its Newton iterations and hook time."""
+    return SimpleNamespace(iterations=max(len(e.residuals) - 1, 0), time_assembly=0.0,
+                           time_linear_solve=0.0, time_springs=0.0, hooks=hooks)
 
 
 def _merge(rec, extra):

@@ -42,6 +42,10 @@ def test_bicep_bone_scene_as_shipped_all_frames():
 
 @pytest.mark.parametrize("case", [
     "E*1000",
+    # 45° a frame: a full Newton step inverts belly tets (InversionGuard refuses it), the solve
+    # stalls and its halves converge (Simulation._solves); 90° in one frame needs no halving
+    pytest.param("frames=2", marks=pytest.mark.heavy),
+    pytest.param("frames=1", marks=pytest.mark.heavy),
     pytest.param("h=0.06", marks=pytest.mark.heavy),
     pytest.param("frames=3", marks=pytest.mark.heavy),
     pytest.param("dynamic", marks=pytest.mark.heavy),
@@ -69,23 +73,22 @@ def test_two_bones_squeeze_a_slab_to_30_percent():
     assert clearance - 2 * dhat < thickness < clearance
 
 
-def test_a_step_that_would_invert_a_tet_is_refused():
-    """bicep_bone with time.frames = 2 (45° a frame): after the bones reach their pose, the
-    energy's descent (snh, finite at J = 0) turns belly tets at the insertion junction inside
-    out, and Newton used to converge there with one tet inverted (J = −0.018) and call it
-    solved. The line search's InversionGuard refuses those steps: frame 1 now ends in a failure
-    record naming the tet it held, never in a solved frame with an inverted tet."""
-    scene = study.case_scene(study.FAMILY["frames=2"])
-    sim = Simulation(scene)
+@pytest.mark.heavy
+def test_e_over_1000_in_the_materials_ends_cleanly_at_the_inverting_frame():
+    """E / 1000 in the materials only: the insertion's constraint (stiffness 1e6) is then 1e5 ×
+    the belly's E, a rigid drive that, with the activation, turns belly tets inside out: without
+    contact the elastic model inverts 4 tets in frame 5 (min J −0.23), and with the
+    InversionGuard (no contact, 8 substeps a frame) it stalls there with tet 170 flat. So no
+    equilibrium without an inverted tet is there to find: the run ends in a failure record that
+    names the frame and the tets it held, every frame before it solved with none inverted."""
+    sim = Simulation(study.case_scene(study.FAMILY["E/1000"]))
     results = list(sim.frames())
-    for res in results:
-        if res.ok:
-            assert res.record["contact"]["inverted_tets"] == 0, res.frame
-    if not results[-1].ok:               # a solver that finds the non-inverted state may finish
-        f = results[-1].failure
-        assert f["frame"] == 1 and f["inverted_cells"] and 0 <= f["min_jacobian"] < 1e-3
-        assert "would have inverted tets" in f["message"]
-
+    *done, last = results
+    assert not last.ok and len(done) >= 3
+    assert all(r.ok and r.record["contact"]["inverted_tets"] == 0 for r in done)
+    f = last.failure
+    assert f["frame"] == len(done) and f["inverted_cells"] and 0 <= f["min_jacobian"] < 1e-3
+    assert "would have inverted tets" in f["message"]
 
 def test_inversion_guard_against_exact_volumes():
     """InversionGuard.admits on one tet, against its signed volume: a step carrying the apex
