@@ -170,7 +170,9 @@ class BoneMotion:
     def penalty_floor(self) -> float:
         """The least ρ of the merit: each bone vertex pulled to its target by PENALTY times a
         flesh node's stiffness (E·h̄; IPC pulls its scripted vertices with 1e6 × their mass), so
-        the bones' progress outweighs the energy the flesh gains making way for them."""
+        the bones' progress outweighs the energy the flesh gains making way for them. Measured on
+        scenes/squeeze_slab.toml: 53 Newton iterations over its 10 frames with it, 390 with
+        PENALTY = 0 (ρ only as large as descent needs; tests/contact/test_family.py)."""
         return PENALTY * self.term.stiffness_scale
 
     def move(self, alpha: float) -> None:

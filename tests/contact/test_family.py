@@ -71,6 +71,10 @@ def test_two_bones_squeeze_a_slab_to_30_percent():
     assert clearance == pytest.approx(0.3 * 0.1, abs=1e-12)
     thickness = x[:, 2].max() - x[:, 2].min()
     assert clearance - 2 * dhat < thickness < clearance
+    # The merit's penalty floor (fem_skin.contact.motion.PENALTY) makes the bones' progress
+    # outweigh the energy the slab gains making way: with it 4-7 iterations a frame (53 in all),
+    # without it (ρ only as large as descent needs) 14-82 a frame (390).
+    assert sum(r["newton_iterations"] for r in records) <= 100
 
 
 @pytest.mark.heavy
