@@ -42,6 +42,10 @@ def test_bicep_bone_scene_as_shipped_all_frames():
 
 @pytest.mark.parametrize("case", [
     "E*1000",
+    # 45° a frame: a full Newton step inverts belly tets (InversionGuard refuses it), the solve
+    # stalls and its halves converge (Simulation._solves); 90° in one frame needs no halving
+    pytest.param("frames=2", marks=pytest.mark.heavy),
+    pytest.param("frames=1", marks=pytest.mark.heavy),
     pytest.param("h=0.06", marks=pytest.mark.heavy),
     pytest.param("frames=3", marks=pytest.mark.heavy),
     pytest.param("dynamic", marks=pytest.mark.heavy),
@@ -67,3 +71,45 @@ def test_two_bones_squeeze_a_slab_to_30_percent():
     assert clearance == pytest.approx(0.3 * 0.1, abs=1e-12)
     thickness = x[:, 2].max() - x[:, 2].min()
     assert clearance - 2 * dhat < thickness < clearance
+    # The merit's penalty floor (fem_skin.contact.motion.PENALTY) makes the bones' progress
+    # outweigh the energy the slab gains making way: with it 4-7 iterations a frame (53 in all),
+    # without it (ρ only as large as descent needs) 14-82 a frame (390).
+    assert sum(r["newton_iterations"] for r in records) <= 100
+
+
+@pytest.mark.heavy
+def test_e_over_1000_in_the_materials_ends_cleanly_at_the_inverting_frame():
+    """E / 1000 in the materials only: the insertion's constraint (stiffness 1e6) is then 1e5 ×
+    the belly's E, a rigid drive that, with the activation, turns belly tets inside out: without
+    contact the elastic model inverts 4 tets in frame 5 (min J −0.23), and with the
+    InversionGuard (no contact, 8 substeps a frame) it stalls there with tet 170 flat. So no
+    equilibrium without an inverted tet is there to find: the run ends in a failure record that
+    names the frame and the tets it held, every frame before it solved with none inverted."""
+    sim = Simulation(study.case_scene(study.FAMILY["E/1000"]))
+    results = list(sim.frames())
+    *done, last = results
+    assert not last.ok and len(done) >= 3
+    assert all(r.ok and r.record["contact"]["inverted_tets"] == 0 for r in done)
+    f = last.failure
+    assert f["frame"] == len(done) and f["inverted_cells"] and 0 <= f["min_jacobian"] < 1e-3
+    assert "would have inverted tets" in f["message"]
+
+def test_inversion_guard_against_exact_volumes():
+    """InversionGuard.admits on one tet, against its signed volume: a step carrying the apex
+    through the opposite face is refused, the same step short of it is not, and a tet inverted
+    already may stay inverted."""
+    from types import SimpleNamespace
+    from fem_skin.contact.inversion import InversionGuard
+    X = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    g = InversionGuard(SimpleNamespace(cell_dofs=np.array([[0, 1, 2, 3]]), num_cells_owned=1, X=X))
+    u = np.zeros_like(X)
+
+    def down(z):                                   # the apex at height 1 − z (volume (1 − z)/6)
+        v = u.copy()
+        v[3, 2] = -z
+        return v.ravel()
+    assert g.admits(u.ravel(), down(1 - 1e-9))
+    assert not g.admits(u.ravel(), down(1.0)) and not g.admits(u.ravel(), down(1.5))
+    assert g.failure_report()[1]["inverted_cells"] == [0]
+    assert g.admits(down(1.5), down(2.0))            # inverted already: free
+    assert g.refused == 2
