@@ -182,8 +182,8 @@ class Simulation:
         self.solver.new_frame()
         self._halvings = 0
         for s in range(sub):
-            t0, t = self.load_parameter(frame * sub + s), self.load_parameter(frame * sub + s + 1)
-            for st in self._solves(f"frame {frame} substep {s}", t0, t, 0):
+            ta, tb = self.load_parameter(frame * sub + s), self.load_parameter(frame * sub + s + 1)
+            for st in self._solves(f"frame {frame} substep {s}", ta, tb, 0):
                 iters += st.iterations
                 agg["assembly"] += st.time_assembly
                 agg["linear_solve"] += st.time_linear_solve

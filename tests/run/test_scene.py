@@ -1,6 +1,7 @@
 """Scenes: bad input is refused before any work with a message naming file and key; a run writes
 XDMF, stats.json and PNGs; a failed run records its failure (tests/run/test_durable.py: kill/resume)."""
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,9 @@ def test_missing_scene_file_is_reported(tmp_path):
 def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
     path = _write(tmp_path, GOOD)
     out = tmp_path / "out"
+    started = time.perf_counter()
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    wall = time.perf_counter() - started
     names = sorted(f.name for f in out.iterdir())
     assert names == ["frames", "stats.json", "t.h5", "t.xdmf", "t_frame0000.png", "t_frame0001.png"]
     stats = json.loads((out / "stats.json").read_text())["frames"]
@@ -55,6 +58,9 @@ def test_scene_run_writes_xdmf_stats_and_pngs(tmp_path):
         assert s["converged"] and s["newton_iterations"] >= 1 and s["residual"] < 1e-6
         assert {"assembly", "linear_solve", "total"} <= set(s["time"])
         assert s["time"]["total"] >= s["time"]["assembly"] >= 0
+    # bookkeeping, not a timing: the frames' times are durations inside the run (a clock reading
+    # or a load parameter subtracted from one would exceed the run's wall time)
+    assert sum(s["time"]["total"] for s in stats) <= wall
 
 
 def test_stats_name_the_mesh_by_counts_and_a_hash_of_the_written_mesh(tmp_path):
