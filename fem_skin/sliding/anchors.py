@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from fem_skin.sliding.anchor_updates import AnchorUpdater, UpdateResult
-from fem_skin.trimesh.barycentric import NONFINITE
 
 # An anchor follows its skin point only when the point's tangential offset exceeds this (in h̄):
 # far below any motion a frame resolves, far above the round-off of the solve (1e-13 |u|).
@@ -81,10 +80,10 @@ def walk_in_place(walker, X, a: Anchors, points, targets, normals, still: float,
         a.face = np.ascontiguousarray(a.face, np.int64)
     if not (a.bary.dtype == np.float64 and a.bary.flags.c_contiguous):
         a.bary = np.ascontiguousarray(a.bary, np.float64)
-    r, failed = walker.follow(X, a.face, a.bary, points, targets, normals, still, slot)
-    # The barycentrics are the anchors themselves, which keep their old place where a walk failed:
-    # the stop says so instead (the metrics count a NONFINITE stop as a failed update).
-    r.stop[failed] = NONFINITE
+    r, _ = walker.follow(X, a.face, a.bary, points, targets, normals, still, slot)
+    # The barycentrics are the anchors themselves: a walk fails only on a non-finite start (a walk
+    # from finite inputs stops DEGENERATE before it could end non-finite), whose anchor keeps its
+    # non-finite place and has stop NONFINITE, so the metrics see the failure without ``failed``.
     return UpdateResult(r.face, r.bary, r.stop, r.faces_crossed, r.length)
 
 
